@@ -1,0 +1,354 @@
+//! The one place key expressions are built: `bvip/<robot_id>/<topic>`.
+//!
+//! Every topic and query service of the system is declared in [`topics`] with its message type; nothing else
+//! in the code base writes a key string. [`catalog`] lists them for tools (`bvip topics`, `bvip echo`).
+
+use std::marker::PhantomData;
+
+use bvip_msgs as msgs;
+
+use crate::BusError;
+
+/// First chunk of every bvip key expression.
+pub const ROOT: &str = "bvip";
+/// Chunk under a robot's prefix where liveliness tokens live (a verbatim chunk: `*` and `**` never match it).
+pub const ALIVE: &str = "@alive";
+
+/// How a topic's samples are sent.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TopicQos {
+    /// Small, frequent, latency-critical (states, commands): high priority, newest wins under congestion.
+    Control,
+    /// Large or rare (maps, paths): ordinary priority, the publisher waits rather than drop under congestion.
+    Bulk,
+}
+
+/// A pub/sub topic carrying messages of type `M`.
+#[derive(Debug)]
+pub struct Topic<M> {
+    /// Topic name under the robot prefix, e.g. `state/leash`.
+    pub name: &'static str,
+    /// True when each publisher adds its own last chunk (e.g. `heartbeat/<service>`).
+    pub per_instance: bool,
+    /// Delivery class.
+    pub qos: TopicQos,
+    _message: PhantomData<fn() -> M>,
+}
+
+impl<M> Clone for Topic<M> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+impl<M> Copy for Topic<M> {}
+
+impl<M> Topic<M> {
+    /// A control-class topic named `name`.
+    pub const fn new(name: &'static str) -> Self {
+        Self {
+            name,
+            per_instance: false,
+            qos: TopicQos::Control,
+            _message: PhantomData,
+        }
+    }
+
+    /// The same topic in the bulk class.
+    pub const fn bulk(self) -> Self {
+        Self {
+            qos: TopicQos::Bulk,
+            ..self
+        }
+    }
+
+    /// The same topic with one key chunk per publishing instance.
+    pub const fn per_instance(self) -> Self {
+        Self {
+            per_instance: true,
+            ..self
+        }
+    }
+}
+
+/// A query service: requests of type `Req` answered with `Rep`.
+#[derive(Debug)]
+pub struct Service<Req, Rep> {
+    /// Service name under the robot prefix, e.g. `srv/map`.
+    pub name: &'static str,
+    _types: PhantomData<fn(Req) -> Rep>,
+}
+
+impl<Req, Rep> Clone for Service<Req, Rep> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+impl<Req, Rep> Copy for Service<Req, Rep> {}
+
+impl<Req, Rep> Service<Req, Rep> {
+    /// A service named `name`.
+    pub const fn new(name: &'static str) -> Self {
+        Self {
+            name,
+            _types: PhantomData,
+        }
+    }
+}
+
+macro_rules! catalog {
+    (
+        topics { $( $(#[$tdoc:meta])* $tconst:ident : $tty:ty = $tval:expr ; )* }
+        services { $( $(#[$sdoc:meta])* $sconst:ident : $req:ty => $rep:ty = $sname:literal ; )* }
+    ) => {
+        /// Every topic and query service of the system.
+        pub mod topics {
+            use super::*;
+            $( $(#[$tdoc])* pub const $tconst: Topic<$tty> = $tval; )*
+            $( $(#[$sdoc])* pub const $sconst: Service<$req, $rep> = Service::new($sname); )*
+        }
+
+        /// Every topic and service with its message types' full names, in declaration order.
+        pub fn catalog() -> Vec<CatalogEntry> {
+            vec![
+                $( CatalogEntry {
+                    name: topics::$tconst.name,
+                    kind: EntryKind::Topic { per_instance: topics::$tconst.per_instance },
+                    message: <$tty as prost::Name>::full_name(),
+                    reply: None,
+                }, )*
+                $( CatalogEntry {
+                    name: $sname,
+                    kind: EntryKind::Service,
+                    message: <$req as prost::Name>::full_name(),
+                    reply: Some(<$rep as prost::Name>::full_name()),
+                }, )*
+            ]
+        }
+    };
+}
+
+catalog! {
+    topics {
+        /// Raw odometry from the gateway (frame "odom"), at the sensor rate.
+        ROBOT_ODOM: msgs::RobotState = Topic::new("state/robot/odom");
+        /// The localized robot (frame "map"), from the mapping service.
+        ROBOT_STATE: msgs::RobotState = Topic::new("state/robot");
+        /// The located person (frame "map"), from the mapping service.
+        HUMAN_STATE: msgs::HumanState = Topic::new("state/human");
+        /// The leash as measured on the robot, from the gateway.
+        LEASH_STATE: msgs::LeashState = Topic::new("state/leash");
+        /// Planar laser scans, from the gateway.
+        LASER_SCAN: msgs::LaserScan = Topic::new("sensor/scan").bulk();
+        /// The occupancy map, published when it changes (late joiners query `srv/map`).
+        MAP: msgs::OccupancyGrid = Topic::new("map").bulk();
+        /// Where to guide the person.
+        GOAL: msgs::Goal = Topic::new("goal");
+        /// The global analytical path, published when it changes.
+        PATH: msgs::Path = Topic::new("plan/path").bulk();
+        /// The person's next targets, at the control rate.
+        WAYPOINTS: msgs::Waypoints = Topic::new("plan/waypoints");
+        /// HMP forecast of the person's velocity.
+        HUMAN_FORECAST: msgs::HumanForecast = Topic::new("forecast/human");
+        /// RDM forecast of the robot's twist.
+        ROBOT_FORECAST: msgs::RobotForecast = Topic::new("forecast/robot");
+        /// Body velocity commands to the gateway.
+        VELOCITY_COMMAND: msgs::VelocityCommand = Topic::new("cmd/velocity");
+        /// Leash tension and length commands to the gateway.
+        LEASH_COMMAND: msgs::LeashCommand = Topic::new("cmd/leash");
+        /// Emergency stop and its reset.
+        ESTOP: msgs::EStop = Topic::new("cmd/estop");
+        /// The gateway's status, at 10 Hz.
+        GATEWAY_STATUS: msgs::GatewayStatus = Topic::new("status/gateway");
+        /// One heartbeat per service and second: `heartbeat/<service>`.
+        HEARTBEAT: msgs::Heartbeat = Topic::new("heartbeat").per_instance();
+        /// Simulator ground truth of the robot, for evaluation only (never an input of the loop).
+        SIM_TRUTH_ROBOT: msgs::RobotState = Topic::new("sim/truth/robot");
+        /// Simulator ground truth of the person, for evaluation only (never an input of the loop).
+        SIM_TRUTH_HUMAN: msgs::HumanState = Topic::new("sim/truth/human");
+    }
+    services {
+        /// The current map or one of its inflated layers.
+        MAP_SERVICE: msgs::MapRequest => msgs::OccupancyGrid = "srv/map";
+        /// A global path between two points.
+        PLAN_SERVICE: msgs::PlanRequest => msgs::PlanResponse = "srv/plan";
+    }
+}
+
+/// Whether a catalog entry is a topic or a query service.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EntryKind {
+    /// A pub/sub topic.
+    Topic {
+        /// Each publisher adds its own last chunk.
+        per_instance: bool,
+    },
+    /// A query service.
+    Service,
+}
+
+/// One topic or service of the [`catalog`].
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct CatalogEntry {
+    /// Name under the robot prefix.
+    pub name: &'static str,
+    /// Topic or service.
+    pub kind: EntryKind,
+    /// Full name of the message (the request, for a service).
+    pub message: String,
+    /// Full name of the reply message, for a service.
+    pub reply: Option<String>,
+}
+
+impl CatalogEntry {
+    /// The entry whose key (relative to the robot prefix) `relative_key` is or falls under.
+    pub fn find<'a>(entries: &'a [CatalogEntry], relative_key: &str) -> Option<&'a CatalogEntry> {
+        entries.iter().find(|e| match e.kind {
+            EntryKind::Topic { per_instance: true } => relative_key
+                .strip_prefix(e.name)
+                .is_some_and(|rest| rest.is_empty() || rest.starts_with('/')),
+            _ => relative_key == e.name,
+        })
+    }
+}
+
+/// Builds the key expressions of one robot.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Keys {
+    robot_id: String,
+}
+
+impl Keys {
+    /// Keys for `robot_id`, which must be one non-empty key chunk of letters, digits, `-` and `_`.
+    pub fn new(robot_id: &str) -> Result<Self, BusError> {
+        validate_chunk("robot_id", robot_id)?;
+        Ok(Self {
+            robot_id: robot_id.to_owned(),
+        })
+    }
+
+    /// The robot id.
+    pub fn robot_id(&self) -> &str {
+        &self.robot_id
+    }
+
+    /// `bvip/<robot_id>`.
+    pub fn prefix(&self) -> String {
+        format!("{ROOT}/{}", self.robot_id)
+    }
+
+    /// `bvip/<robot_id>/**`: every topic of this robot (liveliness tokens excluded).
+    pub fn all_topics(&self) -> String {
+        format!("{ROOT}/{}/**", self.robot_id)
+    }
+
+    /// The key of a topic; for a per-instance topic, the pattern matching every instance.
+    pub fn topic<M>(&self, topic: &Topic<M>) -> String {
+        if topic.per_instance {
+            format!("{ROOT}/{}/{}/*", self.robot_id, topic.name)
+        } else {
+            format!("{ROOT}/{}/{}", self.robot_id, topic.name)
+        }
+    }
+
+    /// The key one instance publishes a per-instance topic on, e.g. `bvip/guide1/heartbeat/mapping`.
+    pub fn topic_instance<M>(&self, topic: &Topic<M>, instance: &str) -> Result<String, BusError> {
+        validate_chunk("instance", instance)?;
+        Ok(format!(
+            "{ROOT}/{}/{}/{instance}",
+            self.robot_id, topic.name
+        ))
+    }
+
+    /// The key of a query service.
+    pub fn service<Req, Rep>(&self, service: &Service<Req, Rep>) -> String {
+        format!("{ROOT}/{}/{}", self.robot_id, service.name)
+    }
+
+    /// `bvip/<robot_id>/@alive/<service>`: the liveliness token of a running service.
+    pub fn alive(&self, service: &str) -> Result<String, BusError> {
+        validate_chunk("service", service)?;
+        Ok(format!("{ROOT}/{}/{ALIVE}/{service}", self.robot_id))
+    }
+
+    /// `bvip/<robot_id>/@alive/*`: every service of this robot.
+    pub fn alive_all(&self) -> String {
+        format!("{ROOT}/{}/{ALIVE}/*", self.robot_id)
+    }
+
+    /// The key relative to this robot's prefix (`state/leash` for `bvip/guide1/state/leash`), if it is one.
+    pub fn relative<'k>(&self, key: &'k str) -> Option<&'k str> {
+        key.strip_prefix(ROOT)?
+            .strip_prefix('/')?
+            .strip_prefix(self.robot_id.as_str())?
+            .strip_prefix('/')
+    }
+}
+
+/// Checks that `value` is one plain key chunk.
+fn validate_chunk(what: &'static str, value: &str) -> Result<(), BusError> {
+    let ok = !value.is_empty()
+        && value
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
+    if ok {
+        Ok(())
+    } else {
+        Err(BusError::InvalidName {
+            what,
+            value: value.to_owned(),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keys_follow_the_scheme() {
+        let k = Keys::new("guide1").unwrap();
+        assert_eq!(k.topic(&topics::LEASH_STATE), "bvip/guide1/state/leash");
+        assert_eq!(k.topic(&topics::HEARTBEAT), "bvip/guide1/heartbeat/*");
+        assert_eq!(
+            k.topic_instance(&topics::HEARTBEAT, "mapping").unwrap(),
+            "bvip/guide1/heartbeat/mapping"
+        );
+        assert_eq!(k.service(&topics::MAP_SERVICE), "bvip/guide1/srv/map");
+        assert_eq!(k.alive("gateway").unwrap(), "bvip/guide1/@alive/gateway");
+        assert_eq!(k.relative("bvip/guide1/state/leash"), Some("state/leash"));
+        assert_eq!(k.relative("bvip/guide2/state/leash"), None);
+        assert_eq!(k.relative("bvip/guide1x/state"), None);
+    }
+
+    #[test]
+    fn bad_names_are_rejected_with_what_they_are() {
+        for bad in ["", "a/b", "*", "x y", "@alive", "é"] {
+            let err = Keys::new(bad).unwrap_err();
+            assert!(err.to_string().contains("robot_id"), "{err}");
+        }
+        let k = Keys::new("r").unwrap();
+        assert!(k.alive("a/b").is_err());
+        assert!(k.topic_instance(&topics::HEARTBEAT, "**").is_err());
+    }
+
+    #[test]
+    fn catalog_names_are_unique_and_resolvable() {
+        let entries = catalog();
+        let mut names: Vec<_> = entries.iter().map(|e| e.name).collect();
+        names.sort();
+        names.dedup();
+        assert_eq!(names.len(), entries.len());
+        let pool = bvip_msgs::descriptor_pool().unwrap();
+        for e in &entries {
+            bvip_msgs::message_descriptor(&pool, &e.message).unwrap();
+            if let Some(r) = &e.reply {
+                bvip_msgs::message_descriptor(&pool, r).unwrap();
+            }
+        }
+        let hb = CatalogEntry::find(&entries, "heartbeat/mapping").unwrap();
+        assert_eq!(hb.message, "bvip.v1.Heartbeat");
+        let odom = CatalogEntry::find(&entries, "state/robot/odom").unwrap();
+        assert_eq!(odom.name, "state/robot/odom");
+        assert!(CatalogEntry::find(&entries, "state/robotx").is_none());
+    }
+}

@@ -1,0 +1,65 @@
+//! `bvip`: the project's command-line tool.
+//!
+//! - `bvip router`: a Zenoh router in-process, so local runs need nothing else installed.
+//! - `bvip topics`: live services (liveliness) and the topics seen, with their rates.
+//! - `bvip echo <topic>`: any bvip topic decoded and printed as JSON, one line per message.
+//! - `bvip pub <topic> <json>`: a message given as JSON, published once or at a rate.
+
+mod echo;
+mod publish;
+mod router;
+mod topics;
+
+use clap::{Parser, Subcommand};
+
+/// The bvip guide's command-line tool: router, topic inspection and publishing.
+#[derive(Debug, Parser)]
+#[command(name = "bvip", version)]
+struct Cli {
+    #[command(flatten)]
+    node: bvip_node::NodeArgs,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Run a Zenoh router in this process (listens on tcp/127.0.0.1:7447 unless --listen says otherwise).
+    Router(router::RouterArgs),
+    /// List the live services and the topics seen, with their rates.
+    Topics(topics::TopicsArgs),
+    /// Print every message of a topic as one line of JSON.
+    Echo(echo::EchoArgs),
+    /// Publish a message given as JSON.
+    Pub(publish::PubArgs),
+}
+
+/// Settings of the tools: only `[bus]` and `[node]` apply, so the tools' own table is empty.
+#[derive(Debug, Default, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ToolSettings {}
+
+/// Name of the tools' config table and their liveliness identity when they run a node.
+const TOOL: &str = "cli";
+
+#[tokio::main]
+async fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    bvip_node::init_tracing();
+    let config = bvip_node::load_config::<ToolSettings>(TOOL, &cli.node)?;
+    match cli.command {
+        Command::Router(args) => router::run(args, config).await,
+        Command::Topics(args) => topics::run(args, &config.bus).await,
+        Command::Echo(args) => echo::run(args, &config.bus).await,
+        Command::Pub(args) => publish::run(args, &config.bus).await,
+    }
+}
+
+/// The key expression a topic argument names: a full key (`bvip/...`) as is, else relative to the robot.
+fn resolve_key(keys: &bvip_bus::Keys, topic: &str) -> String {
+    if topic.starts_with(&format!("{}/", bvip_bus::keys::ROOT)) {
+        topic.to_owned()
+    } else {
+        format!("{}/{}", keys.prefix(), topic.trim_matches('/'))
+    }
+}

@@ -1,0 +1,26 @@
+//! `bvip router`: a Zenoh router in this process.
+
+use bvip_bus::{Mode, config::DEFAULT_ROUTER_ENDPOINT};
+use bvip_node::NodeConfig;
+
+/// Flags of `bvip router` (the common --listen, --connect and --zenoh-config apply).
+#[derive(Debug, clap::Args)]
+pub struct RouterArgs {}
+
+/// Runs the router until Ctrl-C or SIGTERM.
+pub async fn run<S>(_args: RouterArgs, mut config: NodeConfig<S>) -> anyhow::Result<()> {
+    let bus = &mut config.bus;
+    if bus.mode.is_none() {
+        bus.mode = Some(Mode::Router);
+    }
+    if bus.listen.is_none() {
+        bus.listen = Some(vec![DEFAULT_ROUTER_ENDPOINT.to_owned()]);
+    }
+    if bus.connect.is_none() {
+        bus.connect = Some(Vec::new());
+    }
+    let listen = bus.listen.clone().unwrap_or_default().join(",");
+    let node = bvip_node::Node::start("router", env!("CARGO_PKG_VERSION"), &config).await?;
+    tracing::info!(%listen, "router running; Ctrl-C to stop");
+    node.run_until_shutdown().await
+}

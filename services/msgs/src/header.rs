@@ -1,0 +1,57 @@
+//! Filling in [`Header`](crate::Header)s: one stamper per publisher keeps the sequence numbers.
+
+use crate::{Header, clock};
+
+/// Makes the headers of one publisher: fixed robot id and frame, monotonic stamps, sequence numbers from 1.
+#[derive(Debug, Clone)]
+pub struct HeaderStamper {
+    robot_id: String,
+    frame_id: String,
+    next_seq: u64,
+}
+
+impl HeaderStamper {
+    /// A stamper for messages of `robot_id` expressed in `frame_id`.
+    pub fn new(robot_id: impl Into<String>, frame_id: impl Into<String>) -> Self {
+        Self {
+            robot_id: robot_id.into(),
+            frame_id: frame_id.into(),
+            next_seq: 1,
+        }
+    }
+
+    /// The next header, stamped now.
+    pub fn next(&mut self) -> Header {
+        self.next_at(clock::monotonic_ns())
+    }
+
+    /// The next header, stamped `stamp_ns` (e.g. the time of the sensor sample it carries).
+    pub fn next_at(&mut self, stamp_ns: u64) -> Header {
+        let seq = self.next_seq;
+        self.next_seq += 1;
+        Header {
+            robot_id: self.robot_id.clone(),
+            stamp_ns,
+            seq,
+            frame_id: self.frame_id.clone(),
+            source_stamp_ns: 0,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sequence_starts_at_one_and_increments() {
+        let mut s = HeaderStamper::new("guide1", "map");
+        let a = s.next();
+        let b = s.next_at(42);
+        assert_eq!((a.seq, b.seq), (1, 2));
+        assert_eq!(b.stamp_ns, 42);
+        assert_eq!(a.robot_id, "guide1");
+        assert_eq!(a.frame_id, "map");
+        assert!(a.stamp_ns > 0);
+    }
+}
