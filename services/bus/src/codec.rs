@@ -54,6 +54,7 @@ pub(crate) fn decode<M: BusMessage>(
 mod tests {
     use super::*;
     use bvip_msgs::{LeashState, Vec2};
+    use prost::Message;
 
     #[test]
     fn encoding_names_the_message() {

@@ -294,6 +294,24 @@ impl Bus {
     }
 }
 
+/// Polls `check` every 10 ms until it is true or `limit` has passed; returns its last answer.
+async fn poll_until<F, Fut>(limit: Duration, mut check: F) -> bool
+where
+    F: FnMut() -> Fut,
+    Fut: std::future::Future<Output = bool>,
+{
+    let deadline = tokio::time::Instant::now() + limit;
+    loop {
+        if check().await {
+            return true;
+        }
+        if tokio::time::Instant::now() >= deadline {
+            return false;
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+}
+
 /// Publishes messages of type `M` on one key.
 pub struct Publisher<M> {
     inner: pubsub::Publisher<'static>,
@@ -311,6 +329,19 @@ impl<M: BusMessage> Publisher<M> {
             .map_err(zenoh_err("publish on", &self.key))?;
         self.metrics.count_published();
         Ok(())
+    }
+
+    /// True when at least one subscriber matches this publisher now.
+    pub async fn has_subscribers(&self) -> bool {
+        self.inner
+            .matching_status()
+            .await
+            .is_ok_and(|status| status.matching())
+    }
+
+    /// Waits until a subscriber matches, at most `limit`; true if one did.
+    pub async fn wait_for_subscribers(&self, limit: Duration) -> bool {
+        poll_until(limit, || self.has_subscribers()).await
     }
 
     /// The key this publisher publishes on.
@@ -504,6 +535,20 @@ pub struct Querier<Req, Rep> {
 }
 
 impl<Req: BusMessage, Rep: BusMessage> Querier<Req, Rep> {
+    /// True when at least one queryable serves this querier's key now.
+    pub async fn has_queryables(&self) -> bool {
+        self.inner
+            .matching_status()
+            .await
+            .is_ok_and(|status| status.matching())
+    }
+
+    /// Waits until a queryable serves the key, at most `limit`; true if one does. A query sent before
+    /// the service's declaration has reached this process gets no reply at all.
+    pub async fn wait_for_queryables(&self, limit: Duration) -> bool {
+        poll_until(limit, || self.has_queryables()).await
+    }
+
     /// Sends `request` and returns the first reply.
     pub async fn get(&self, request: &Req) -> Result<Rep, BusError> {
         let replies = self

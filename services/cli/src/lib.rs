@@ -133,7 +133,7 @@ mod tests {
     fn payload_to_json_and_back() {
         let codec = JsonCodec::new().unwrap();
         let msg = LeashState {
-            header: Some(HeaderStamper::new("guide1", "base_link").next_at(7)),
+            header: Some(HeaderStamper::new("guide1", "base_link").stamp_at(7)),
             tension_n: 12.5,
             length_m: 1.2,
             yaw_rad: -0.3,
@@ -155,7 +155,7 @@ mod tests {
     #[test]
     fn missing_header_is_filled_and_present_header_kept() {
         let codec = JsonCodec::new().unwrap();
-        let header = HeaderStamper::new("guide1", "").next_at(99);
+        let header = HeaderStamper::new("guide1", "").stamp_at(99);
         let bytes = codec
             .from_json("bvip.v1.LeashState", r#"{"tension_n": 3}"#, Some(&header))
             .unwrap();

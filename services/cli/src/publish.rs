@@ -58,16 +58,23 @@ pub async fn run(args: PubArgs, config: &BusConfig) -> anyhow::Result<()> {
     wait_for_subscriber(&publisher, Duration::from_secs_f64(args.wait.max(0.0))).await;
 
     let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / args.rate));
-    for _ in 0..args.count {
-        tick.tick().await;
-        let header = stamper.next();
+    let shutdown = bvip_node::shutdown_signal();
+    tokio::pin!(shutdown);
+    let mut sent = 0u64;
+    while sent < args.count {
+        tokio::select! {
+            _ = tick.tick() => {}
+            _ = &mut shutdown => break,
+        }
+        let header = stamper.stamp();
         let payload = codec.from_json(&message_type, &args.json, Some(&header))?;
         publisher
             .put(ZBytes::from(payload))
             .await
             .map_err(|e| anyhow::anyhow!("publishing on `{key}` failed: {e}"))?;
+        sent += 1;
     }
-    tracing::info!(%key, count = args.count, "published");
+    tracing::info!(%key, count = sent, "published");
     drop(publisher);
     bus.close().await?;
     Ok(())

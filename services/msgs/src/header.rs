@@ -21,12 +21,12 @@ impl HeaderStamper {
     }
 
     /// The next header, stamped now.
-    pub fn next(&mut self) -> Header {
-        self.next_at(clock::monotonic_ns())
+    pub fn stamp(&mut self) -> Header {
+        self.stamp_at(clock::monotonic_ns())
     }
 
     /// The next header, stamped `stamp_ns` (e.g. the time of the sensor sample it carries).
-    pub fn next_at(&mut self, stamp_ns: u64) -> Header {
+    pub fn stamp_at(&mut self, stamp_ns: u64) -> Header {
         let seq = self.next_seq;
         self.next_seq += 1;
         Header {
@@ -46,8 +46,8 @@ mod tests {
     #[test]
     fn sequence_starts_at_one_and_increments() {
         let mut s = HeaderStamper::new("guide1", "map");
-        let a = s.next();
-        let b = s.next_at(42);
+        let a = s.stamp();
+        let b = s.stamp_at(42);
         assert_eq!((a.seq, b.seq), (1, 2));
         assert_eq!(b.stamp_ns, 42);
         assert_eq!(a.robot_id, "guide1");

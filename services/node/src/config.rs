@@ -182,6 +182,7 @@ fn flag_overrides(args: &NodeArgs) -> BTreeMap<&'static str, figment::value::Val
 }
 
 #[cfg(test)]
+#[allow(clippy::result_large_err)] // figment::Jail closures return figment::Error.
 mod tests {
     use super::*;
     use std::io::Write;

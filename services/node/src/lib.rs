@@ -139,7 +139,7 @@ impl Node {
                     tick.tick().await;
                     let (status, detail) = status.get();
                     let beat = Heartbeat {
-                        header: Some(stamper.next()),
+                        header: Some(stamper.stamp()),
                         service: service.to_owned(),
                         version: version.to_owned(),
                         uptime_s: started.elapsed().as_secs_f64(),
