@@ -1,7 +1,8 @@
 //! Configuration: built-in defaults < TOML file < `BVIP_*` environment < flags.
 //!
 //! A file has a `[bus]` table ([`BusConfig`]), a `[node]` table ([`NodeSettings`]) and one table named after
-//! the service with the service's own settings. In the environment, `__` separates levels:
+//! the service with the service's own settings; one file may hold the tables of every service
+//! ([`KNOWN_TABLES`]). In the environment, `__` separates levels:
 //! `BVIP_BUS__ROBOT_ID=guide2`, `BVIP_MAPPING__INFLATION_RADIUS_M=0.3`. `BVIP_CONFIG` names the file.
 
 use std::collections::BTreeMap;
@@ -14,6 +15,20 @@ use serde::{Deserialize, Serialize, de::DeserializeOwned};
 
 /// Prefix of the environment variables that override the config.
 pub const ENV_PREFIX: &str = "BVIP_";
+/// Config tables of every bvip process. One file can hold them all: each process reads `bus`, `node` and
+/// its own table, and leaves the other processes' tables to them; any other table is an error.
+pub const KNOWN_TABLES: &[&str] = &[
+    "bus",
+    "node",
+    "router",
+    "cli",
+    "mapping",
+    "planner",
+    "predictor",
+    "mpc",
+    "gateway",
+];
+
 /// Default heartbeat period, s.
 pub const DEFAULT_HEARTBEAT_PERIOD_S: f64 = 1.0;
 
@@ -129,10 +144,11 @@ where
     let top: BTreeMap<String, figment::value::Value> = figment.extract()?;
     if let Some(unknown) = top
         .keys()
-        .find(|k| !["bus", "node", service].contains(&k.as_str()))
+        .find(|k| k.as_str() != service && !KNOWN_TABLES.contains(&k.as_str()))
     {
         return Err(ConfigError::Invalid(format!(
-            "unknown table `{unknown}` (expected `bus`, `node` or `{service}`)"
+            "unknown table `{unknown}` (expected one of {})",
+            KNOWN_TABLES.join(", ")
         )));
     }
     let bus: BusConfig = figment.extract_inner("bus")?;
@@ -281,6 +297,7 @@ mod tests {
                 ("[demo]\nradius = 1.0\n", "radius"),
                 ("[demo]\nradius_m = \"far\"\n", "radius_m"),
                 ("[other]\nx = 1\n", "other"),
+                ("[gateway]\nx = 1\n[demo]\nradius = 1\n", "radius"),
                 ("[bus]\nrobot_id = \"a/b\"\n", "robot_id"),
                 ("[node]\nheartbeat_period_s = -1.0\n", "heartbeat_period_s"),
                 ("[bus\n", "toml"),
