@@ -120,6 +120,32 @@ pub fn target_dir() -> PathBuf {
         .unwrap_or_else(|| PathBuf::from("target"))
 }
 
+/// The shared real data (`../shared/data` beside the project's root), if present.
+///
+/// Tests and benchmarks that need it call [`shared_data_or_skip`]; this returns `None` when it is absent.
+pub fn shared_data_dir() -> Option<PathBuf> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let dir = root.join("../shared/data");
+    dir.is_dir().then(|| dir.canonicalize().unwrap_or(dir))
+}
+
+/// The shared data folder, or `None` after saying loudly on stderr that `test` is skipped. Under CI
+/// (`CI` set) missing data is a failure, not a skip: CI always has `../shared` beside the checkout.
+pub fn shared_data_or_skip(test: &str) -> Option<PathBuf> {
+    match shared_data_dir() {
+        Some(dir) => Some(dir),
+        None if std::env::var_os("CI").is_some() => {
+            panic!("{test}: ../shared/data is missing, and CI must have it")
+        }
+        None => {
+            eprintln!(
+                "SKIPPED {test}: ../shared/data is missing (expected beside the project's root)"
+            );
+            None
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
