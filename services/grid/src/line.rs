@@ -124,3 +124,81 @@ mod tests {
         }
     }
 }
+
+/// Distance along the ray from grid-frame point `origin` (cell units) in unit direction `dir` to the first
+/// cell for which `blocked(col, row)` holds, up to `max` (cell units); `None` when nothing is hit.
+/// Amanatides-Woo traversal: each crossed boundary is visited once, so no cell is skipped.
+pub fn raycast(
+    origin: (f64, f64),
+    dir: (f64, f64),
+    max: f64,
+    mut blocked: impl FnMut(i64, i64) -> bool,
+) -> Option<f64> {
+    let (mut col, mut row) = (origin.0.floor() as i64, origin.1.floor() as i64);
+    if blocked(col, row) {
+        return Some(0.0);
+    }
+    let step_c = if dir.0 > 0.0 { 1 } else { -1 };
+    let step_r = if dir.1 > 0.0 { 1 } else { -1 };
+    let t_delta_c = if dir.0 != 0.0 {
+        (1.0 / dir.0).abs()
+    } else {
+        f64::INFINITY
+    };
+    let t_delta_r = if dir.1 != 0.0 {
+        (1.0 / dir.1).abs()
+    } else {
+        f64::INFINITY
+    };
+    let mut t_max_c = if dir.0 > 0.0 {
+        ((col + 1) as f64 - origin.0) / dir.0
+    } else if dir.0 < 0.0 {
+        (col as f64 - origin.0) / dir.0
+    } else {
+        f64::INFINITY
+    };
+    let mut t_max_r = if dir.1 > 0.0 {
+        ((row + 1) as f64 - origin.1) / dir.1
+    } else if dir.1 < 0.0 {
+        (row as f64 - origin.1) / dir.1
+    } else {
+        f64::INFINITY
+    };
+    loop {
+        let t = if t_max_c < t_max_r {
+            col += step_c;
+            let t = t_max_c;
+            t_max_c += t_delta_c;
+            t
+        } else {
+            row += step_r;
+            let t = t_max_r;
+            t_max_r += t_delta_r;
+            t
+        };
+        if t > max {
+            return None;
+        }
+        if blocked(col, row) {
+            return Some(t);
+        }
+    }
+}
+
+#[cfg(test)]
+mod raycast_tests {
+    use super::*;
+
+    #[test]
+    fn hits_the_first_blocked_cell_at_its_boundary() {
+        let wall = |c: i64, _r: i64| c >= 5;
+        let d = raycast((0.5, 0.5), (1.0, 0.0), 100.0, wall).unwrap();
+        assert!((d - 4.5).abs() < 1e-12);
+        let s = std::f64::consts::FRAC_1_SQRT_2;
+        let d = raycast((0.5, 0.5), (s, s), 100.0, wall).unwrap();
+        assert!((d - 4.5 / s).abs() < 1e-9);
+        assert!(raycast((0.5, 0.5), (-1.0, 0.0), 100.0, wall).is_none());
+        assert!(raycast((0.5, 0.5), (1.0, 0.0), 3.0, wall).is_none());
+        assert_eq!(raycast((6.5, 0.5), (1.0, 0.0), 3.0, wall), Some(0.0));
+    }
+}

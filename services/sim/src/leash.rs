@@ -1,0 +1,80 @@
+//! The motorized leash: a motor on the robot reels the line and tracks a target tension with its own
+//! bandwidth and current limit. The line is taut only when the person is at least the reeled length away;
+//! closer, it is slack and carries no tension while the motor reels in the slack.
+
+use crate::params::LeashParams;
+
+/// The leash's state (the simulator's truth).
+#[derive(Debug, Clone)]
+pub struct Leash {
+    /// Reeled-out length, m.
+    pub length_m: f64,
+    /// Tension the motor produces when the line is taut, N.
+    pub motor_tension_n: f64,
+    /// Tension in the line, N (0 when slack).
+    pub tension_n: f64,
+    /// True when the line is slack.
+    pub slack: bool,
+}
+
+impl Leash {
+    /// A leash reeled out to `length_m`, slack, motor idle.
+    pub fn new(p: &LeashParams, length_m: f64) -> Self {
+        Self {
+            length_m: length_m.clamp(p.min_length_m, p.max_length_m),
+            motor_tension_n: 0.0,
+            tension_n: 0.0,
+            slack: true,
+        }
+    }
+
+    /// Motor current, A.
+    pub fn motor_current_a(&self, p: &LeashParams) -> f64 {
+        self.motor_tension_n / p.newtons_per_amp
+    }
+
+    /// Advances `dt_s` towards `target_tension_n`, with the line's far end `distance_m` from the
+    /// attachment point and the length capped at `target_length_m` (0 or less: no cap below the maximum).
+    pub fn step(
+        &mut self,
+        p: &LeashParams,
+        dt_s: f64,
+        target_tension_n: f64,
+        target_length_m: f64,
+        distance_m: f64,
+    ) {
+        let max_tension = p.max_tension_n();
+        let target = if target_tension_n.is_finite() {
+            target_tension_n.clamp(0.0, max_tension)
+        } else {
+            0.0
+        };
+        let alpha = 1.0 - (-std::f64::consts::TAU * p.bandwidth_hz * dt_s).exp();
+        self.motor_tension_n += (target - self.motor_tension_n) * alpha;
+
+        let cap = if target_length_m.is_finite() && target_length_m > 0.0 {
+            target_length_m.clamp(p.min_length_m, p.max_length_m)
+        } else {
+            p.max_length_m
+        };
+        if distance_m >= self.length_m {
+            // The person pulls line out against the motor, up to the cap.
+            self.length_m = distance_m.min(cap).max(self.length_m.min(cap));
+        } else {
+            // Slack: the motor reels in, as fast as its torque allows.
+            let reel = p.reel_speed_mps * (self.motor_tension_n / 2.0).min(1.0) * dt_s;
+            self.length_m = (self.length_m - reel).max(distance_m.max(p.min_length_m));
+        }
+        if self.length_m > cap {
+            self.length_m = (self.length_m - p.reel_speed_mps * dt_s).max(cap);
+        }
+        self.slack = distance_m < self.length_m - 1e-6;
+        self.tension_n = if self.slack {
+            0.0
+        } else {
+            let stretch = (distance_m - self.length_m).max(0.0);
+            // The clutch slips at the current limit: the line never pulls harder than the motor can.
+            (self.motor_tension_n + p.end_stop_stiffness_npm * stretch).min(max_tension)
+        };
+    }
+}

@@ -1,0 +1,117 @@
+//! The simulated world that stands in for a real robot and a real blindfolded person: a quadruped, a
+//! motorized leash and people who differ, on an occupancy grid, with noisy sensors. Deterministic for a
+//! given seed, fixed step (default 50 Hz), no Zenoh. Every number obtained from it is simulated.
+//!
+//! - [`params`]: every parameter with its default and the reason for it; [`SimParams::validate`].
+//! - [`World`]: one robot, leash and person on a map, stepped with a velocity command and a leash target.
+//! - [`population`]: the seeded "volunteers" and the held-out people.
+//! - [`sensors`]: what the robot measures (odometry, force sensor, length encoder, direction IMU, torso
+//!   tag, 2D LiDAR by ray casting).
+
+pub mod leash;
+pub mod noise;
+pub mod params;
+pub mod person;
+pub mod population;
+pub mod robot;
+pub mod sensors;
+pub mod world;
+
+pub use params::{LeashParams, PersonParams, RobotParams, SensorParams, SimParams};
+pub use world::{Collisions, LeashTarget, Truth, World};
+
+/// Errors of the simulator.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    /// A parameter is out of range or not a number.
+    #[error("simulation parameter {field}: {message}")]
+    Parameter {
+        /// The parameter's path, e.g. `person.reaction_delay_s`.
+        field: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// A start position is inside an obstacle or off the map.
+    #[error("{what} start ({x:.2}, {y:.2}) m is not on free space of the map")]
+    BlockedStart {
+        /// Robot or person.
+        what: &'static str,
+        /// x, m.
+        x: f64,
+        /// y, m.
+        y: f64,
+    },
+}
+
+/// A planar body twist: m/s and rad/s.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Twist {
+    /// Forward, m/s.
+    pub vx: f64,
+    /// Left, m/s.
+    pub vy: f64,
+    /// Yaw rate, rad/s.
+    pub wz: f64,
+}
+
+/// A planar pose in the map frame: m and rad.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Pose {
+    /// x, m.
+    pub x: f64,
+    /// y, m.
+    pub y: f64,
+    /// Heading, rad.
+    pub yaw: f64,
+}
+
+impl Pose {
+    /// The map-frame point of body-frame point (bx, by).
+    pub fn transform(&self, bx: f64, by: f64) -> (f64, f64) {
+        let (s, c) = self.yaw.sin_cos();
+        (self.x + c * bx - s * by, self.y + s * bx + c * by)
+    }
+
+    /// The body-frame components of map-frame vector (vx, vy).
+    pub fn to_body(&self, vx: f64, vy: f64) -> (f64, f64) {
+        let (s, c) = self.yaw.sin_cos();
+        (c * vx + s * vy, -s * vx + c * vy)
+    }
+}
+
+/// `angle` wrapped into (-π, π].
+pub fn wrap_angle(angle: f64) -> f64 {
+    let a = (angle + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+    if a <= -std::f64::consts::PI {
+        a + std::f64::consts::TAU
+    } else {
+        a
+    }
+}
+
+/// `next`, moved from `current` by at most `max_step`.
+pub fn rate_limit(current: f64, next: f64, max_step: f64) -> f64 {
+    current + (next - current).clamp(-max_step, max_step)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn angles_wrap_and_rates_limit() {
+        assert!((wrap_angle(3.0 * std::f64::consts::PI) - std::f64::consts::PI).abs() < 1e-12);
+        assert!((wrap_angle(-0.5) + 0.5).abs() < 1e-12);
+        assert_eq!(rate_limit(0.0, 5.0, 1.0), 1.0);
+        assert_eq!(rate_limit(0.0, -0.5, 1.0), -0.5);
+        let p = Pose {
+            x: 1.0,
+            y: 2.0,
+            yaw: std::f64::consts::FRAC_PI_2,
+        };
+        let (x, y) = p.transform(1.0, 0.0);
+        assert!((x - 1.0).abs() < 1e-12 && (y - 3.0).abs() < 1e-12);
+        let (bx, by) = p.to_body(0.0, 1.0);
+        assert!((bx - 1.0).abs() < 1e-12 && by.abs() < 1e-12);
+    }
+}

@@ -1,0 +1,203 @@
+//! What the robot measures, with noise: SLAM pose and odometry, the leash's force sensor, length encoder
+//! and direction IMU, the person's torso tag (when seen), and a 2D LiDAR by ray casting against the map.
+
+use bvip_grid::{Grid, line};
+
+use crate::noise::Noise;
+use crate::params::{SensorParams, SimParams};
+use crate::world::Truth;
+use crate::{Pose, Twist, wrap_angle};
+
+/// Tension below which the force sensor reports the leash slack, N.
+pub const SLACK_BELOW_N: f64 = 0.5;
+/// The torso tag camera sees behind the robot within this half-angle, rad (±75°).
+pub const TAG_HALF_FOV_RAD: f64 = 1.309;
+/// The torso tag is detected up to this distance, m.
+pub const TAG_MAX_RANGE_M: f64 = 3.0;
+
+/// One 2D LiDAR scan in the robot's body frame, beams counter-clockwise from `angle_min_rad`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scan {
+    /// Angle of the first beam, rad.
+    pub angle_min_rad: f64,
+    /// Angle between beams, rad.
+    pub angle_increment_rad: f64,
+    /// Ranges, m; `f32::INFINITY` when nothing is hit within range.
+    pub ranges_m: Vec<f32>,
+}
+
+/// The leash as its sensors read it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LeashReading {
+    /// Force sensor, N (≥ 0).
+    pub tension_n: f64,
+    /// Length encoder, m.
+    pub length_m: f64,
+    /// Direction IMU yaw in the body frame, rad.
+    pub yaw_rad: f64,
+    /// Direction IMU pitch (elevation), rad.
+    pub pitch_rad: f64,
+    /// Motor current, A.
+    pub motor_current_a: f64,
+    /// Slack as the force sensor sees it.
+    pub slack: bool,
+}
+
+/// Everything the sensors give in one step.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SensorFrame {
+    /// Simulated time of the sample, s.
+    pub t_s: f64,
+    /// Robot pose (SLAM).
+    pub robot_pose: Pose,
+    /// Robot body twist (odometry).
+    pub robot_twist: Twist,
+    /// The leash.
+    pub leash: LeashReading,
+    /// The person's torso relative to the robot (body frame, m), when the tag is detected.
+    pub tag_body_m: Option<(f64, f64)>,
+    /// A LiDAR scan, when one is due this step.
+    pub scan: Option<Scan>,
+}
+
+/// The sensors' own random stream and schedule: reading them never changes the dynamics.
+#[derive(Debug, Clone)]
+pub struct Sensors {
+    noise: Noise,
+    next_scan_s: f64,
+}
+
+impl Sensors {
+    /// Sensors with their own seed.
+    pub fn new(_params: &SensorParams, seed: u64) -> Self {
+        Self {
+            noise: Noise::new(seed),
+            next_scan_s: 0.0,
+        }
+    }
+
+    /// Reads every sensor against `truth`.
+    pub fn read(&mut self, params: &SimParams, grid: &Grid, truth: &Truth) -> SensorFrame {
+        let s = &params.sensors;
+        let n = &mut self.noise;
+        let pose = truth.robot_pose;
+        let robot_pose = Pose {
+            x: pose.x + s.pose_sigma_m * n.gauss(),
+            y: pose.y + s.pose_sigma_m * n.gauss(),
+            yaw: wrap_angle(pose.yaw + s.yaw_sigma_rad * n.gauss()),
+        };
+        let tw = truth.robot_twist;
+        let robot_twist = Twist {
+            vx: tw.vx + s.velocity_sigma_mps * n.gauss(),
+            vy: tw.vy + s.velocity_sigma_mps * n.gauss(),
+            wz: tw.wz + s.velocity_sigma_mps * n.gauss(),
+        };
+        let (ex, ey, ez) = truth.leash_direction;
+        let (bx, by) = pose.to_body(ex, ey);
+        // A slack line droops and swings: its direction reading is far noisier.
+        let dir_sigma = if truth.slack {
+            10.0 * s.direction_sigma_rad
+        } else {
+            s.direction_sigma_rad
+        };
+        let tension_n = (truth.tension_n + s.force_sigma_n * n.gauss()).max(0.0);
+        let leash = LeashReading {
+            tension_n,
+            length_m: truth.leash_length_m + s.length_sigma_m * n.gauss(),
+            yaw_rad: wrap_angle(by.atan2(bx) + dir_sigma * n.gauss()),
+            pitch_rad: ez.atan2(bx.hypot(by)) + dir_sigma * n.gauss(),
+            motor_current_a: truth.motor_current_a,
+            slack: tension_n < SLACK_BELOW_N,
+        };
+
+        let tag_body_m = if s.tag_enabled && truth.person_position_m.0.is_finite() {
+            let (px, py) = truth.person_position_m;
+            let (rx, ry) = pose.to_body(px - pose.x, py - pose.y);
+            let behind = wrap_angle(ry.atan2(rx) - std::f64::consts::PI).abs() <= TAG_HALF_FOV_RAD;
+            let seen = behind && rx.hypot(ry) <= TAG_MAX_RANGE_M && n.chance(s.tag_detection_prob);
+            seen.then(|| {
+                (
+                    rx + s.tag_sigma_m * n.gauss(),
+                    ry + s.tag_sigma_m * n.gauss(),
+                )
+            })
+        } else {
+            None
+        };
+
+        let scan = if s.lidar_hz > 0.0 && truth.t_s + 1e-9 >= self.next_scan_s {
+            self.next_scan_s = truth.t_s + 1.0 / s.lidar_hz;
+            Some(scan(
+                s,
+                grid,
+                &pose,
+                truth.person_position_m,
+                params.person.radius_m,
+                n,
+            ))
+        } else {
+            None
+        };
+        SensorFrame {
+            t_s: truth.t_s,
+            robot_pose,
+            robot_twist,
+            leash,
+            tag_body_m,
+            scan,
+        }
+    }
+}
+
+/// Casts the LiDAR's beams from the robot's centre against the map and the person's body.
+fn scan(
+    s: &SensorParams,
+    grid: &Grid,
+    pose: &Pose,
+    person: (f64, f64),
+    person_radius_m: f64,
+    n: &mut Noise,
+) -> Scan {
+    let res = grid.resolution_m();
+    let (gx, gy) = grid.to_grid_frame(pose.x, pose.y);
+    let origin = (gx / res, gy / res);
+    let max_cells = s.lidar_max_range_m / res;
+    let increment = std::f64::consts::TAU / s.lidar_beams as f64;
+    let angle_min = -std::f64::consts::PI;
+    let grid_yaw = grid.origin().yaw_rad;
+    let mut ranges = Vec::with_capacity(s.lidar_beams);
+    for k in 0..s.lidar_beams {
+        let body_angle = angle_min + k as f64 * increment;
+        let world_angle = pose.yaw + body_angle;
+        let (dy, dx) = (world_angle - grid_yaw).sin_cos();
+        let wall = line::raycast(origin, (dx, dy), max_cells, |c, r| !grid.is_passable(c, r))
+            .map(|t| t * res);
+        // The person's body: ray-circle intersection in the map frame.
+        let body = if person.0.is_finite() {
+            let (wy, wx) = world_angle.sin_cos();
+            let (ox, oy) = (pose.x - person.0, pose.y - person.1);
+            let b = ox * wx + oy * wy;
+            let c = ox * ox + oy * oy - person_radius_m * person_radius_m;
+            let disc = b * b - c;
+            (disc >= 0.0).then(|| -b - disc.sqrt()).filter(|&t| t > 0.0)
+        } else {
+            None
+        };
+        let hit = match (wall, body) {
+            (Some(a), Some(b)) => Some(a.min(b)),
+            (a, b) => a.or(b),
+        };
+        let range = match hit {
+            Some(d) if d >= s.lidar_min_range_m && d <= s.lidar_max_range_m => {
+                (d + s.lidar_sigma_m * n.gauss()) as f32
+            }
+            _ => f32::INFINITY,
+        };
+        ranges.push(range);
+    }
+    Scan {
+        angle_min_rad: angle_min,
+        angle_increment_rad: increment,
+        ranges_m: ranges,
+    }
+}

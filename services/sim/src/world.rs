@@ -1,0 +1,315 @@
+//! One robot, its leash and one person on a map, stepped at a fixed rate.
+
+use std::sync::Arc;
+
+use bvip_grid::Grid;
+
+use crate::leash::Leash;
+use crate::noise::Noise;
+use crate::params::SimParams;
+use crate::person::Person;
+use crate::robot::Robot;
+use crate::sensors::{SensorFrame, Sensors};
+use crate::{Pose, SimError, Twist, wrap_angle};
+
+/// What the gateway asks of the leash motor.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct LeashTarget {
+    /// Target tension, N.
+    pub tension_n: f64,
+    /// Longest length the motor may pay out, m (0: the leash's maximum).
+    pub length_m: f64,
+}
+
+/// Collision events (a contact that begins), robot and person separately.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Collisions {
+    /// Times the robot ran into an obstacle.
+    pub robot: u64,
+    /// Times the person walked into an obstacle.
+    pub person: u64,
+}
+
+/// The simulator's ground truth after a step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Truth {
+    /// Simulated time, s.
+    pub t_s: f64,
+    /// Robot pose.
+    pub robot_pose: Pose,
+    /// Robot body twist.
+    pub robot_twist: Twist,
+    /// The command applied this step (body twist).
+    pub command: Twist,
+    /// Person position, m (map frame). NaN when the world has no person.
+    pub person_position_m: (f64, f64),
+    /// Person velocity, m/s (map frame).
+    pub person_velocity_mps: (f64, f64),
+    /// Line tension, N.
+    pub tension_n: f64,
+    /// Reeled length, m.
+    pub leash_length_m: f64,
+    /// Unit vector from the attachment point towards the person (map frame x, y, z).
+    pub leash_direction: (f64, f64, f64),
+    /// True when the line is slack.
+    pub slack: bool,
+    /// Motor current, A.
+    pub motor_current_a: f64,
+    /// Collision events so far.
+    pub collisions: Collisions,
+}
+
+/// The world.
+#[derive(Debug, Clone)]
+pub struct World {
+    params: SimParams,
+    grid: Arc<Grid>,
+    dynamics_noise: Noise,
+    sensors: Sensors,
+    t_s: f64,
+    robot_pose: Pose,
+    robot: Robot,
+    leash: Leash,
+    person: Option<Person>,
+    external_force_n: Option<(f64, f64)>,
+    robot_in_contact: bool,
+    person_in_contact: bool,
+    collisions: Collisions,
+    last: Option<Truth>,
+}
+
+impl World {
+    /// A world on `grid` with the robot at `robot_start` and, if given, the person standing at
+    /// `person_start` (m) holding the leash. Parameters are validated; starts must be on free space.
+    pub fn new(
+        params: SimParams,
+        grid: Arc<Grid>,
+        robot_start: Pose,
+        person_start: Option<(f64, f64)>,
+    ) -> Result<Self, SimError> {
+        params.validate()?;
+        if !grid.disc_is_free(robot_start.x, robot_start.y, params.robot.radius_m) {
+            return Err(SimError::BlockedStart {
+                what: "robot",
+                x: robot_start.x,
+                y: robot_start.y,
+            });
+        }
+        let person = match person_start {
+            Some((x, y)) => {
+                if !grid.disc_is_free(x, y, params.person.radius_m) {
+                    return Err(SimError::BlockedStart {
+                        what: "person",
+                        x,
+                        y,
+                    });
+                }
+                let (ax, ay) =
+                    robot_start.transform(params.leash.attach_x_m, params.leash.attach_y_m);
+                Some(Person::new((x, y), (ay - y).atan2(ax - x)))
+            }
+            None => None,
+        };
+        let sensors = Sensors::new(&params.sensors, params.seed ^ 0x5e45_0e5e);
+        let leash = Leash::new(&params.leash, params.leash.max_length_m);
+        Ok(Self {
+            dynamics_noise: Noise::new(params.seed),
+            sensors,
+            params,
+            grid,
+            t_s: 0.0,
+            robot_pose: robot_start,
+            robot: Robot::default(),
+            leash,
+            person,
+            external_force_n: None,
+            robot_in_contact: false,
+            person_in_contact: false,
+            collisions: Collisions::default(),
+            last: None,
+        })
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &SimParams {
+        &self.params
+    }
+
+    /// The map.
+    pub fn grid(&self) -> &Arc<Grid> {
+        &self.grid
+    }
+
+    /// Simulated time, s.
+    pub fn time_s(&self) -> f64 {
+        self.t_s
+    }
+
+    /// The person, if the world has one.
+    pub fn person(&self) -> Option<&Person> {
+        self.person.as_ref()
+    }
+
+    /// Applies a force (map frame, N) to the robot instead of the leash, as the paper's force device
+    /// does when the RDM data are collected; `None` gives the robot back to the leash.
+    pub fn set_external_force(&mut self, force_n: Option<(f64, f64)>) {
+        self.external_force_n = force_n.filter(|f| f.0.is_finite() && f.1.is_finite());
+    }
+
+    /// Map-frame position of the leash's attachment point, m.
+    pub fn attachment_point(&self) -> (f64, f64) {
+        self.robot_pose
+            .transform(self.params.leash.attach_x_m, self.params.leash.attach_y_m)
+    }
+
+    /// Advances one step with body twist `command` and leash target `leash`. Non-finite command fields
+    /// count as zero (the gateway rejects them before this; the simulator must not be poisoned).
+    pub fn step(&mut self, command: Twist, leash: LeashTarget) -> Truth {
+        let p = &self.params;
+        let dt = p.step_s;
+        let finite = |v: f64| if v.is_finite() { v } else { 0.0 };
+        let command = Twist {
+            vx: finite(command.vx),
+            vy: finite(command.vy),
+            wz: finite(command.wz),
+        };
+
+        // The leash: geometry, then the motor and the line.
+        let attach = self.attachment_point();
+        let (mut direction, force_on_robot, force_on_person) =
+            match (&self.person, self.external_force_n) {
+                (_, Some(f)) => {
+                    let mag = f.0.hypot(f.1);
+                    self.leash.tension_n = mag;
+                    self.leash.slack = mag <= 0.0;
+                    let dir = if mag > 0.0 {
+                        (f.0 / mag, f.1 / mag, 0.0)
+                    } else {
+                        (0.0, 0.0, 0.0)
+                    };
+                    (dir, f, (0.0, 0.0))
+                }
+                (Some(person), None) => {
+                    let dx = person.position_m.0 - attach.0;
+                    let dy = person.position_m.1 - attach.1;
+                    let dz = p.leash.hand_height_m - p.leash.attach_height_m;
+                    let distance = (dx * dx + dy * dy + dz * dz).sqrt();
+                    self.leash
+                        .step(&p.leash, dt, leash.tension_n, leash.length_m, distance);
+                    let e = (dx / distance, dy / distance, dz / distance);
+                    let t = self.leash.tension_n;
+                    (e, (t * e.0, t * e.1), (-t * e.0, -t * e.1))
+                }
+                (None, None) => {
+                    self.leash
+                        .step(&p.leash, dt, leash.tension_n, leash.length_m, 0.0);
+                    ((0.0, 0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
+                }
+            };
+        if !direction.0.is_finite() {
+            direction = (0.0, 0.0, 0.0);
+        }
+
+        // The robot.
+        let pull_body = self.robot_pose.to_body(force_on_robot.0, force_on_robot.1);
+        self.robot
+            .step(&p.robot, dt, command, pull_body, &mut self.dynamics_noise);
+        let tw = self.robot.twist;
+        let (s, c) = self.robot_pose.yaw.sin_cos();
+        let velocity = (c * tw.vx - s * tw.vy, s * tw.vx + c * tw.vy);
+        let (pos, blocked) = sweep(
+            &self.grid,
+            (self.robot_pose.x, self.robot_pose.y),
+            velocity,
+            dt,
+            p.robot.radius_m,
+        );
+        self.robot_pose = Pose {
+            x: pos.0,
+            y: pos.1,
+            yaw: wrap_angle(self.robot_pose.yaw + tw.wz * dt),
+        };
+        if blocked && !self.robot_in_contact {
+            self.collisions.robot += 1;
+        }
+        self.robot_in_contact = blocked;
+
+        // The person.
+        if let Some(person) = &mut self.person {
+            let v = person.step(&p.person, dt, force_on_person, &mut self.dynamics_noise);
+            let (pos, blocked) = sweep(&self.grid, person.position_m, v, dt, p.person.radius_m);
+            person.position_m = pos;
+            if blocked {
+                person.stop();
+                if !self.person_in_contact {
+                    self.collisions.person += 1;
+                }
+            }
+            self.person_in_contact = blocked;
+        }
+
+        self.t_s += dt;
+        let truth = Truth {
+            t_s: self.t_s,
+            robot_pose: self.robot_pose,
+            robot_twist: self.robot.twist,
+            command,
+            person_position_m: self
+                .person
+                .as_ref()
+                .map_or((f64::NAN, f64::NAN), |h| h.position_m),
+            person_velocity_mps: self
+                .person
+                .as_ref()
+                .map_or((f64::NAN, f64::NAN), |h| h.velocity_mps),
+            tension_n: self.leash.tension_n,
+            leash_length_m: self.leash.length_m,
+            leash_direction: direction,
+            slack: self.leash.slack,
+            motor_current_a: self.leash.motor_current_a(&p.leash),
+            collisions: self.collisions,
+        };
+        self.last = Some(truth);
+        truth
+    }
+
+    /// The truth after the last step, if any.
+    pub fn truth(&self) -> Option<&Truth> {
+        self.last.as_ref()
+    }
+
+    /// What the robot's sensors read now (noisy); the LiDAR scan is present when one is due.
+    pub fn sense(&mut self) -> Option<SensorFrame> {
+        let truth = self.last?;
+        Some(self.sensors.read(&self.params, &self.grid, &truth))
+    }
+}
+
+/// Moves a disc of `radius_m` from `from` with `velocity` for `dt_s`, in sub-steps no longer than a
+/// quarter of a cell or of the radius, stopping at the last free position: it never tunnels through a wall.
+/// Returns the new position and whether the motion was blocked.
+fn sweep(
+    grid: &Grid,
+    from: (f64, f64),
+    velocity: (f64, f64),
+    dt_s: f64,
+    radius_m: f64,
+) -> ((f64, f64), bool) {
+    let (dx, dy) = (velocity.0 * dt_s, velocity.1 * dt_s);
+    let length = dx.hypot(dy);
+    if !(length.is_finite()) || length == 0.0 {
+        return (from, false);
+    }
+    let max_sub = 0.25 * grid.resolution_m().min(radius_m);
+    let n = (length / max_sub).ceil().max(1.0) as usize;
+    let mut at = from;
+    for i in 1..=n {
+        let f = i as f64 / n as f64;
+        let next = (from.0 + dx * f, from.1 + dy * f);
+        if !grid.disc_is_free(next.0, next.1, radius_m) {
+            return (at, true);
+        }
+        at = next;
+    }
+    (at, false)
+}
