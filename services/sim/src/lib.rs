@@ -8,11 +8,13 @@
 //! - [`sensors`]: what the robot measures (odometry, force sensor, length encoder, direction IMU, torso
 //!   tag, 2D LiDAR by ray casting).
 
+pub mod dataset;
 pub mod leash;
 pub mod noise;
 pub mod params;
 pub mod person;
 pub mod population;
+pub mod protocol;
 pub mod robot;
 pub mod sensors;
 pub mod world;
