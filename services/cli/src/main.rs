@@ -4,10 +4,12 @@
 //! - `bvip topics`: live services (liveliness) and the topics seen, with their rates.
 //! - `bvip echo <topic>`: any bvip topic decoded and printed as JSON, one line per message.
 //! - `bvip pub <topic> <json>`: a message given as JSON, published once or at a rate.
+//! - `bvip sim people` / `bvip sim dataset`: the simulated volunteers and the paper's data protocols.
 
 mod echo;
 mod publish;
 mod router;
+mod sim;
 mod topics;
 
 use clap::{Parser, Subcommand};
@@ -32,6 +34,9 @@ enum Command {
     Echo(echo::EchoArgs),
     /// Publish a message given as JSON.
     Pub(publish::PubArgs),
+    /// The simulation: simulated people and the paper's data-collection protocols.
+    #[command(subcommand)]
+    Sim(sim::SimCommand),
 }
 
 /// Settings of the tools: only `[bus]` and `[node]` apply, so the tools' own table is empty.
@@ -52,6 +57,8 @@ async fn main() -> anyhow::Result<()> {
         Command::Topics(args) => topics::run(args, &config.bus).await,
         Command::Echo(args) => echo::run(args, &config.bus).await,
         Command::Pub(args) => publish::run(args, &config.bus).await,
+        // Offline: the simulation needs no bus.
+        Command::Sim(command) => sim::run(command),
     }
 }
 

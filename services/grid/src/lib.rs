@@ -7,7 +7,9 @@
 //! - [`ros`]: map_server YAML + PGM/PNG, read exactly as Nav2's map_server reads them, and saved back.
 //! - [`movingai`]: MovingAI benchmark `.map` files.
 //! - [`line`]: supercover traversal of the cells a segment touches (line of sight, ray casting).
+//! - [`distance`]: exact Euclidean distance transform (clearance of every cell), linear time.
 
+pub mod distance;
 pub mod line;
 pub mod movingai;
 pub mod ros;

@@ -16,10 +16,17 @@ const ROUNDS: usize = 5;
 fn map() -> (Arc<Grid>, Pose, (f64, f64), &'static str) {
     if let Some(data) = bvip_bench::shared_data_dir() {
         let path = data.join("maps/ros/willow_garage/willow-2010-02-18-0.10.yaml");
-        if let Ok(grid) = bvip_grid::ros::load(&path) {
-            // A free spot in the building's main corridor, found on the map.
-            for (x, y) in [(23.0, 25.0), (30.0, 30.0), (12.0, 45.0), (40.0, 20.0)] {
-                if grid.disc_is_free(x, y, 1.5) {
+        match bvip_grid::ros::load(&path) {
+            Ok(grid) => {
+                // The first spot (on a 0.5 m lattice) with 1.6 m free all round: the robot circles
+                // there (radius 1.25 m) with the person behind it.
+                let (w, h) = (grid.width() as f64 * 0.1, grid.height() as f64 * 0.1);
+                let spot = (0..(w * 2.0) as usize)
+                    .flat_map(|i| {
+                        (0..(h * 2.0) as usize).map(move |j| (i as f64 * 0.5, j as f64 * 0.5))
+                    })
+                    .find(|&(x, y)| grid.disc_is_free(x, y, 1.6));
+                if let Some((x, y)) = spot {
                     return (
                         Arc::new(grid),
                         Pose { x, y, yaw: 0.0 },
@@ -28,6 +35,7 @@ fn map() -> (Arc<Grid>, Pose, (f64, f64), &'static str) {
                     );
                 }
             }
+            Err(e) => eprintln!("sim_step: {e}"),
         }
     }
     eprintln!("sim_step: ../shared/data missing or no free start found; using a generated room");

@@ -231,6 +231,12 @@ pub struct FileEntry {
     /// HMP: index of the preset path.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub path_index: Option<usize>,
+    /// HMP: times the person walked into an obstacle (simulated).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub person_collisions: Option<u64>,
+    /// HMP: times the robot ran into an obstacle (simulated).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub robot_collisions: Option<u64>,
 }
 
 /// `manifest.json`: how the dataset was made.
@@ -273,4 +279,179 @@ pub fn columns(list: &[(&str, &str, &str)]) -> Vec<(String, String, String)> {
     list.iter()
         .map(|(a, b, c)| (a.to_string(), b.to_string(), c.to_string()))
         .collect()
+}
+
+/// Which protocol a dataset follows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Protocol {
+    /// Human Motion Predictor data.
+    Hmp,
+    /// Robot Dynamics Model data.
+    Rdm,
+}
+
+impl Protocol {
+    /// `hmp` or `rdm`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Protocol::Hmp => "hmp",
+            Protocol::Rdm => "rdm",
+        }
+    }
+}
+
+/// What to generate.
+#[derive(Debug, Clone)]
+pub struct DatasetSpec {
+    /// The protocol.
+    pub protocol: Protocol,
+    /// The people (for RDM, each "volunteer" is one robot session; their parameters are unused).
+    pub people: Vec<PersonParams>,
+    /// Sessions per person.
+    pub sessions: usize,
+    /// Length of each session, s.
+    pub session_s: f64,
+    /// Base simulation parameters; `seed` is the base seed.
+    pub sim: SimParams,
+}
+
+/// Errors of dataset generation.
+#[derive(Debug, thiserror::Error)]
+pub enum GenerateError {
+    /// Bad simulation parameters.
+    #[error(transparent)]
+    Sim(#[from] crate::SimError),
+    /// Writing failed.
+    #[error(transparent)]
+    Write(#[from] DatasetError),
+    /// The request makes no dataset.
+    #[error("dataset request: {0}")]
+    Request(String),
+}
+
+/// Generates the dataset into `out_dir` (created if needed): one file per person and session, then
+/// `manifest.json`. `progress(steps_done, steps_total)` reports simulated steps. Sessions are split over
+/// the machine's cores; the result does not depend on how many.
+pub fn generate(
+    spec: &DatasetSpec,
+    out_dir: &Path,
+    progress: &(dyn Fn(u64, u64) + Sync),
+) -> Result<PathBuf, GenerateError> {
+    if spec.people.is_empty()
+        || spec.sessions == 0
+        || !(spec.session_s.is_finite() && spec.session_s > 0.0)
+    {
+        return Err(GenerateError::Request(format!(
+            "{} people x {} sessions x {} s is empty",
+            spec.people.len(),
+            spec.sessions,
+            spec.session_s
+        )));
+    }
+    spec.sim.validate()?;
+    std::fs::create_dir_all(out_dir).map_err(io(out_dir))?;
+    let jobs: Vec<(usize, usize)> = (0..spec.people.len())
+        .flat_map(|p| (1..=spec.sessions).map(move |s| (p, s)))
+        .collect();
+    let steps_per_job = (spec.session_s / spec.sim.step_s).round() as u64;
+    let total = steps_per_job * jobs.len() as u64;
+    let done = std::sync::atomic::AtomicU64::new(0);
+    let threads = std::thread::available_parallelism()
+        .map_or(1, |n| n.get())
+        .min(jobs.len());
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let results: Vec<Result<FileEntry, GenerateError>> = std::thread::scope(|scope| {
+        let workers: Vec<_> = (0..threads)
+            .map(|_| {
+                scope.spawn(|| {
+                    let mut mine = Vec::new();
+                    loop {
+                        let j = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                        let Some(&(p, s)) = jobs.get(j) else { break };
+                        mine.push((
+                            j,
+                            run_job(spec, out_dir, p, s, &|n| {
+                                let d = done.fetch_add(n, std::sync::atomic::Ordering::Relaxed) + n;
+                                progress(d, total);
+                            }),
+                        ));
+                    }
+                    mine
+                })
+            })
+            .collect();
+        let mut all: Vec<(usize, Result<FileEntry, GenerateError>)> = workers
+            .into_iter()
+            .flat_map(|w| w.join().expect("a generator thread panicked"))
+            .collect();
+        all.sort_by_key(|(j, _)| *j);
+        all.into_iter().map(|(_, r)| r).collect()
+    });
+    let files = results.into_iter().collect::<Result<Vec<_>, _>>()?;
+    let manifest = Manifest {
+        format_version: FORMAT_VERSION,
+        protocol: spec.protocol.name().into(),
+        simulated: true,
+        generator: format!("bvip-sim {}", env!("CARGO_PKG_VERSION")),
+        seed: spec.sim.seed,
+        rate_hz: 1.0 / spec.sim.step_s,
+        sim: spec.sim.clone(),
+        volunteers: spec.people.clone(),
+        columns: columns(match spec.protocol {
+            Protocol::Hmp => HMP_COLUMNS,
+            Protocol::Rdm => RDM_COLUMNS,
+        }),
+        files,
+    };
+    Ok(manifest.write(out_dir)?)
+}
+
+/// One person's session: its own seed (base seed, person and session), simulated and written.
+fn run_job(
+    spec: &DatasetSpec,
+    out_dir: &Path,
+    person_index: usize,
+    session: usize,
+    report: &dyn Fn(u64),
+) -> Result<FileEntry, GenerateError> {
+    let person = &spec.people[person_index];
+    let seed = spec
+        .sim
+        .seed
+        .wrapping_mul(1_000_003)
+        .wrapping_add((person_index as u64) << 16)
+        .wrapping_add(session as u64);
+    let sim = SimParams {
+        seed,
+        ..spec.sim.clone()
+    };
+    let file = format!("{}_{}_s{session}.csv", spec.protocol.name(), person.id);
+    let path = out_dir.join(&file);
+    let mut last = 0usize;
+    let mut tick = |d: usize, _total: usize| {
+        report((d - last) as u64);
+        last = d;
+    };
+    let (rows, path_index, collisions) = match spec.protocol {
+        Protocol::Hmp => {
+            let path_index = (person_index + session - 1) % crate::protocol::hmp_paths().len();
+            let (rows, collisions) =
+                crate::protocol::run_hmp(&sim, person, path_index, spec.session_s, &mut tick)?;
+            (write_hmp(&path, &rows)?, Some(path_index), Some(collisions))
+        }
+        Protocol::Rdm => {
+            let rows = crate::protocol::run_rdm(&sim, spec.session_s, &mut tick)?;
+            (write_rdm(&path, &rows)?, None, None)
+        }
+    };
+    Ok(FileEntry {
+        file,
+        volunteer: person.id.clone(),
+        session,
+        rows,
+        seed,
+        path_index,
+        person_collisions: collisions.map(|c| c.person),
+        robot_collisions: collisions.map(|c| c.robot),
+    })
 }

@@ -18,7 +18,7 @@ use bvip_grid::{FREE, Grid, OCCUPIED, Origin};
 use crate::noise::Noise;
 use crate::params::{PersonParams, SimParams};
 use crate::sensors::SensorFrame;
-use crate::{LeashTarget, Pose, SimError, Twist, World, wrap_angle};
+use crate::{Collisions, LeashTarget, Pose, SimError, Twist, World, wrap_angle};
 
 /// Period of the HMP protocol's random tension changes, s (the paper's 10 s).
 pub const TENSION_CHANGE_PERIOD_S: f64 = 10.0;
@@ -154,14 +154,14 @@ fn direction_map(frame: &SensorFrame) -> (f64, f64, f64) {
 }
 
 /// Runs the HMP protocol for `person` for `duration_s` on path `path_index` of [`hmp_paths`];
-/// `progress(done, total)` is called every simulated second.
+/// `progress(done, total)` is called every simulated second. Returns the rows and the collisions.
 pub fn run_hmp(
     base: &SimParams,
     person: &PersonParams,
     path_index: usize,
     duration_s: f64,
     mut progress: impl FnMut(usize, usize),
-) -> Result<Vec<HmpRow>, SimError> {
+) -> Result<(Vec<HmpRow>, Collisions), SimError> {
     let mut params = base.clone();
     params.person = person.clone();
     // The tag is the protocol's position reference; the LiDAR is not used here.
@@ -232,7 +232,10 @@ pub fn run_hmp(
         }
     }
     derive_hmp(&params, &mut rows);
-    Ok(rows)
+    let collisions = world
+        .truth()
+        .map_or_else(Collisions::default, |t| t.collisions);
+    Ok((rows, collisions))
 }
 
 /// The assistant's driving: pure pursuit along the closed path, speed set to keep the person at

@@ -1,7 +1,9 @@
 //! What the robot measures, with noise: SLAM pose and odometry, the leash's force sensor, length encoder
 //! and direction IMU, the person's torso tag (when seen), and a 2D LiDAR by ray casting against the map.
 
-use bvip_grid::{Grid, line};
+use std::sync::Arc;
+
+use bvip_grid::{Grid, distance, line};
 
 use crate::noise::Noise;
 use crate::params::{SensorParams, SimParams};
@@ -65,14 +67,18 @@ pub struct SensorFrame {
 pub struct Sensors {
     noise: Noise,
     next_scan_s: f64,
+    /// Clearance of every map cell, m, for fast ray casting; computed only when the LiDAR is on.
+    clearance_m: Option<Arc<Vec<f32>>>,
 }
 
 impl Sensors {
-    /// Sensors with their own seed.
-    pub fn new(_params: &SensorParams, seed: u64) -> Self {
+    /// Sensors with their own seed, for `grid`.
+    pub fn new(params: &SensorParams, grid: &Grid, seed: u64) -> Self {
+        let clearance_m = (params.lidar_hz > 0.0).then(|| Arc::new(distance::clearance_m(grid)));
         Self {
             noise: Noise::new(seed),
             next_scan_s: 0.0,
+            clearance_m,
         }
     }
 
@@ -127,9 +133,14 @@ impl Sensors {
 
         let scan = if s.lidar_hz > 0.0 && truth.t_s + 1e-9 >= self.next_scan_s {
             self.next_scan_s = truth.t_s + 1.0 / s.lidar_hz;
+            let clearance = self
+                .clearance_m
+                .get_or_insert_with(|| Arc::new(distance::clearance_m(grid)))
+                .clone();
             Some(scan(
                 s,
                 grid,
+                &clearance,
                 &pose,
                 truth.person_position_m,
                 params.person.radius_m,
@@ -153,6 +164,7 @@ impl Sensors {
 fn scan(
     s: &SensorParams,
     grid: &Grid,
+    clearance_m: &[f32],
     pose: &Pose,
     person: (f64, f64),
     person_radius_m: f64,
@@ -170,8 +182,7 @@ fn scan(
         let body_angle = angle_min + k as f64 * increment;
         let world_angle = pose.yaw + body_angle;
         let (dy, dx) = (world_angle - grid_yaw).sin_cos();
-        let wall = line::raycast(origin, (dx, dy), max_cells, |c, r| !grid.is_passable(c, r))
-            .map(|t| t * res);
+        let wall = cast(grid, clearance_m, origin, (dx, dy), max_cells).map(|t| t * res);
         // The person's body: ray-circle intersection in the map frame.
         let body = if person.0.is_finite() {
             let (wy, wx) = world_angle.sin_cos();
@@ -199,5 +210,71 @@ fn scan(
         angle_min_rad: angle_min,
         angle_increment_rad: increment,
         ranges_m: ranges,
+    }
+}
+
+/// Distance (cells) along a ray to the first impassable cell, at most `max_cells`. Leaps by the cell
+/// clearance while far from obstacles (sphere tracing: no obstacle lies within clearance - √2 cells of
+/// any point of a cell), then finishes with the exact cell traversal, so the result is that of the
+/// traversal alone, found in a fraction of the steps.
+fn cast(
+    grid: &Grid,
+    clearance_m: &[f32],
+    origin: (f64, f64),
+    dir: (f64, f64),
+    max_cells: f64,
+) -> Option<f64> {
+    let res = grid.resolution_m();
+    let (w, h) = (grid.width() as f64, grid.height() as f64);
+    let mut t = 0.0;
+    loop {
+        let p = (origin.0 + t * dir.0, origin.1 + t * dir.1);
+        let Some(i) = grid.index(p.0.floor() as i64, p.1.floor() as i64) else {
+            break;
+        };
+        // The grid edge counts as a wall: never leap past it.
+        let to_edge = p.0.min(w - p.0).min(p.1).min(h - p.1);
+        let safe = (f64::from(clearance_m[i]) / res - std::f64::consts::SQRT_2).min(to_edge - 1.0);
+        if safe < 2.0 {
+            break;
+        }
+        t += safe;
+        if t > max_cells {
+            return None;
+        }
+    }
+    let p = (origin.0 + t * dir.0, origin.1 + t * dir.1);
+    line::raycast(p, dir, max_cells - t, |c, r| !grid.is_passable(c, r)).map(|d| d + t)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use bvip_grid::{FREE, OCCUPIED, Origin};
+
+    #[test]
+    fn leaping_casts_equal_plain_traversal() {
+        let mut g = Grid::filled(300, 200, 0.05, Origin::default(), FREE).unwrap();
+        let mut noise = Noise::new(3);
+        for _ in 0..400 {
+            let (c, r) = (
+                noise.uniform(0.0, 300.0) as i64,
+                noise.uniform(0.0, 200.0) as i64,
+            );
+            g.set(c, r, OCCUPIED);
+        }
+        let clearance = distance::clearance_m(&g);
+        for _ in 0..3000 {
+            let origin = (noise.uniform(0.0, 300.0), noise.uniform(0.0, 200.0));
+            let a = noise.uniform(-3.2, 3.2);
+            let dir = (a.cos(), a.sin());
+            let plain = line::raycast(origin, dir, 240.0, |c, r| !g.is_passable(c, r));
+            let fast = cast(&g, &clearance, origin, dir, 240.0);
+            match (plain, fast) {
+                (Some(x), Some(y)) => assert!((x - y).abs() < 1e-9, "{origin:?} {a}: {x} vs {y}"),
+                (None, None) => {}
+                other => panic!("{origin:?} {a}: {other:?}"),
+            }
+        }
     }
 }

@@ -110,7 +110,7 @@ impl World {
             }
             None => None,
         };
-        let sensors = Sensors::new(&params.sensors, params.seed ^ 0x5e45_0e5e);
+        let sensors = Sensors::new(&params.sensors, &grid, params.seed ^ 0x5e45_0e5e);
         let leash = Leash::new(&params.leash, params.leash.max_length_m);
         Ok(Self {
             dynamics_noise: Noise::new(params.seed),

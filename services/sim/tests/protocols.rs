@@ -17,7 +17,7 @@ fn rms(errors: impl Iterator<Item = f64>) -> f64 {
 fn hmp_derived_positions_and_velocities_match_the_truth() {
     let people = volunteers();
     for (i, person) in [&people[0], &people[9], &people[5]].into_iter().enumerate() {
-        let rows = run_hmp(
+        let (rows, collisions) = run_hmp(
             &SimParams {
                 seed: 21 + i as u64,
                 ..SimParams::default()
@@ -28,6 +28,12 @@ fn hmp_derived_positions_and_velocities_match_the_truth() {
             |_, _| {},
         )
         .unwrap();
+        assert_eq!(
+            (collisions.robot, collisions.person),
+            (0, 0),
+            "{}: the assistant drives clear of obstacles",
+            person.id
+        );
         assert_eq!(rows.len(), 6000);
         let inner = &rows[50..rows.len() - 50];
         let pos = rms(inner

@@ -1,0 +1,151 @@
+//! `bvip sim`: the simulated people and the paper's data-collection protocols.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::Context;
+use bvip_sim::dataset::{DatasetSpec, Protocol, generate};
+use bvip_sim::{SimParams, population};
+
+/// `bvip sim` subcommands.
+#[derive(Debug, clap::Subcommand)]
+pub enum SimCommand {
+    /// Print the simulated volunteers, one line each (all simulated).
+    People {
+        /// The held-out evaluation population instead of the training volunteers.
+        #[arg(long)]
+        held_out: bool,
+        /// Print JSON (the full parameters) instead of one line per person.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Generate a dataset with the paper's HMP or RDM protocol: one CSV per person and session plus
+    /// manifest.json (format: the bvip-sim crate's `dataset` module docs).
+    Dataset(DatasetArgs),
+}
+
+/// Flags of `bvip sim dataset`.
+#[derive(Debug, clap::Args)]
+pub struct DatasetArgs {
+    /// hmp (a person guided along preset paths, random tension every 10 s) or rdm (random commands and
+    /// applied forces).
+    #[arg(long, value_parser = ["hmp", "rdm"])]
+    pub protocol: String,
+    /// How many people of the population (1-10).
+    #[arg(long, default_value_t = 10)]
+    pub people: usize,
+    /// Minutes per session.
+    #[arg(long, default_value_t = 10.0)]
+    pub minutes: f64,
+    /// Sessions per person.
+    #[arg(long, default_value_t = 1)]
+    pub sessions: usize,
+    /// Output folder.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Base seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Use the held-out population (for evaluation sets).
+    #[arg(long)]
+    pub held_out: bool,
+}
+
+/// Runs a `bvip sim` subcommand.
+pub fn run(command: SimCommand) -> anyhow::Result<()> {
+    match command {
+        SimCommand::People { held_out, json } => {
+            let people = if held_out {
+                population::held_out()
+            } else {
+                population::volunteers()
+            };
+            if json {
+                println!("{}", serde_json::to_string_pretty(&people)?);
+            } else {
+                println!(
+                    "simulated {} ({} people):",
+                    if held_out {
+                        "held-out people"
+                    } else {
+                        "volunteers"
+                    },
+                    people.len()
+                );
+                for p in &people {
+                    println!("  {}", p.describe());
+                }
+            }
+            Ok(())
+        }
+        SimCommand::Dataset(args) => dataset(args),
+    }
+}
+
+fn dataset(args: DatasetArgs) -> anyhow::Result<()> {
+    let all = if args.held_out {
+        population::held_out()
+    } else {
+        population::volunteers()
+    };
+    anyhow::ensure!(
+        (1..=all.len()).contains(&args.people),
+        "--people must be within 1..={}, got {}",
+        all.len(),
+        args.people
+    );
+    anyhow::ensure!(
+        args.minutes.is_finite() && args.minutes > 0.0,
+        "--minutes must be positive"
+    );
+    let protocol = if args.protocol == "hmp" {
+        Protocol::Hmp
+    } else {
+        Protocol::Rdm
+    };
+    let spec = DatasetSpec {
+        protocol,
+        people: all[..args.people].to_vec(),
+        sessions: args.sessions,
+        session_s: args.minutes * 60.0,
+        sim: SimParams {
+            seed: args.seed,
+            ..SimParams::default()
+        },
+    };
+    let bar = indicatif::ProgressBar::new(0);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{msg} [{bar:40}] {percent}% {elapsed_precise} eta {eta}",
+        )
+        .expect("a valid template")
+        .progress_chars("=> "),
+    );
+    bar.set_message(format!(
+        "simulating {} ({} x {} x {} min)",
+        protocol.name(),
+        args.people,
+        args.sessions,
+        args.minutes
+    ));
+    let started = Instant::now();
+    let manifest = generate(&spec, &args.out, &|done, total| {
+        bar.set_length(total);
+        bar.set_position(done);
+    })
+    .with_context(|| {
+        format!(
+            "generating the {} dataset in {}",
+            protocol.name(),
+            args.out.display()
+        )
+    })?;
+    bar.finish_and_clear();
+    let simulated_min = args.people as f64 * args.sessions as f64 * args.minutes;
+    println!(
+        "wrote {} ({simulated_min:.0} simulated minutes in {:.1} s wall time)",
+        manifest.display(),
+        started.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
