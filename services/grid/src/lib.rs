@@ -8,8 +8,10 @@
 //! - [`movingai`]: MovingAI benchmark `.map` files.
 //! - [`line`]: supercover traversal of the cells a segment touches (line of sight, ray casting).
 //! - [`distance`]: exact Euclidean distance transform (clearance of every cell), linear time.
+//! - [`inflate`]: obstacles grown by a radius (robot, person) and the clearance cost layer.
 
 pub mod distance;
+pub mod inflate;
 pub mod line;
 pub mod movingai;
 pub mod ros;
