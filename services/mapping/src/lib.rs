@@ -1,17 +1,189 @@
 //! The mapping service's pure core: no Zenoh here, everything unit-testable; `main.rs` wires it to the bus.
 //!
-//! Role: Serves the occupancy map, inflates it, localizes the robot and locates the person (x_h = x_r + l e_l).
-//! The algorithms (map loading, inflation and localization) live in this crate as they land; the binary already runs as a real
-//! process: it loads its configuration, joins the bus, declares `bvip/<robot_id>/@alive/mapping` and publishes
-//! its heartbeat.
+//! - Maps: loading (ROS map_server YAML + PGM/PNG, MovingAI `.map`) and inflation come from `bvip-grid`;
+//!   [`MapLayers`] keeps the loaded map and its robot and person inflations.
+//! - [`person`]: the person located from the leash (x_h = x_r + l e_l) and the torso tag, with a Kalman
+//!   filter for their velocity.
 
+pub mod person;
+
+use std::path::{Path, PathBuf};
+
+use bvip_grid::{Grid, GridError, inflate};
 use serde::{Deserialize, Serialize};
 
 /// Name of this service: its liveliness token, heartbeat instance and config table.
 pub const SERVICE: &str = "mapping";
 
-/// The `[mapping]` table of the service's configuration file (`BVIP_MAPPING__*` in the environment).
-/// Unknown keys are refused, so a misspelt setting is an error rather than silently ignored.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+/// The `[mapping]` table of the configuration (`BVIP_MAPPING__*` in the environment).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-pub struct Config {}
+pub struct Config {
+    /// Map file: a ROS map_server `.yaml` or a MovingAI `.map`. None: the service runs without a map and
+    /// answers map queries with an error saying so.
+    pub map: Option<PathBuf>,
+    /// Robot radius for the robot's inflated layer, m (0.30: Go1-class body).
+    pub robot_radius_m: f64,
+    /// Person radius for the person's inflated layer, m (0.25: shoulder half-width).
+    pub person_radius_m: f64,
+    /// Leash attachment point in the robot body frame, m (as the leash is mounted).
+    pub leash_attach_x_m: f64,
+    /// Leash attachment point, lateral, m.
+    pub leash_attach_y_m: f64,
+    /// Length encoder noise, m (1 σ).
+    pub length_sigma_m: f64,
+    /// Leash direction IMU noise, rad (1 σ).
+    pub direction_sigma_rad: f64,
+    /// Robot position noise, m (1 σ).
+    pub robot_sigma_m: f64,
+    /// Torso tag noise, m (1 σ).
+    pub tag_sigma_m: f64,
+    /// Spread between the hand on the leash and the body centre, m (1 σ).
+    pub hand_offset_sigma_m: f64,
+    /// Person filter: white acceleration spectral density, (m/s²)²/Hz. 0.05: the lowest velocity error
+    /// measured against the simulator among 0.02-1.0 (tests/locate_person.rs).
+    pub person_accel_psd: f64,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Self {
+            map: None,
+            robot_radius_m: 0.30,
+            person_radius_m: 0.25,
+            leash_attach_x_m: -0.25,
+            leash_attach_y_m: 0.0,
+            length_sigma_m: 0.002,
+            direction_sigma_rad: 0.02,
+            robot_sigma_m: 0.01,
+            tag_sigma_m: 0.03,
+            hand_offset_sigma_m: 0.01,
+            person_accel_psd: 0.05,
+        }
+    }
+}
+
+impl Config {
+    /// The noise model of the person's fixes.
+    pub fn fix_noise(&self) -> person::FixNoise {
+        person::FixNoise {
+            length_sigma_m: self.length_sigma_m,
+            direction_sigma_rad: self.direction_sigma_rad,
+            robot_sigma_m: self.robot_sigma_m,
+            tag_sigma_m: self.tag_sigma_m,
+            hand_offset_sigma_m: self.hand_offset_sigma_m,
+        }
+    }
+
+    /// The leash mount.
+    pub fn leash_mount(&self) -> person::LeashMount {
+        person::LeashMount {
+            attach_x_m: self.leash_attach_x_m,
+            attach_y_m: self.leash_attach_y_m,
+        }
+    }
+}
+
+/// Loads a map by its extension: `.yaml` (ROS map_server) or `.map` (MovingAI).
+pub fn load_map(path: &Path) -> Result<Grid, GridError> {
+    match path.extension().and_then(|e| e.to_str()) {
+        Some("yaml") | Some("yml") => bvip_grid::ros::load(path),
+        Some("map") => bvip_grid::movingai::load(path),
+        _ => Err(GridError::Format {
+            path: path.to_path_buf(),
+            location: "file name".into(),
+            message: "expected a ROS map .yaml or a MovingAI .map".into(),
+        }),
+    }
+}
+
+/// The loaded map and its inflated layers.
+#[derive(Debug, Clone)]
+pub struct MapLayers {
+    /// As loaded.
+    pub occupancy: Grid,
+    /// Inflated by the robot's radius.
+    pub robot: inflate::Inflated,
+    /// Inflated by the person's radius.
+    pub person: inflate::Inflated,
+    /// Where it came from.
+    pub source: String,
+}
+
+impl MapLayers {
+    /// Builds the layers of `grid`.
+    pub fn new(grid: Grid, source: String, robot_radius_m: f64, person_radius_m: f64) -> Self {
+        let robot = inflate::inflate(&grid, robot_radius_m);
+        let person = inflate::inflate(&grid, person_radius_m);
+        Self {
+            occupancy: grid,
+            robot,
+            person,
+            source,
+        }
+    }
+
+    /// The layer named `name`: "" or "occupancy", "robot", "person".
+    pub fn layer(&self, name: &str) -> Option<&Grid> {
+        match name {
+            "" | "occupancy" => Some(&self.occupancy),
+            "robot" => Some(&self.robot.grid),
+            "person" => Some(&self.person.grid),
+            _ => None,
+        }
+    }
+
+    /// True when the robot's centre at (x, y) lies on a cell free in the robot's inflated layer.
+    pub fn robot_on_free_cell(&self, x_m: f64, y_m: f64) -> bool {
+        self.robot.grid.is_passable_at(x_m, y_m)
+    }
+}
+
+/// The contract's `OccupancyGrid` for a grid (cells as signed bytes, ROS convention).
+pub fn to_message(
+    grid: &Grid,
+    source: &str,
+    header: bvip_msgs::Header,
+) -> bvip_msgs::OccupancyGrid {
+    let o = grid.origin();
+    bvip_msgs::OccupancyGrid {
+        header: Some(header),
+        resolution_m: grid.resolution_m(),
+        width: grid.width() as u32,
+        height: grid.height() as u32,
+        origin: Some(bvip_msgs::Pose2D {
+            x: o.x_m,
+            y: o.y_m,
+            yaw: o.yaw_rad,
+        }),
+        data: grid.cells().iter().map(|&v| v as u8).collect(),
+        source: source.to_owned(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use bvip_grid::{FREE, OCCUPIED, Origin, UNKNOWN};
+
+    #[test]
+    fn layers_and_messages() {
+        let mut g = Grid::filled(10, 10, 0.1, Origin::default(), FREE).unwrap();
+        g.set(5, 5, OCCUPIED);
+        g.set(0, 0, UNKNOWN);
+        let layers = MapLayers::new(g, "test".into(), 0.3, 0.1);
+        assert!(!layers.robot_on_free_cell(0.55 + 0.25, 0.55));
+        assert!(layers.robot_on_free_cell(0.95, 0.15));
+        assert!(layers.layer("sky").is_none());
+        let msg = to_message(
+            layers.layer("robot").unwrap(),
+            "test",
+            bvip_msgs::Header::default(),
+        );
+        assert_eq!((msg.width, msg.height, msg.data.len()), (10, 10, 100));
+        assert_eq!(msg.data[0] as i8, UNKNOWN);
+        assert_eq!(msg.data[55] as i8, OCCUPIED);
+        let err = load_map(Path::new("/x/y.png")).unwrap_err().to_string();
+        assert!(err.contains("y.png"), "{err}");
+    }
+}
