@@ -139,6 +139,8 @@ catalog! {
         LEASH_STATE: msgs::LeashState = Topic::new("state/leash");
         /// Planar laser scans, from the gateway.
         LASER_SCAN: msgs::LaserScan = Topic::new("sensor/scan").bulk();
+        /// The person's torso tag as the robot's camera sees it, from the gateway.
+        TORSO_DETECTION: msgs::TorsoDetection = Topic::new("sensor/torso");
         /// The occupancy map, published when it changes (late joiners query `srv/map`).
         MAP: msgs::OccupancyGrid = Topic::new("map").bulk();
         /// Where to guide the person.

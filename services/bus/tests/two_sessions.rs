@@ -139,6 +139,7 @@ async fn every_message_type_round_trips_field_for_field() {
     roundtrip(&a, &b, topics::HUMAN_STATE).await;
     roundtrip(&a, &b, topics::LEASH_STATE).await;
     roundtrip(&a, &b, topics::LASER_SCAN).await;
+    roundtrip(&a, &b, topics::TORSO_DETECTION).await;
     roundtrip(&a, &b, topics::MAP).await;
     roundtrip(&a, &b, topics::GOAL).await;
     roundtrip(&a, &b, topics::PATH).await;
@@ -184,7 +185,7 @@ async fn every_message_type_round_trips_field_for_field() {
     );
 
     // Every catalog topic and service was exercised above (the catalog cannot grow untested).
-    let exercised = 17 + 2 + 1;
+    let exercised = 18 + 2 + 1;
     assert_eq!(bvip_bus::catalog().len(), exercised);
 }
 

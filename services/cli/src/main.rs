@@ -4,8 +4,10 @@
 //! - `bvip topics`: live services (liveliness) and the topics seen, with their rates.
 //! - `bvip echo <topic>`: any bvip topic decoded and printed as JSON, one line per message.
 //! - `bvip pub <topic> <json>`: a message given as JSON, published once or at a rate.
+//! - `bvip call <service> [json]`: a query service asked, its reply printed as JSON.
 //! - `bvip sim people` / `bvip sim dataset`: the simulated volunteers and the paper's data protocols.
 
+mod call;
 mod echo;
 mod publish;
 mod router;
@@ -34,6 +36,8 @@ enum Command {
     Echo(echo::EchoArgs),
     /// Publish a message given as JSON.
     Pub(publish::PubArgs),
+    /// Query a service (e.g. srv/map) with a JSON request and print the reply as JSON.
+    Call(call::CallArgs),
     /// The simulation: simulated people and the paper's data-collection protocols.
     #[command(subcommand)]
     Sim(sim::SimCommand),
@@ -57,6 +61,7 @@ async fn main() -> anyhow::Result<()> {
         Command::Topics(args) => topics::run(args, &config.bus).await,
         Command::Echo(args) => echo::run(args, &config.bus).await,
         Command::Pub(args) => publish::run(args, &config.bus).await,
+        Command::Call(args) => call::run(args, &config.bus).await,
         // Offline: the simulation needs no bus.
         Command::Sim(command) => sim::run(command),
     }

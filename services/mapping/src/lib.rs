@@ -5,6 +5,7 @@
 //! - [`person`]: the person located from the leash (x_h = x_r + l e_l) and the torso tag, with a Kalman
 //!   filter for their velocity.
 
+pub mod locator;
 pub mod person;
 
 use std::path::{Path, PathBuf};

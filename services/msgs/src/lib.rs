@@ -86,6 +86,7 @@ mod tests {
             HumanState::full_name(),
             LeashState::full_name(),
             LaserScan::full_name(),
+            TorsoDetection::full_name(),
             OccupancyGrid::full_name(),
             Goal::full_name(),
             PlanRequest::full_name(),

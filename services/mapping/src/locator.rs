@@ -1,0 +1,366 @@
+//! From the gateway's raw sensor messages to the robot's and the person's states: the message-level
+//! logic of the mapping service (stamps, validation, conversion), still without Zenoh.
+//!
+//! The robot's pose is taken from the odometry/SLAM input as the map pose (the gateway's pose source is
+//! the SLAM pose in the map frame; scan matching comes later) and checked against the robot's inflated
+//! layer. The person is filtered at the leash's rate; tag detections are folded in as they come.
+
+use std::sync::Arc;
+
+use bvip_msgs::{self as msgs, HeaderStamper, HumanSource};
+
+use crate::person::{self, PersonFilter};
+use crate::{Config, MapLayers};
+
+/// Frame of the states this service publishes.
+pub const MAP_FRAME: &str = "map";
+/// Samples older than this behind the newest are dropped rather than filtered, s.
+pub const MAX_REORDER_S: f64 = 0.1;
+
+/// Why an input was not used.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Rejected {
+    /// A field is NaN or infinite.
+    #[error("{message}: field {field} is not finite")]
+    NonFinite {
+        /// The message type.
+        message: &'static str,
+        /// The field.
+        field: &'static str,
+    },
+    /// A required field is missing.
+    #[error("{message}: field {field} is missing")]
+    Missing {
+        /// The message type.
+        message: &'static str,
+        /// The field.
+        field: &'static str,
+    },
+    /// Older than what was already filtered.
+    #[error("{message}: stamp {stamp_ns} ns is more than {MAX_REORDER_S} s behind the newest")]
+    Stale {
+        /// The message type.
+        message: &'static str,
+        /// Its stamp.
+        stamp_ns: u64,
+    },
+    /// No robot pose yet to place the person from.
+    #[error("{message}: no robot pose yet")]
+    NoRobotPose {
+        /// The message type.
+        message: &'static str,
+    },
+}
+
+fn finite(message: &'static str, fields: &[(&'static str, f64)]) -> Result<(), Rejected> {
+    match fields.iter().find(|(_, v)| !v.is_finite()) {
+        Some((field, _)) => Err(Rejected::NonFinite { message, field }),
+        None => Ok(()),
+    }
+}
+
+/// The robot's and the person's state, updated message by message.
+pub struct Locator {
+    config: Config,
+    layers: Option<Arc<MapLayers>>,
+    robot: Option<(person::Pose, u64)>,
+    filter: PersonFilter,
+    filter_stamp_ns: Option<u64>,
+    robot_stamper: HeaderStamper,
+    human_stamper: HeaderStamper,
+}
+
+impl Locator {
+    /// A locator for `robot_id` on `layers` (None: no map, the free-cell check always passes).
+    pub fn new(config: Config, layers: Option<Arc<MapLayers>>, robot_id: &str) -> Self {
+        Self {
+            filter: PersonFilter::new(config.person_accel_psd),
+            config,
+            layers,
+            robot: None,
+            filter_stamp_ns: None,
+            robot_stamper: HeaderStamper::new(robot_id, MAP_FRAME),
+            human_stamper: HeaderStamper::new(robot_id, MAP_FRAME),
+        }
+    }
+
+    /// The localized robot state for an odometry/SLAM message.
+    pub fn on_odometry(&mut self, odom: &msgs::RobotState) -> Result<msgs::RobotState, Rejected> {
+        const M: &str = "RobotState";
+        let header = odom.header.as_ref().ok_or(Rejected::Missing {
+            message: M,
+            field: "header",
+        })?;
+        let pose = odom.pose.ok_or(Rejected::Missing {
+            message: M,
+            field: "pose",
+        })?;
+        let twist = odom.twist.unwrap_or_default();
+        finite(
+            M,
+            &[
+                ("pose.x", pose.x),
+                ("pose.y", pose.y),
+                ("pose.yaw", pose.yaw),
+                ("twist.vx", twist.vx),
+                ("twist.vy", twist.vy),
+                ("twist.wz", twist.wz),
+            ],
+        )?;
+        self.robot = Some((
+            person::Pose {
+                x: pose.x,
+                y: pose.y,
+                yaw: pose.yaw,
+            },
+            header.stamp_ns,
+        ));
+        let on_free_cell = self
+            .layers
+            .as_ref()
+            .is_none_or(|l| l.robot_on_free_cell(pose.x, pose.y));
+        let mut out_header = self.robot_stamper.stamp_at(header.stamp_ns);
+        out_header.source_stamp_ns = source(header);
+        Ok(msgs::RobotState {
+            header: Some(out_header),
+            pose: Some(pose),
+            twist: Some(twist),
+            pose_covariance: odom.pose_covariance.clone(),
+            on_free_cell,
+        })
+    }
+
+    /// Advances the person's filter to `stamp_ns`; false when the stamp is too old to use.
+    fn advance_to(&mut self, stamp_ns: u64) -> bool {
+        match self.filter_stamp_ns {
+            Some(last) if stamp_ns + (MAX_REORDER_S * 1e9) as u64 <= last => false,
+            Some(last) if stamp_ns > last => {
+                self.filter.predict((stamp_ns - last) as f64 * 1e-9);
+                self.filter_stamp_ns = Some(stamp_ns);
+                true
+            }
+            Some(_) => true,
+            None => {
+                self.filter_stamp_ns = Some(stamp_ns);
+                true
+            }
+        }
+    }
+
+    /// The person's state after a leash reading (published at the leash's rate).
+    pub fn on_leash(&mut self, leash: &msgs::LeashState) -> Result<msgs::HumanState, Rejected> {
+        const M: &str = "LeashState";
+        let header = leash.header.as_ref().ok_or(Rejected::Missing {
+            message: M,
+            field: "header",
+        })?;
+        finite(
+            M,
+            &[
+                ("tension_n", leash.tension_n),
+                ("length_m", leash.length_m),
+                ("yaw_rad", leash.yaw_rad),
+                ("pitch_rad", leash.pitch_rad),
+            ],
+        )?;
+        let (robot, _) = self.robot.ok_or(Rejected::NoRobotPose { message: M })?;
+        if !self.advance_to(header.stamp_ns) {
+            return Err(Rejected::Stale {
+                message: M,
+                stamp_ns: header.stamp_ns,
+            });
+        }
+        let reading = person::LeashReading {
+            tension_n: leash.tension_n,
+            length_m: leash.length_m,
+            yaw_rad: leash.yaw_rad,
+            pitch_rad: leash.pitch_rad,
+            slack: leash.slack,
+        };
+        let fixed = person::fix_from_leash(
+            &robot,
+            &self.config.leash_mount(),
+            &reading,
+            &self.config.fix_noise(),
+        )
+        .is_some_and(|fix| self.filter.update(&fix));
+        let source = if fixed {
+            HumanSource::Leash
+        } else {
+            HumanSource::Predicted
+        };
+        let mut out_header = self.human_stamper.stamp_at(header.stamp_ns);
+        out_header.source_stamp_ns = self::source(header);
+        Ok(self.human_state(out_header, source))
+    }
+
+    /// Folds in a torso tag detection.
+    pub fn on_torso(&mut self, torso: &msgs::TorsoDetection) -> Result<(), Rejected> {
+        const M: &str = "TorsoDetection";
+        let header = torso.header.as_ref().ok_or(Rejected::Missing {
+            message: M,
+            field: "header",
+        })?;
+        let p = torso.position.ok_or(Rejected::Missing {
+            message: M,
+            field: "position",
+        })?;
+        finite(
+            M,
+            &[
+                ("position.x", p.x),
+                ("position.y", p.y),
+                ("sigma_m", torso.sigma_m),
+            ],
+        )?;
+        let (robot, _) = self.robot.ok_or(Rejected::NoRobotPose { message: M })?;
+        if !self.advance_to(header.stamp_ns) {
+            return Err(Rejected::Stale {
+                message: M,
+                stamp_ns: header.stamp_ns,
+            });
+        }
+        let mut noise = self.config.fix_noise();
+        if torso.sigma_m > 0.0 {
+            noise.tag_sigma_m = torso.sigma_m;
+        }
+        if let Some(fix) = person::fix_from_tag(&robot, (p.x, p.y), &noise) {
+            self.filter.update(&fix);
+        }
+        Ok(())
+    }
+
+    fn human_state(&self, header: msgs::Header, source: HumanSource) -> msgs::HumanState {
+        let p = self.filter.position();
+        let v = self.filter.velocity();
+        let pc = self.filter.position_covariance();
+        let vc = self.filter.velocity_covariance();
+        msgs::HumanState {
+            header: Some(header),
+            position: Some(msgs::Vec2 { x: p.x, y: p.y }),
+            velocity: Some(msgs::Vec2 { x: v.x, y: v.y }),
+            position_covariance: Some(msgs::Covariance2 {
+                values: pc.transpose().iter().copied().collect(),
+            }),
+            velocity_covariance: Some(msgs::Covariance2 {
+                values: vc.transpose().iter().copied().collect(),
+            }),
+            source: source as i32,
+            quality: self.filter.quality(),
+        }
+    }
+}
+
+/// The oldest sensor stamp behind a message: its own for raw sensor data.
+fn source(header: &msgs::Header) -> u64 {
+    if header.source_stamp_ns == 0 {
+        header.stamp_ns
+    } else {
+        header.source_stamp_ns
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn header(stamp_ns: u64) -> Option<msgs::Header> {
+        Some(msgs::Header {
+            stamp_ns,
+            ..Default::default()
+        })
+    }
+
+    fn odom(stamp_ns: u64, x: f64) -> msgs::RobotState {
+        msgs::RobotState {
+            header: header(stamp_ns),
+            pose: Some(msgs::Pose2D {
+                x,
+                y: 0.0,
+                yaw: 0.0,
+            }),
+            twist: Some(msgs::Twist2D {
+                vx: 0.5,
+                vy: 0.0,
+                wz: 0.0,
+            }),
+            ..Default::default()
+        }
+    }
+
+    fn leash(stamp_ns: u64, slack: bool) -> msgs::LeashState {
+        msgs::LeashState {
+            header: header(stamp_ns),
+            tension_n: 5.0,
+            length_m: 1.5,
+            yaw_rad: std::f64::consts::PI,
+            slack,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn locates_the_person_behind_the_robot_and_tracks_its_speed() {
+        let mut loc = Locator::new(Config::default(), None, "guide1");
+        assert!(matches!(
+            loc.on_leash(&leash(1, false)),
+            Err(Rejected::NoRobotPose { .. })
+        ));
+        let mut last = None;
+        for k in 0..200u64 {
+            let t = k * 20_000_000;
+            let x = 0.5 * k as f64 * 0.02;
+            let r = loc.on_odometry(&odom(t, x)).unwrap();
+            assert_eq!(r.header.as_ref().unwrap().source_stamp_ns, t);
+            last = Some(loc.on_leash(&leash(t, false)).unwrap());
+        }
+        let h = last.unwrap();
+        let p = h.position.unwrap();
+        let v = h.velocity.unwrap();
+        assert!(
+            (p.x - (0.5 * 199.0 * 0.02 - 0.25 - 1.5)).abs() < 0.01,
+            "{p:?}"
+        );
+        assert!((v.x - 0.5).abs() < 0.05, "{v:?}");
+        assert_eq!(h.source, HumanSource::Leash as i32);
+        assert_eq!(h.position_covariance.unwrap().values.len(), 4);
+        // Slack: predicted only.
+        let h = loc.on_leash(&leash(200 * 20_000_000, true)).unwrap();
+        assert_eq!(h.source, HumanSource::Predicted as i32);
+    }
+
+    #[test]
+    fn bad_and_stale_inputs_are_rejected_by_name() {
+        let mut loc = Locator::new(Config::default(), None, "guide1");
+        let mut bad = odom(1, 0.0);
+        bad.pose.as_mut().unwrap().yaw = f64::NAN;
+        assert_eq!(
+            loc.on_odometry(&bad).unwrap_err(),
+            Rejected::NonFinite {
+                message: "RobotState",
+                field: "pose.yaw"
+            }
+        );
+        assert!(matches!(
+            loc.on_odometry(&msgs::RobotState::default()),
+            Err(Rejected::Missing {
+                field: "header",
+                ..
+            })
+        ));
+        loc.on_odometry(&odom(1_000_000_000, 0.0)).unwrap();
+        loc.on_leash(&leash(1_000_000_000, false)).unwrap();
+        let mut inf = leash(1_020_000_000, false);
+        inf.length_m = f64::INFINITY;
+        assert!(
+            loc.on_leash(&inf)
+                .unwrap_err()
+                .to_string()
+                .contains("length_m")
+        );
+        assert!(matches!(
+            loc.on_leash(&leash(800_000_000, false)),
+            Err(Rejected::Stale { .. })
+        ));
+    }
+}
