@@ -1,39 +1,26 @@
 //! Supercover traversal: every cell a segment passes through, including both cells where it crosses
 //! exactly through a corner, so a line-of-sight or ray test never skips a cell.
 
+/// One axis of a grid traversal starting at coordinate `start` in cell `cell`, moving `d` per unit of the
+/// parameter t: the cell step (±1), the t per cell, and the t of the first boundary crossed.
+fn axis(start: f64, cell: i64, d: f64) -> (i64, f64, f64) {
+    if d > 0.0 {
+        (1, 1.0 / d, ((cell + 1) as f64 - start) / d)
+    } else if d < 0.0 {
+        (-1, -1.0 / d, (cell as f64 - start) / d)
+    } else {
+        (-1, f64::INFINITY, f64::INFINITY)
+    }
+}
+
 /// Calls `visit(col, row)` for each cell the segment from grid-frame point `a` to `b` (in cell units)
 /// touches, in order from `a`; stops early (returning false) when `visit` returns false.
 pub fn supercover(a: (f64, f64), b: (f64, f64), mut visit: impl FnMut(i64, i64) -> bool) -> bool {
     let (mut col, mut row) = (a.0.floor() as i64, a.1.floor() as i64);
     let (end_col, end_row) = (b.0.floor() as i64, b.1.floor() as i64);
     let (dx, dy) = (b.0 - a.0, b.1 - a.1);
-    let step_c = if dx > 0.0 { 1 } else { -1 };
-    let step_r = if dy > 0.0 { 1 } else { -1 };
-    // Parametric distance (t in [0, 1]) to the next vertical / horizontal cell boundary, and per cell.
-    let t_delta_c = if dx != 0.0 {
-        (1.0 / dx).abs()
-    } else {
-        f64::INFINITY
-    };
-    let t_delta_r = if dy != 0.0 {
-        (1.0 / dy).abs()
-    } else {
-        f64::INFINITY
-    };
-    let mut t_max_c = if dx > 0.0 {
-        ((col + 1) as f64 - a.0) / dx
-    } else if dx < 0.0 {
-        (col as f64 - a.0) / dx
-    } else {
-        f64::INFINITY
-    };
-    let mut t_max_r = if dy > 0.0 {
-        ((row + 1) as f64 - a.1) / dy
-    } else if dy < 0.0 {
-        (row as f64 - a.1) / dy
-    } else {
-        f64::INFINITY
-    };
+    let (step_c, t_delta_c, mut t_max_c) = axis(a.0, col, dx);
+    let (step_r, t_delta_r, mut t_max_r) = axis(a.1, row, dy);
     if !visit(col, row) {
         return false;
     }
@@ -138,32 +125,8 @@ pub fn raycast(
     if blocked(col, row) {
         return Some(0.0);
     }
-    let step_c = if dir.0 > 0.0 { 1 } else { -1 };
-    let step_r = if dir.1 > 0.0 { 1 } else { -1 };
-    let t_delta_c = if dir.0 != 0.0 {
-        (1.0 / dir.0).abs()
-    } else {
-        f64::INFINITY
-    };
-    let t_delta_r = if dir.1 != 0.0 {
-        (1.0 / dir.1).abs()
-    } else {
-        f64::INFINITY
-    };
-    let mut t_max_c = if dir.0 > 0.0 {
-        ((col + 1) as f64 - origin.0) / dir.0
-    } else if dir.0 < 0.0 {
-        (col as f64 - origin.0) / dir.0
-    } else {
-        f64::INFINITY
-    };
-    let mut t_max_r = if dir.1 > 0.0 {
-        ((row + 1) as f64 - origin.1) / dir.1
-    } else if dir.1 < 0.0 {
-        (row as f64 - origin.1) / dir.1
-    } else {
-        f64::INFINITY
-    };
+    let (step_c, t_delta_c, mut t_max_c) = axis(origin.0, col, dir.0);
+    let (step_r, t_delta_r, mut t_max_r) = axis(origin.1, row, dir.1);
     loop {
         let t = if t_max_c < t_max_r {
             col += step_c;

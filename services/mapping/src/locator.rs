@@ -147,6 +147,16 @@ impl Locator {
         }
     }
 
+    /// The latest robot pose, with the person's filter advanced to `stamp_ns`: what a person
+    /// measurement of type `message` needs before it is folded in.
+    fn robot_at(&mut self, message: &'static str, stamp_ns: u64) -> Result<person::Pose, Rejected> {
+        let (robot, _) = self.robot.ok_or(Rejected::NoRobotPose { message })?;
+        if !self.advance_to(stamp_ns) {
+            return Err(Rejected::Stale { message, stamp_ns });
+        }
+        Ok(robot)
+    }
+
     /// The person's state after a leash reading (published at the leash's rate).
     pub fn on_leash(&mut self, leash: &msgs::LeashState) -> Result<msgs::HumanState, Rejected> {
         const M: &str = "LeashState";
@@ -163,13 +173,7 @@ impl Locator {
                 ("pitch_rad", leash.pitch_rad),
             ],
         )?;
-        let (robot, _) = self.robot.ok_or(Rejected::NoRobotPose { message: M })?;
-        if !self.advance_to(header.stamp_ns) {
-            return Err(Rejected::Stale {
-                message: M,
-                stamp_ns: header.stamp_ns,
-            });
-        }
+        let robot = self.robot_at(M, header.stamp_ns)?;
         let reading = person::LeashReading {
             tension_n: leash.tension_n,
             length_m: leash.length_m,
@@ -213,13 +217,7 @@ impl Locator {
                 ("sigma_m", torso.sigma_m),
             ],
         )?;
-        let (robot, _) = self.robot.ok_or(Rejected::NoRobotPose { message: M })?;
-        if !self.advance_to(header.stamp_ns) {
-            return Err(Rejected::Stale {
-                message: M,
-                stamp_ns: header.stamp_ns,
-            });
-        }
+        let robot = self.robot_at(M, header.stamp_ns)?;
         let mut noise = self.config.fix_noise();
         if torso.sigma_m > 0.0 {
             noise.tag_sigma_m = torso.sigma_m;

@@ -27,10 +27,15 @@ fn walled(w: usize, h: usize) -> Arc<Grid> {
 }
 
 fn guided(seed: u64) -> World {
-    let params = SimParams {
+    in_room(SimParams {
         seed,
         ..SimParams::default()
-    };
+    })
+    .unwrap()
+}
+
+/// The robot at (3, 5) facing +x in the room, the person 1.5 m behind it.
+fn in_room(params: SimParams) -> Result<World, bvip_sim::SimError> {
     World::new(
         params,
         room(),
@@ -41,7 +46,6 @@ fn guided(seed: u64) -> World {
         },
         Some((1.5, 5.0)),
     )
-    .unwrap()
 }
 
 fn run(world: &mut World, steps: usize, cmd: Twist, leash: LeashTarget) -> Vec<bvip_sim::Truth> {
@@ -263,17 +267,7 @@ fn a_steady_pull_gives_each_person_their_own_speed() {
 fn bad_parameters_are_rejected_by_name() {
     let mut p = SimParams::default();
     p.person.reaction_delay_s = f64::NAN;
-    let err = World::new(
-        p,
-        room(),
-        Pose {
-            x: 3.0,
-            y: 5.0,
-            yaw: 0.0,
-        },
-        Some((1.5, 5.0)),
-    )
-    .unwrap_err();
+    let err = in_room(p).unwrap_err();
     assert!(err.to_string().contains("person.reaction_delay_s"), "{err}");
     let mut p = SimParams::default();
     p.robot.radius_m = -1.0;
