@@ -1,17 +1,25 @@
-//! The gateway service's pure core: no Zenoh here, everything unit-testable; `main.rs` wires it to the bus.
+//! The gateway's pure core: no Zenoh here, everything unit-testable; `main.rs` wires it to the bus.
 //!
-//! Role: The only service on the robot: drives the quadruped and the leash motor and is the last line of safety.
-//! The algorithms (the drivers, the tension loop and the safety layer) live in this crate as they land; the binary already runs as a real
-//! process: it loads its configuration, joins the bus, declares `bvip/<robot_id>/@alive/gateway` and publishes
-//! its heartbeat.
+//! The gateway is the only service on the robot and the last line of safety.
+//! - [`safety`]: the safety layer between commands and drivers (deadman, e-stop latch, clamps, rejection
+//!   of non-finite, out-of-range, stale and reordered commands, intervention counts).
+//! - [`tension`]: the leash motor's PI tension loop with feed-forward and anti-windup.
+//!
+//! The drivers and the simulation backend that runs them at 50 Hz (500 Hz for the tension loop) arrive with
+//! the rest of the gateway issue; the binary already joins the bus and reports its liveliness.
+
+pub mod safety;
+pub mod tension;
 
 use serde::{Deserialize, Serialize};
 
 /// Name of this service: its liveliness token, heartbeat instance and config table.
 pub const SERVICE: &str = "gateway";
 
-/// The `[gateway]` table of the service's configuration file (`BVIP_GATEWAY__*` in the environment).
-/// Unknown keys are refused, so a misspelt setting is an error rather than silently ignored.
+/// The `[gateway]` table of the configuration (`BVIP_GATEWAY__*` in the environment).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-pub struct Config {}
+pub struct Config {
+    /// Limits of the safety layer.
+    pub limits: safety::Limits,
+}

@@ -1,0 +1,640 @@
+//! The safety layer between commands and drivers, always on. Whatever happens upstream, what reaches the
+//! drivers is finite, within limits, rate-limited, fresh and in order; without fresh commands the robot
+//! brakes to a stop at a bounded deceleration while the leash holds a gentle minimum tension; an e-stop
+//! stops it at once (still at a bounded deceleration, so the person is not yanked) and latches until reset.
+//!
+//! Time is the gateway's own monotonic clock (`now_ns`). Command stamps come from another host's clock, so
+//! their age is judged relative to the fastest delivery seen from that stream (the smallest
+//! receive-minus-stamp so far), which makes "stale" mean "delayed more than usual" on any clock.
+
+use bvip_msgs::{self as msgs, GatewayMode, InterventionReason};
+
+/// Limits of the safety layer. Defaults with reasons; all in SI units.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Limits {
+    /// Forward speed limit, m/s (1.2: above guided walking speeds, below the robot's maximum).
+    pub max_vx_mps: f64,
+    /// Lateral speed limit, m/s.
+    pub max_vy_mps: f64,
+    /// Yaw rate limit, rad/s.
+    pub max_wz_radps: f64,
+    /// Commands beyond this multiple of a limit are rejected as out of range rather than clamped (2).
+    pub reject_factor: f64,
+    /// Forward acceleration limit, m/s².
+    pub max_accel_x_mps2: f64,
+    /// Lateral acceleration limit, m/s².
+    pub max_accel_y_mps2: f64,
+    /// Yaw acceleration limit, rad/s².
+    pub max_accel_wz_radps2: f64,
+    /// Deceleration of a deadman stop, m/s² (1.0: a firm but walkable stop for the person behind).
+    pub brake_decel_mps2: f64,
+    /// Deceleration of an e-stop, m/s² (2.0: quicker, still not a jolt on the leash).
+    pub estop_decel_mps2: f64,
+    /// Yaw rate deceleration when stopping, rad/s².
+    pub brake_decel_wz_radps2: f64,
+    /// Highest tension, N (F_max; 20 N: the paper's upper bound).
+    pub max_tension_n: f64,
+    /// Tension held while stopped, N (1.0: the person feels the stop, is neither released nor pulled).
+    pub hold_tension_n: f64,
+    /// Tension rate limit, N/s (40: 0-20 N in half a second).
+    pub max_tension_rate_nps: f64,
+    /// Leash length range, m.
+    pub min_length_m: f64,
+    /// Longest leash length, m.
+    pub max_length_m: f64,
+    /// Deadman timeout: no fresh command for this long starts the stop, s (0.15).
+    pub command_timeout_s: f64,
+    /// A command delayed this much more than the stream's fastest delivery is stale, s (0.2).
+    pub max_extra_delay_s: f64,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Self {
+            max_vx_mps: 1.2,
+            max_vy_mps: 0.5,
+            max_wz_radps: 1.5,
+            reject_factor: 2.0,
+            max_accel_x_mps2: 1.0,
+            max_accel_y_mps2: 0.6,
+            max_accel_wz_radps2: 2.0,
+            brake_decel_mps2: 1.0,
+            estop_decel_mps2: 2.0,
+            brake_decel_wz_radps2: 3.0,
+            max_tension_n: 20.0,
+            hold_tension_n: 1.0,
+            max_tension_rate_nps: 40.0,
+            min_length_m: 0.5,
+            max_length_m: 2.0,
+            command_timeout_s: 0.15,
+            max_extra_delay_s: 0.2,
+        }
+    }
+}
+
+/// A body twist, m/s and rad/s.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Twist {
+    /// Forward, m/s.
+    pub vx: f64,
+    /// Left, m/s.
+    pub vy: f64,
+    /// Yaw rate, rad/s.
+    pub wz: f64,
+}
+
+/// What the drivers get this tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Output {
+    /// Body velocity for the locomotion controller.
+    pub twist: Twist,
+    /// Target tension for the tension loop, N.
+    pub tension_n: f64,
+    /// Longest length the leash may pay out, m.
+    pub length_m: f64,
+    /// The mode that produced it.
+    pub mode: GatewayMode,
+}
+
+/// Order and delay tracking of one command stream.
+#[derive(Debug, Clone, Default)]
+struct Stream {
+    last_stamp_ns: Option<u64>,
+    last_seq: u64,
+    /// Smallest (receive - stamp) seen, ns, as a signed offset between the clocks.
+    min_offset_ns: Option<i128>,
+    /// When the newest accepted command arrived, and how long it may be applied.
+    accepted_at_ns: Option<u64>,
+    valid_for_ns: u64,
+}
+
+impl Stream {
+    /// Checks order and delay; records the command when accepted.
+    fn admit(
+        &mut self,
+        header: &msgs::Header,
+        now_ns: u64,
+        valid_for_s: f64,
+        limits: &Limits,
+    ) -> Result<(), InterventionReason> {
+        let stamp = header.stamp_ns;
+        // A fresh publisher (seq 1, not a repeat of the last message) starts a new epoch: its clock may
+        // differ from the previous one's.
+        if header.seq == 1 && self.last_stamp_ns != Some(stamp) {
+            self.last_stamp_ns = None;
+            self.min_offset_ns = None;
+        }
+        if let Some(last) = self.last_stamp_ns
+            && (stamp < last || (stamp == last && header.seq <= self.last_seq))
+        {
+            return Err(InterventionReason::OutOfOrderRejected);
+        }
+        let offset = i128::from(now_ns) - i128::from(stamp);
+        let fastest = self.min_offset_ns.map_or(offset, |m| m.min(offset));
+        if (offset - fastest) as f64 * 1e-9 > limits.max_extra_delay_s {
+            return Err(InterventionReason::StaleRejected);
+        }
+        self.min_offset_ns = Some(fastest);
+        self.last_stamp_ns = Some(stamp);
+        self.last_seq = header.seq;
+        self.accepted_at_ns = Some(now_ns);
+        let valid = if valid_for_s > 0.0 {
+            valid_for_s.min(limits.command_timeout_s)
+        } else {
+            limits.command_timeout_s
+        };
+        self.valid_for_ns = (valid * 1e9) as u64;
+        Ok(())
+    }
+
+    fn fresh(&self, now_ns: u64) -> bool {
+        self.accepted_at_ns
+            .is_some_and(|t| now_ns.saturating_sub(t) <= self.valid_for_ns)
+    }
+
+    fn age_s(&self, now_ns: u64) -> f64 {
+        self.accepted_at_ns
+            .map_or(f64::MAX, |t| now_ns.saturating_sub(t) as f64 * 1e-9)
+    }
+}
+
+/// The safety layer.
+#[derive(Debug, Clone)]
+pub struct SafetyLayer {
+    limits: Limits,
+    velocity: Stream,
+    leash: Stream,
+    commanded: Twist,
+    commanded_tension_n: f64,
+    commanded_length_m: f64,
+    output: Output,
+    estop_latched: bool,
+    ever_commanded: bool,
+    counts: [u64; 11],
+    limits_hit: Vec<&'static str>,
+}
+
+fn count_index(reason: InterventionReason) -> usize {
+    (reason as i32).clamp(0, 10) as usize
+}
+
+impl SafetyLayer {
+    /// A layer with `limits`, robot stopped, leash at the hold tension.
+    pub fn new(limits: Limits) -> Self {
+        let output = Output {
+            twist: Twist::default(),
+            tension_n: limits.hold_tension_n,
+            length_m: limits.max_length_m,
+            mode: GatewayMode::Idle,
+        };
+        Self {
+            commanded_length_m: limits.max_length_m,
+            limits,
+            velocity: Stream::default(),
+            leash: Stream::default(),
+            commanded: Twist::default(),
+            commanded_tension_n: 0.0,
+            output,
+            estop_latched: false,
+            ever_commanded: false,
+            counts: [0; 11],
+            limits_hit: Vec::new(),
+        }
+    }
+
+    fn intervene(&mut self, reason: InterventionReason) -> InterventionReason {
+        self.counts[count_index(reason)] += 1;
+        reason
+    }
+
+    fn hit(&mut self, name: &'static str, reason: InterventionReason) {
+        if !self.limits_hit.contains(&name) {
+            self.limits_hit.push(name);
+        }
+        self.counts[count_index(reason)] += 1;
+    }
+
+    /// Checks and takes a velocity command received at `now_ns`.
+    pub fn on_velocity(
+        &mut self,
+        cmd: &msgs::VelocityCommand,
+        now_ns: u64,
+    ) -> Result<(), InterventionReason> {
+        let (Some(header), Some(t)) = (cmd.header.as_ref(), cmd.twist) else {
+            return Err(self.intervene(InterventionReason::OutOfRangeRejected));
+        };
+        if ![t.vx, t.vy, t.wz, cmd.valid_for_s]
+            .iter()
+            .all(|v| v.is_finite())
+        {
+            return Err(self.intervene(InterventionReason::NonFiniteRejected));
+        }
+        let l = &self.limits;
+        let k = l.reject_factor;
+        if t.vx.abs() > k * l.max_vx_mps
+            || t.vy.abs() > k * l.max_vy_mps
+            || t.wz.abs() > k * l.max_wz_radps
+            || cmd.valid_for_s < 0.0
+        {
+            return Err(self.intervene(InterventionReason::OutOfRangeRejected));
+        }
+        let limits = self.limits.clone();
+        if let Err(reason) = self
+            .velocity
+            .admit(header, now_ns, cmd.valid_for_s, &limits)
+        {
+            return Err(self.intervene(reason));
+        }
+        let clamped = Twist {
+            vx: t.vx.clamp(-limits.max_vx_mps, limits.max_vx_mps),
+            vy: t.vy.clamp(-limits.max_vy_mps, limits.max_vy_mps),
+            wz: t.wz.clamp(-limits.max_wz_radps, limits.max_wz_radps),
+        };
+        if clamped
+            != (Twist {
+                vx: t.vx,
+                vy: t.vy,
+                wz: t.wz,
+            })
+        {
+            self.hit("velocity", InterventionReason::VelocityClamped);
+        }
+        self.commanded = clamped;
+        self.ever_commanded = true;
+        Ok(())
+    }
+
+    /// Checks and takes a leash command received at `now_ns`.
+    pub fn on_leash(
+        &mut self,
+        cmd: &msgs::LeashCommand,
+        now_ns: u64,
+    ) -> Result<(), InterventionReason> {
+        let Some(header) = cmd.header.as_ref() else {
+            return Err(self.intervene(InterventionReason::OutOfRangeRejected));
+        };
+        if ![cmd.target_tension_n, cmd.target_length_m, cmd.valid_for_s]
+            .iter()
+            .all(|v| v.is_finite())
+        {
+            return Err(self.intervene(InterventionReason::NonFiniteRejected));
+        }
+        let l = self.limits.clone();
+        if cmd.target_tension_n < 0.0
+            || cmd.target_tension_n > l.reject_factor * l.max_tension_n
+            || cmd.target_length_m < 0.0
+            || cmd.target_length_m > l.reject_factor * l.max_length_m
+            || cmd.valid_for_s < 0.0
+        {
+            return Err(self.intervene(InterventionReason::OutOfRangeRejected));
+        }
+        if let Err(reason) = self.leash.admit(header, now_ns, cmd.valid_for_s, &l) {
+            return Err(self.intervene(reason));
+        }
+        if cmd.target_tension_n > l.max_tension_n {
+            self.hit("tension", InterventionReason::TensionClamped);
+        }
+        self.commanded_tension_n = cmd.target_tension_n.min(l.max_tension_n);
+        self.commanded_length_m = if cmd.target_length_m == 0.0 {
+            l.max_length_m
+        } else {
+            cmd.target_length_m.clamp(l.min_length_m, l.max_length_m)
+        };
+        Ok(())
+    }
+
+    /// Engages (latched) or resets the e-stop.
+    pub fn on_estop(&mut self, estop: &msgs::EStop) {
+        if estop.engage {
+            if !self.estop_latched {
+                self.intervene(InterventionReason::Estop);
+            }
+            self.estop_latched = true;
+        } else if estop.reset {
+            self.estop_latched = false;
+            // After a reset the robot waits for a fresh command; old ones are not resumed.
+            self.velocity.accepted_at_ns = None;
+            self.leash.accepted_at_ns = None;
+        }
+    }
+
+    /// The output for this control tick, `dt_s` after the previous one.
+    pub fn tick(&mut self, now_ns: u64, dt_s: f64) -> Output {
+        let l = self.limits.clone();
+        let dt = if dt_s.is_finite() && dt_s > 0.0 {
+            dt_s
+        } else {
+            0.0
+        };
+        let prev = self.output;
+        let fresh = self.velocity.fresh(now_ns);
+        let (mode, target, decel) = if self.estop_latched {
+            (
+                GatewayMode::Estop,
+                Twist::default(),
+                Some(l.estop_decel_mps2),
+            )
+        } else if fresh {
+            (GatewayMode::Active, self.commanded, None)
+        } else if self.ever_commanded {
+            (
+                GatewayMode::DeadmanStop,
+                Twist::default(),
+                Some(l.brake_decel_mps2),
+            )
+        } else {
+            (
+                GatewayMode::Idle,
+                Twist::default(),
+                Some(l.brake_decel_mps2),
+            )
+        };
+        if mode == GatewayMode::DeadmanStop && prev.mode == GatewayMode::Active {
+            self.intervene(InterventionReason::Deadman);
+        }
+        let step = |from: f64, to: f64, max: f64| from + (to - from).clamp(-max * dt, max * dt);
+        let twist = match decel {
+            Some(d) => Twist {
+                vx: step(prev.twist.vx, 0.0, d),
+                vy: step(prev.twist.vy, 0.0, d),
+                wz: step(prev.twist.wz, 0.0, l.brake_decel_wz_radps2),
+            },
+            None => {
+                let t = Twist {
+                    vx: step(prev.twist.vx, target.vx, l.max_accel_x_mps2),
+                    vy: step(prev.twist.vy, target.vy, l.max_accel_y_mps2),
+                    wz: step(prev.twist.wz, target.wz, l.max_accel_wz_radps2),
+                };
+                if t != target {
+                    self.hit("acceleration", InterventionReason::AccelerationClamped);
+                }
+                t
+            }
+        };
+        let leash_fresh = self.leash.fresh(now_ns) && mode == GatewayMode::Active;
+        let tension_target = if leash_fresh {
+            self.commanded_tension_n
+        } else {
+            l.hold_tension_n
+        };
+        let tension_n = step(prev.tension_n, tension_target, l.max_tension_rate_nps);
+        if leash_fresh && tension_n != tension_target {
+            self.hit("tension_rate", InterventionReason::TensionRateClamped);
+        }
+        let length_m = if leash_fresh {
+            self.commanded_length_m
+        } else {
+            prev.length_m
+        };
+        self.output = Output {
+            twist,
+            tension_n,
+            length_m,
+            mode,
+        };
+        self.output
+    }
+
+    /// Interventions per reason since start.
+    pub fn interventions(&self) -> Vec<msgs::InterventionCount> {
+        (1..11)
+            .filter_map(|i| {
+                let reason = InterventionReason::try_from(i as i32).ok()?;
+                Some(msgs::InterventionCount {
+                    reason: reason as i32,
+                    count: self.counts[i],
+                })
+            })
+            .collect()
+    }
+
+    /// How often `reason` happened.
+    pub fn count(&self, reason: InterventionReason) -> u64 {
+        self.counts[count_index(reason)]
+    }
+
+    /// The limits hit since the last call (for the status report), cleared by it.
+    pub fn take_limits_hit(&mut self) -> Vec<String> {
+        self.limits_hit.drain(..).map(str::to_owned).collect()
+    }
+
+    /// Seconds since the newest accepted velocity and leash commands.
+    pub fn command_ages_s(&self, now_ns: u64) -> (f64, f64) {
+        (self.velocity.age_s(now_ns), self.leash.age_s(now_ns))
+    }
+
+    /// True while an e-stop is latched.
+    pub fn estop_latched(&self) -> bool {
+        self.estop_latched
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MS: u64 = 1_000_000;
+    const TICK_S: f64 = 0.002;
+
+    fn header(seq: u64, stamp_ns: u64) -> Option<msgs::Header> {
+        Some(msgs::Header {
+            seq,
+            stamp_ns,
+            ..Default::default()
+        })
+    }
+
+    fn vel(seq: u64, stamp_ns: u64, vx: f64) -> msgs::VelocityCommand {
+        msgs::VelocityCommand {
+            header: header(seq, stamp_ns),
+            twist: Some(msgs::Twist2D {
+                vx,
+                vy: 0.0,
+                wz: 0.0,
+            }),
+            valid_for_s: 0.0,
+        }
+    }
+
+    fn leash(seq: u64, stamp_ns: u64, tension: f64) -> msgs::LeashCommand {
+        msgs::LeashCommand {
+            header: header(seq, stamp_ns),
+            target_tension_n: tension,
+            target_length_m: 1.5,
+            valid_for_s: 0.0,
+        }
+    }
+
+    /// Runs the layer at 500 Hz for `ms`, feeding commands every 20 ms while `commanding` says so.
+    fn run(
+        s: &mut SafetyLayer,
+        from_ms: u64,
+        ms: u64,
+        commanding: impl Fn(u64) -> bool,
+        seq: &mut u64,
+    ) -> Vec<(u64, Output)> {
+        let mut out = Vec::new();
+        for k in 0..ms / 2 {
+            let t = (from_ms + 2 * k) * MS;
+            if (from_ms + 2 * k).is_multiple_of(20) && commanding(from_ms + 2 * k) {
+                *seq += 1;
+                s.on_velocity(&vel(*seq, t, 1.0), t).unwrap();
+                s.on_leash(&leash(*seq, t, 8.0), t).unwrap();
+            }
+            out.push((from_ms + 2 * k, s.tick(t, TICK_S)));
+        }
+        out
+    }
+
+    #[test]
+    fn ramps_up_within_limits_and_brakes_when_commands_stop() {
+        let limits = Limits::default();
+        let mut s = SafetyLayer::new(limits.clone());
+        let mut seq = 0;
+        // Commands for 2 s, then none.
+        let trace = run(&mut s, 0, 4000, |t| t < 2000, &mut seq);
+        let at = |ms: u64| trace.iter().find(|(t, _)| *t == ms).unwrap().1;
+        // Acceleration-limited ramp: 1 m/s at 1 m/s² takes 1 s.
+        assert!((at(500).twist.vx - 0.5).abs() < 0.01);
+        assert!((at(1900).twist.vx - 1.0).abs() < 1e-9);
+        assert_eq!(at(1900).mode, GatewayMode::Active);
+        assert!((at(1900).tension_n - 8.0).abs() < 1e-9);
+        // Last command at 1980 ms: braking starts within the 150 ms timeout plus one tick.
+        let braking = trace
+            .iter()
+            .find(|(t, o)| *t > 1980 && o.twist.vx < 1.0)
+            .unwrap()
+            .0;
+        assert!(braking <= 1980 + 150 + 2, "braking began at {braking} ms");
+        assert_eq!(at(braking).mode, GatewayMode::DeadmanStop);
+        // Stopped 1 s later at 1 m/s², leash at the hold tension, never above F_max.
+        let stopped = trace
+            .iter()
+            .find(|(t, o)| *t > braking && o.twist.vx == 0.0)
+            .unwrap()
+            .0;
+        assert!(
+            stopped - braking <= 1002,
+            "stopped {} ms after braking began",
+            stopped - braking
+        );
+        assert!((at(3900).tension_n - limits.hold_tension_n).abs() < 1e-9);
+        assert!(
+            trace
+                .iter()
+                .all(|(_, o)| o.tension_n <= limits.max_tension_n)
+        );
+        assert_eq!(s.count(InterventionReason::Deadman), 1);
+        // Decelerations never exceed the brake limit.
+        for w in trace.windows(2) {
+            assert!(
+                (w[1].1.twist.vx - w[0].1.twist.vx).abs()
+                    <= limits.max_accel_x_mps2.max(limits.brake_decel_mps2) * TICK_S + 1e-12
+            );
+        }
+    }
+
+    #[test]
+    fn estop_latches_until_reset() {
+        let mut s = SafetyLayer::new(Limits::default());
+        let mut seq = 0;
+        run(&mut s, 0, 1500, |_| true, &mut seq);
+        s.on_estop(&msgs::EStop {
+            engage: true,
+            ..Default::default()
+        });
+        // Commands keep coming: ignored while latched; the robot stops at the e-stop deceleration.
+        let trace = run(&mut s, 1500, 2000, |_| true, &mut seq);
+        assert!(trace.iter().all(|(_, o)| o.mode == GatewayMode::Estop));
+        let stopped = trace.iter().find(|(_, o)| o.twist.vx == 0.0).unwrap().0;
+        assert!(
+            stopped - 1500 <= 502,
+            "1 m/s at 2 m/s² stops in 0.5 s, took {} ms",
+            stopped - 1500
+        );
+        // Engage false without reset does nothing; reset releases.
+        s.on_estop(&msgs::EStop {
+            engage: false,
+            reset: false,
+            ..Default::default()
+        });
+        assert!(s.estop_latched());
+        s.on_estop(&msgs::EStop {
+            engage: false,
+            reset: true,
+            ..Default::default()
+        });
+        assert!(!s.estop_latched());
+        let trace = run(&mut s, 3500, 500, |_| true, &mut seq);
+        assert_eq!(trace.last().unwrap().1.mode, GatewayMode::Active);
+        assert_eq!(s.count(InterventionReason::Estop), 1);
+    }
+
+    #[test]
+    fn bad_commands_never_reach_the_drivers() {
+        let mut s = SafetyLayer::new(Limits::default());
+        let t = 1000 * MS;
+        let mut nan = vel(1, t, 0.5);
+        nan.twist.as_mut().unwrap().wz = f64::NAN;
+        assert_eq!(
+            s.on_velocity(&nan, t),
+            Err(InterventionReason::NonFiniteRejected)
+        );
+        assert_eq!(
+            s.on_velocity(&vel(1, t, f64::INFINITY), t),
+            Err(InterventionReason::NonFiniteRejected)
+        );
+        assert_eq!(
+            s.on_velocity(&vel(1, t, 100.0), t),
+            Err(InterventionReason::OutOfRangeRejected)
+        );
+        assert_eq!(
+            s.on_leash(&leash(1, t, -3.0), t),
+            Err(InterventionReason::OutOfRangeRejected)
+        );
+        assert_eq!(
+            s.on_leash(&leash(1, t, 1e9), t),
+            Err(InterventionReason::OutOfRangeRejected)
+        );
+        assert_eq!(
+            s.on_velocity(&msgs::VelocityCommand::default(), t),
+            Err(InterventionReason::OutOfRangeRejected)
+        );
+        // None of it moved anything.
+        let o = s.tick(t, TICK_S);
+        assert_eq!((o.twist, o.mode), (Twist::default(), GatewayMode::Idle));
+        // Clamped, not rejected, just above the limit.
+        s.on_velocity(&vel(1, t, 1.5), t).unwrap();
+        assert_eq!(s.count(InterventionReason::VelocityClamped), 1);
+        s.on_leash(&leash(1, t, 30.0), t).unwrap();
+        assert_eq!(s.count(InterventionReason::TensionClamped), 1);
+        // Reordered: an older stamp, or the same stamp with an old sequence number.
+        assert_eq!(
+            s.on_velocity(&vel(2, t - 5 * MS, 0.3), t + MS),
+            Err(InterventionReason::OutOfOrderRejected)
+        );
+        assert_eq!(
+            s.on_velocity(&vel(1, t, 0.3), t + MS),
+            Err(InterventionReason::OutOfOrderRejected)
+        );
+        // Stale: delayed 0.5 s more than this stream's fastest delivery.
+        s.on_velocity(&vel(3, t + 20 * MS, 0.3), t + 20 * MS)
+            .unwrap();
+        assert_eq!(
+            s.on_velocity(&vel(4, t + 40 * MS, 0.3), t + 540 * MS),
+            Err(InterventionReason::StaleRejected)
+        );
+        // Another host's clock: a constant offset is not staleness.
+        let mut other = SafetyLayer::new(Limits::default());
+        let skew = 3_600_000 * MS;
+        for k in 1..10u64 {
+            other
+                .on_velocity(&vel(k, k * 20 * MS + skew, 0.3), k * 20 * MS)
+                .unwrap();
+        }
+        // A restarted publisher (seq 1) is accepted even with an older clock.
+        other.on_velocity(&vel(1, 5 * MS, 0.3), 200 * MS).unwrap();
+        assert!(s.interventions().iter().any(|c| c.count > 0));
+    }
+}
