@@ -4,10 +4,12 @@
 //! - [`safety`]: the safety layer between commands and drivers (deadman, e-stop latch, clamps, rejection
 //!   of non-finite, out-of-range, stale and reordered commands, intervention counts).
 //! - [`tension`]: the leash motor's PI tension loop with feed-forward and anti-windup.
+//! - [`driver`]: the quadruped and leash drivers as traits, and the simulation backend.
 //!
-//! The drivers and the simulation backend that runs them at 50 Hz (500 Hz for the tension loop) arrive with
-//! the rest of the gateway issue; the binary already joins the bus and reports its liveliness.
+//! The service loop that runs them over the bus arrives with the rest of the gateway issue; the binary
+//! already joins the bus and reports its liveliness.
 
+pub mod driver;
 pub mod safety;
 pub mod tension;
 
@@ -22,4 +24,6 @@ pub const SERVICE: &str = "gateway";
 pub struct Config {
     /// Limits of the safety layer.
     pub limits: safety::Limits,
+    /// The leash motor's tension loop.
+    pub tension: tension::TensionGains,
 }

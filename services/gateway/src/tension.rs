@@ -2,8 +2,11 @@
 //! limits, and anti-windup by conditional integration (the integrator only moves when that does not push
 //! further into saturation), so a saturated motor does not overshoot once the demand drops.
 
-/// Gains and limits of the tension loop.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// Gains and limits of the tension loop. Defaults: tuned on the simulated motor (5 N/A, 5 A, 30 Hz,
+/// 1 N friction) at 500 Hz, where a 2 -> 12 N step rises (10-90 %) in 8 ms with 3.4 % overshoot
+/// (`cargo test -p bvip-gateway --test tension_step -- --nocapture`).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct TensionGains {
     /// Proportional gain, A per N of error.
     pub kp_a_per_n: f64,
@@ -15,6 +18,18 @@ pub struct TensionGains {
     pub max_current_a: f64,
     /// Least current, A: the motor only pulls (negative values let it pay out actively).
     pub min_current_a: f64,
+}
+
+impl Default for TensionGains {
+    fn default() -> Self {
+        Self {
+            kp_a_per_n: 0.05,
+            ki_a_per_ns: 2.0,
+            feedforward_a_per_n: 0.2,
+            max_current_a: 5.0,
+            min_current_a: 0.0,
+        }
+    }
 }
 
 /// The loop's state.

@@ -15,6 +15,18 @@ pub struct Leash {
     pub tension_n: f64,
     /// True when the line is slack.
     pub slack: bool,
+    /// Motor current, A.
+    current_a: f64,
+}
+
+/// How the leash motor is driven.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Drive {
+    /// The motor's own tension loop tracks this tension, N, with the leash's `bandwidth_hz`.
+    Tension(f64),
+    /// Raw motor current, A (an outer tension loop, like the gateway's, closes the loop on the force
+    /// sensor); the spool's friction and the motor's mechanical lag act on it.
+    Current(f64),
 }
 
 impl Leash {
@@ -25,32 +37,50 @@ impl Leash {
             motor_tension_n: 0.0,
             tension_n: 0.0,
             slack: true,
+            current_a: 0.0,
         }
     }
 
     /// Motor current, A.
-    pub fn motor_current_a(&self, p: &LeashParams) -> f64 {
-        self.motor_tension_n / p.newtons_per_amp
+    pub fn motor_current_a(&self) -> f64 {
+        self.current_a
     }
 
-    /// Advances `dt_s` towards `target_tension_n`, with the line's far end `distance_m` from the
+    /// Advances `dt_s` with the motor driven by `drive`, the line's far end `distance_m` from the
     /// attachment point and the length capped at `target_length_m` (0 or less: no cap below the maximum).
     pub fn step(
         &mut self,
         p: &LeashParams,
         dt_s: f64,
-        target_tension_n: f64,
+        drive: Drive,
         target_length_m: f64,
         distance_m: f64,
     ) {
         let max_tension = p.max_tension_n();
-        let target = if target_tension_n.is_finite() {
-            target_tension_n.clamp(0.0, max_tension)
-        } else {
-            0.0
-        };
-        let alpha = 1.0 - (-std::f64::consts::TAU * p.bandwidth_hz * dt_s).exp();
-        self.motor_tension_n += (target - self.motor_tension_n) * alpha;
+        match drive {
+            Drive::Tension(target_tension_n) => {
+                let target = if target_tension_n.is_finite() {
+                    target_tension_n.clamp(0.0, max_tension)
+                } else {
+                    0.0
+                };
+                let alpha = 1.0 - (-std::f64::consts::TAU * p.bandwidth_hz * dt_s).exp();
+                self.motor_tension_n += (target - self.motor_tension_n) * alpha;
+                self.current_a = self.motor_tension_n / p.newtons_per_amp;
+            }
+            Drive::Current(current_a) => {
+                let i = if current_a.is_finite() {
+                    current_a.clamp(0.0, p.current_limit_a)
+                } else {
+                    0.0
+                };
+                self.current_a = i;
+                // Torque through the spool, less the gear's friction, with the motor's mechanical lag.
+                let produced = (i * p.newtons_per_amp - p.friction_n).max(0.0);
+                let alpha = 1.0 - (-std::f64::consts::TAU * p.motor_bandwidth_hz * dt_s).exp();
+                self.motor_tension_n += (produced - self.motor_tension_n) * alpha;
+            }
+        }
 
         let cap = if target_length_m.is_finite() && target_length_m > 0.0 {
             target_length_m.clamp(p.min_length_m, p.max_length_m)

@@ -95,6 +95,11 @@ pub struct LeashParams {
     pub reel_speed_mps: f64,
     /// Stiffness at the length end stop, N/m (the clutch slips at the current limit). 400.
     pub end_stop_stiffness_npm: f64,
+    /// Mechanical bandwidth of the motor and spool when driven by current, Hz. 30: a small BLDC with a
+    /// light spool.
+    pub motor_bandwidth_hz: f64,
+    /// Friction of the gear and spool, N at the line. 1.0: why an outer loop needs integral action.
+    pub friction_n: f64,
 }
 
 impl Default for LeashParams {
@@ -111,6 +116,8 @@ impl Default for LeashParams {
             newtons_per_amp: 5.0,
             reel_speed_mps: 0.8,
             end_stop_stiffness_npm: 400.0,
+            motor_bandwidth_hz: 30.0,
+            friction_n: 1.0,
         }
     }
 }
@@ -327,6 +334,13 @@ impl SimParams {
             ("leash.current_limit_a", l.current_limit_a, 0.0, 100.0),
             ("leash.newtons_per_amp", l.newtons_per_amp, 0.01, 100.0),
             ("leash.reel_speed_mps", l.reel_speed_mps, 0.01, 10.0),
+            (
+                "leash.motor_bandwidth_hz",
+                l.motor_bandwidth_hz,
+                0.1,
+                1000.0,
+            ),
+            ("leash.friction_n", l.friction_n, 0.0, 20.0),
             (
                 "leash.end_stop_stiffness_npm",
                 l.end_stop_stiffness_npm,

@@ -4,7 +4,7 @@ use std::sync::Arc;
 
 use bvip_grid::Grid;
 
-use crate::leash::Leash;
+use crate::leash::{Drive, Leash};
 use crate::noise::Noise;
 use crate::params::SimParams;
 use crate::person::Person;
@@ -165,6 +165,16 @@ impl World {
     /// Advances one step with body twist `command` and leash target `leash`. Non-finite command fields
     /// count as zero (the gateway rejects them before this; the simulator must not be poisoned).
     pub fn step(&mut self, command: Twist, leash: LeashTarget) -> Truth {
+        self.advance(command, Drive::Tension(leash.tension_n), leash.length_m)
+    }
+
+    /// Advances one step with body twist `command` and the leash motor driven by raw current `current_a`
+    /// (A), the length capped at `length_m` (0: the leash's maximum): for an outer tension loop.
+    pub fn step_current(&mut self, command: Twist, current_a: f64, length_m: f64) -> Truth {
+        self.advance(command, Drive::Current(current_a), length_m)
+    }
+
+    fn advance(&mut self, command: Twist, drive: Drive, length_m: f64) -> Truth {
         let p = &self.params;
         let dt = p.step_s;
         let finite = |v: f64| if v.is_finite() { v } else { 0.0 };
@@ -194,15 +204,13 @@ impl World {
                     let dy = person.position_m.1 - attach.1;
                     let dz = p.leash.hand_height_m - p.leash.attach_height_m;
                     let distance = (dx * dx + dy * dy + dz * dz).sqrt();
-                    self.leash
-                        .step(&p.leash, dt, leash.tension_n, leash.length_m, distance);
+                    self.leash.step(&p.leash, dt, drive, length_m, distance);
                     let e = (dx / distance, dy / distance, dz / distance);
                     let t = self.leash.tension_n;
                     (e, (t * e.0, t * e.1), (-t * e.0, -t * e.1))
                 }
                 (None, None) => {
-                    self.leash
-                        .step(&p.leash, dt, leash.tension_n, leash.length_m, 0.0);
+                    self.leash.step(&p.leash, dt, drive, length_m, 0.0);
                     ((0.0, 0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
                 }
             };
@@ -266,7 +274,7 @@ impl World {
             leash_length_m: self.leash.length_m,
             leash_direction: direction,
             slack: self.leash.slack,
-            motor_current_a: self.leash.motor_current_a(&p.leash),
+            motor_current_a: self.leash.motor_current_a(),
             collisions: self.collisions,
         };
         self.last = Some(truth);
