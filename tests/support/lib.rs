@@ -86,6 +86,12 @@ impl Proc {
         None
     }
 
+    /// Kills the process at once (SIGKILL), as a crash or a pulled cable would end it.
+    pub fn kill(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+
     /// Sends SIGTERM and waits up to `timeout` for a clean exit; true if it exited successfully.
     pub fn terminate(&mut self, timeout: Duration) -> bool {
         if let Ok(Some(status)) = self.child.try_wait() {

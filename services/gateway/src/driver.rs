@@ -81,6 +81,7 @@ pub struct SimBackend {
     current_a: f64,
     max_length_m: f64,
     frame: Option<bvip_sim::sensors::SensorFrame>,
+    pending_scan: Option<bvip_sim::sensors::Scan>,
 }
 
 impl SimBackend {
@@ -99,6 +100,7 @@ impl SimBackend {
             current_a: 0.0,
             max_length_m,
             frame: None,
+            pending_scan: None,
         })
     }
 
@@ -115,7 +117,16 @@ impl SimBackend {
             self.max_length_m,
         );
         self.frame = self.world.sense();
+        // Scans come at their own rate: keep the newest until it is taken.
+        if let Some(scan) = self.frame.as_mut().and_then(|f| f.scan.take()) {
+            self.pending_scan = Some(scan);
+        }
         truth
+    }
+
+    /// The newest LiDAR scan not taken yet.
+    pub fn take_scan(&mut self) -> Option<bvip_sim::sensors::Scan> {
+        self.pending_scan.take()
     }
 
     /// The latest sensor frame (LiDAR scan included when one was due).

@@ -9,6 +9,7 @@
 //! The service loop that runs them over the bus arrives with the rest of the gateway issue; the binary
 //! already joins the bus and reports its liveliness.
 
+pub mod control;
 pub mod driver;
 pub mod safety;
 pub mod tension;
@@ -26,4 +27,48 @@ pub struct Config {
     pub limits: safety::Limits,
     /// The leash motor's tension loop.
     pub tension: tension::TensionGains,
+    /// The simulation backend (the only backend so far).
+    pub sim: SimSettings,
+}
+
+/// Settings of the simulation backend. Every number it produces is simulated.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimSettings {
+    /// Map the simulated world is built on (ROS `.yaml` or MovingAI `.map`); None: the built-in 24 m x 16 m
+    /// hall of the data-collection protocol.
+    pub map: Option<std::path::PathBuf>,
+    /// Which simulated person holds the leash: a volunteer (`v01`..`v10`) or held-out (`h01`..`h10`) id.
+    pub person: String,
+    /// Robot start, m and rad (map frame); the person starts 1.5 m behind the leash's attachment point.
+    pub robot_x_m: f64,
+    /// Robot start y, m.
+    pub robot_y_m: f64,
+    /// Robot start heading, rad.
+    pub robot_yaw_rad: f64,
+    /// Seed of the simulation.
+    pub seed: u64,
+}
+
+impl Default for SimSettings {
+    fn default() -> Self {
+        Self {
+            map: None,
+            person: "v05".into(),
+            robot_x_m: 6.0,
+            robot_y_m: 8.0,
+            robot_yaw_rad: 0.0,
+            seed: 1,
+        }
+    }
+}
+
+impl SimSettings {
+    /// The simulated person of this id.
+    pub fn person_params(&self) -> Option<bvip_sim::PersonParams> {
+        bvip_sim::population::volunteers()
+            .into_iter()
+            .chain(bvip_sim::population::held_out())
+            .find(|p| p.id == self.person)
+    }
 }

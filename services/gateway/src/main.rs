@@ -1,8 +1,19 @@
-//! `bvip-gateway`: The only service on the robot: drives the quadruped and the leash motor and is the last line of safety.
+//! `bvip-gateway`: the only service on the robot. Runs the control loop (safety layer, drivers, tension
+//! loop) on its own thread at 500 Hz and exchanges commands and sensor states with the bus.
 
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use bvip_bus::{Bus, topics};
+use bvip_gateway::control::{ControlLoop, Incoming, Outgoing, Rates};
+use bvip_gateway::driver::SimBackend;
+use bvip_gateway::{Config, SERVICE};
+use bvip_msgs::clock::monotonic_ns;
 use clap::Parser;
 
-/// The only service on the robot: drives the quadruped and the leash motor and is the last line of safety.
+/// The robot's gateway: drives the quadruped and the leash motor, and is the last line of safety.
 #[derive(Debug, Parser)]
 #[command(name = "bvip-gateway", version)]
 struct Cli {
@@ -13,11 +24,154 @@ struct Cli {
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
-    let (node, _config) = bvip_node::start::<bvip_gateway::Config>(
-        bvip_gateway::SERVICE,
-        env!("CARGO_PKG_VERSION"),
-        &cli.node,
-    )
-    .await?;
-    node.run_until_shutdown().await
+    let (node, config) =
+        bvip_node::start::<Config>(SERVICE, env!("CARGO_PKG_VERSION"), &cli.node).await?;
+    let settings: Config = config.service;
+    let backend = sim_backend(&settings).context("gateway: cannot start the simulation backend")?;
+    let rates = Rates::default();
+    let control = ControlLoop::new(
+        backend,
+        settings.limits.clone(),
+        settings.tension,
+        rates,
+        node.bus().keys().robot_id(),
+    );
+    let (cmd_tx, cmd_rx) = std::sync::mpsc::channel::<(Incoming, u64)>();
+    let (out_tx, out_rx) = tokio::sync::mpsc::unbounded_channel::<Outgoing>();
+    let stop = Arc::new(AtomicBool::new(false));
+    let worker = {
+        let stop = stop.clone();
+        std::thread::Builder::new()
+            .name("gateway-control".into())
+            .spawn(move || run_loop(control, rates, cmd_rx, out_tx, stop))
+            .context("gateway: cannot start the control thread")?
+    };
+    let bus = node.bus().clone();
+    tracing::info!(backend = "sim", person = %settings.sim.person, "control loop running at 500 Hz");
+    let result = tokio::select! {
+        r = receive(bus.clone(), cmd_tx) => r,
+        r = publish(bus.clone(), out_rx) => r,
+        _ = bvip_node::shutdown_signal() => Ok(()),
+    };
+    stop.store(true, Ordering::Relaxed);
+    let _ = worker.join();
+    node.stop().await?;
+    result
+}
+
+fn sim_backend(settings: &Config) -> anyhow::Result<SimBackend> {
+    let sim = &settings.sim;
+    let person = sim.person_params().with_context(|| {
+        format!(
+            "no simulated person `{}` (use v01..v10 or h01..h10)",
+            sim.person
+        )
+    })?;
+    let grid = match &sim.map {
+        Some(path) => Arc::new(load_map(path)?),
+        None => bvip_sim::protocol::hmp_hall(),
+    };
+    let mut params = bvip_sim::SimParams {
+        step_s: Rates::default().tick_s,
+        seed: sim.seed,
+        person,
+        ..Default::default()
+    };
+    params.sensors.lidar_hz = 10.0;
+    let robot = bvip_sim::Pose {
+        x: sim.robot_x_m,
+        y: sim.robot_y_m,
+        yaw: sim.robot_yaw_rad,
+    };
+    let (s, c) = robot.yaw.sin_cos();
+    let back = params.leash.attach_x_m - 1.5;
+    let person_at = (robot.x + c * back, robot.y + s * back);
+    Ok(SimBackend::new(params, grid, robot, Some(person_at))?)
+}
+
+/// Loads the simulated world's map by its extension.
+fn load_map(path: &std::path::Path) -> anyhow::Result<bvip_grid::Grid> {
+    let grid = match path.extension().and_then(|e| e.to_str()) {
+        Some("map") => bvip_grid::movingai::load(path)?,
+        _ => bvip_grid::ros::load(path)?,
+    };
+    Ok(grid)
+}
+
+/// The control thread: one tick every period, commands drained before each tick.
+fn run_loop(
+    mut control: ControlLoop<SimBackend>,
+    rates: Rates,
+    commands: std::sync::mpsc::Receiver<(Incoming, u64)>,
+    out: tokio::sync::mpsc::UnboundedSender<Outgoing>,
+    stop: Arc<AtomicBool>,
+) {
+    let period = Duration::from_secs_f64(rates.tick_s);
+    let mut next = Instant::now();
+    let mut messages = Vec::new();
+    while !stop.load(Ordering::Relaxed) {
+        next += period;
+        let now = Instant::now();
+        if next > now {
+            std::thread::sleep(next - now);
+        } else if now - next > 20 * period {
+            // Far behind (the machine stalled): resynchronise instead of bursting ticks.
+            next = now;
+        }
+        while let Ok((incoming, at)) = commands.try_recv() {
+            control.command(&incoming, at);
+        }
+        control.tick(monotonic_ns(), &mut messages);
+        for m in messages.drain(..) {
+            if out.send(m).is_err() {
+                return;
+            }
+        }
+    }
+}
+
+/// Forwards the command topics to the control thread, stamped with their arrival time.
+async fn receive(
+    bus: Arc<Bus>,
+    tx: std::sync::mpsc::Sender<(Incoming, u64)>,
+) -> anyhow::Result<()> {
+    let velocity = bus.subscriber(topics::VELOCITY_COMMAND).await?;
+    let leash = bus.subscriber(topics::LEASH_COMMAND).await?;
+    let estop = bus.subscriber(topics::ESTOP).await?;
+    loop {
+        let incoming = tokio::select! {
+            r = velocity.recv() => Incoming::Velocity(r?.message),
+            r = leash.recv() => Incoming::Leash(r?.message),
+            r = estop.recv() => Incoming::EStop(r?.message),
+        };
+        if tx.send((incoming, monotonic_ns())).is_err() {
+            anyhow::bail!("the control thread stopped");
+        }
+    }
+}
+
+/// Publishes what the control thread produces.
+async fn publish(
+    bus: Arc<Bus>,
+    mut rx: tokio::sync::mpsc::UnboundedReceiver<Outgoing>,
+) -> anyhow::Result<()> {
+    let odom = bus.publisher(topics::ROBOT_ODOM).await?;
+    let leash = bus.publisher(topics::LEASH_STATE).await?;
+    let scan = bus.publisher(topics::LASER_SCAN).await?;
+    let torso = bus.publisher(topics::TORSO_DETECTION).await?;
+    let status = bus.publisher(topics::GATEWAY_STATUS).await?;
+    let truth_robot = bus.publisher(topics::SIM_TRUTH_ROBOT).await?;
+    let truth_human = bus.publisher(topics::SIM_TRUTH_HUMAN).await?;
+    while let Some(m) = rx.recv().await {
+        match &m {
+            Outgoing::Odometry(x) => odom.put(x).await?,
+            Outgoing::Leash(x) => leash.put(x).await?,
+            Outgoing::Scan(x) => scan.put(x).await?,
+            Outgoing::Torso(x) => torso.put(x).await?,
+            Outgoing::Status(x) => status.put(x).await?,
+            Outgoing::TruthRobot(x) => truth_robot.put(x).await?,
+            Outgoing::TruthHuman(x) => truth_human.put(x).await?,
+        }
+    }
+    anyhow::bail!("the control thread stopped")
 }

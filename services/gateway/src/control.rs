@@ -1,0 +1,290 @@
+//! The gateway's control loop, one tick at the tension loop's rate: commands through the safety layer to
+//! the drivers, the tension loop closed on the force sensor, and what the gateway publishes. Pure: the
+//! service feeds it commands and forwards its messages to the bus.
+
+use bvip_msgs::{self as msgs, GatewayMode, HeaderStamper};
+
+use crate::driver::{DriverError, LeashDriver, QuadrupedDriver, SimBackend};
+use crate::safety::{Limits, SafetyLayer};
+use crate::tension::{TensionGains, TensionLoop};
+
+/// A backend: both drivers, advanced once per tick, optionally with extra sensors and ground truth.
+pub trait Backend: QuadrupedDriver + LeashDriver {
+    /// Its name in the status ("sim", a hardware driver's name).
+    fn name(&self) -> &'static str;
+    /// Lets the hardware (or the simulation) advance one tick.
+    fn advance(&mut self) -> Result<(), DriverError>;
+    /// Extra messages this tick (LiDAR scans, torso detections, simulator truth), stamped with `stamp_ns`.
+    fn extras(&mut self, _stamp_ns: u64, _out: &mut Vec<Outgoing>) {}
+}
+
+/// A command for the gateway, as received.
+#[derive(Debug, Clone)]
+pub enum Incoming {
+    /// A velocity command.
+    Velocity(msgs::VelocityCommand),
+    /// A leash command.
+    Leash(msgs::LeashCommand),
+    /// An e-stop or its reset.
+    EStop(msgs::EStop),
+}
+
+/// A message for the bus.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Outgoing {
+    /// Raw odometry (`state/robot/odom`).
+    Odometry(msgs::RobotState),
+    /// The leash (`state/leash`).
+    Leash(msgs::LeashState),
+    /// A LiDAR scan (`sensor/scan`).
+    Scan(msgs::LaserScan),
+    /// The torso tag (`sensor/torso`).
+    Torso(msgs::TorsoDetection),
+    /// The gateway's status (`status/gateway`).
+    Status(msgs::GatewayStatus),
+    /// Simulator truth of the robot (`sim/truth/robot`).
+    TruthRobot(msgs::RobotState),
+    /// Simulator truth of the person (`sim/truth/human`).
+    TruthHuman(msgs::HumanState),
+}
+
+/// Rates of the loop's outputs, as tick divisors.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Rates {
+    /// Tick period, s (0.002: 500 Hz).
+    pub tick_s: f64,
+    /// Sensor messages every this many ticks (10: 50 Hz).
+    pub sensor_every: u64,
+    /// Status every this many ticks (50: 10 Hz), and at once on a mode change.
+    pub status_every: u64,
+}
+
+impl Default for Rates {
+    fn default() -> Self {
+        Self {
+            tick_s: 0.002,
+            sensor_every: 10,
+            status_every: 50,
+        }
+    }
+}
+
+/// The control loop over a backend.
+pub struct ControlLoop<B: Backend> {
+    backend: B,
+    safety: SafetyLayer,
+    tension: TensionLoop,
+    rates: Rates,
+    ticks: u64,
+    last_mode: GatewayMode,
+    measured_tension_n: f64,
+    faults: Vec<String>,
+    odom_stamper: HeaderStamper,
+    leash_stamper: HeaderStamper,
+    status_stamper: HeaderStamper,
+    rejected: u64,
+}
+
+impl<B: Backend> ControlLoop<B> {
+    /// A loop over `backend` for `robot_id`.
+    pub fn new(
+        backend: B,
+        limits: Limits,
+        gains: TensionGains,
+        rates: Rates,
+        robot_id: &str,
+    ) -> Self {
+        Self {
+            backend,
+            safety: SafetyLayer::new(limits),
+            tension: TensionLoop::new(gains),
+            rates,
+            ticks: 0,
+            last_mode: GatewayMode::Unspecified,
+            measured_tension_n: 0.0,
+            faults: Vec::new(),
+            odom_stamper: HeaderStamper::new(robot_id, "odom"),
+            leash_stamper: HeaderStamper::new(robot_id, "base_link"),
+            status_stamper: HeaderStamper::new(robot_id, ""),
+            rejected: 0,
+        }
+    }
+
+    /// Takes a command received at `now_ns`; a rejected one is counted by the safety layer.
+    pub fn command(&mut self, incoming: &Incoming, now_ns: u64) {
+        let result = match incoming {
+            Incoming::Velocity(c) => self.safety.on_velocity(c, now_ns),
+            Incoming::Leash(c) => self.safety.on_leash(c, now_ns),
+            Incoming::EStop(e) => {
+                self.safety.on_estop(e);
+                Ok(())
+            }
+        };
+        if result.is_err() {
+            self.rejected += 1;
+        }
+    }
+
+    /// Commands rejected so far.
+    pub fn rejected(&self) -> u64 {
+        self.rejected
+    }
+
+    /// The backend.
+    pub fn backend(&self) -> &B {
+        &self.backend
+    }
+
+    /// One tick at `now_ns`: safety, drivers, tension loop; appends what to publish to `out`.
+    pub fn tick(&mut self, now_ns: u64, out: &mut Vec<Outgoing>) {
+        let output = self.safety.tick(now_ns, self.rates.tick_s);
+        self.faults.clear();
+        if let Err(e) = self.backend.send_velocity(output.twist) {
+            self.faults.push(e.to_string());
+        }
+        let leash = self.backend.read();
+        match &leash {
+            Ok(l) => self.measured_tension_n = l.tension_n,
+            Err(e) => self.faults.push(e.to_string()),
+        }
+        let current =
+            self.tension
+                .step(output.tension_n, self.measured_tension_n, self.rates.tick_s);
+        if let Err(e) = self.backend.set_current(current, output.length_m) {
+            self.faults.push(e.to_string());
+        }
+        if let Err(e) = self.backend.advance() {
+            self.faults.push(e.to_string());
+        }
+        self.ticks += 1;
+
+        if self.ticks.is_multiple_of(self.rates.sensor_every) {
+            if let Ok(o) = self.backend.read_odometry() {
+                out.push(Outgoing::Odometry(msgs::RobotState {
+                    header: Some(self.odom_stamper.stamp_at(now_ns)),
+                    pose: Some(msgs::Pose2D {
+                        x: o.x_m,
+                        y: o.y_m,
+                        yaw: o.yaw_rad,
+                    }),
+                    twist: Some(msgs::Twist2D {
+                        vx: o.twist.vx,
+                        vy: o.twist.vy,
+                        wz: o.twist.wz,
+                    }),
+                    pose_covariance: None,
+                    on_free_cell: true,
+                }));
+            }
+            if let Ok(l) = self.backend.read() {
+                out.push(Outgoing::Leash(msgs::LeashState {
+                    header: Some(self.leash_stamper.stamp_at(now_ns)),
+                    tension_n: l.tension_n,
+                    length_m: l.length_m,
+                    yaw_rad: l.yaw_rad,
+                    pitch_rad: l.pitch_rad,
+                    motor_current_a: l.current_a,
+                    slack: l.tension_n < bvip_sim::sensors::SLACK_BELOW_N,
+                }));
+            }
+            self.backend.extras(now_ns, out);
+        }
+        if output.mode != self.last_mode || self.ticks.is_multiple_of(self.rates.status_every) {
+            self.last_mode = output.mode;
+            let (vel_age, leash_age) = self.safety.command_ages_s(now_ns);
+            out.push(Outgoing::Status(msgs::GatewayStatus {
+                header: Some(self.status_stamper.stamp_at(now_ns)),
+                mode: output.mode as i32,
+                last_velocity_command_age_s: vel_age,
+                last_leash_command_age_s: leash_age,
+                interventions: self.safety.interventions(),
+                limits_hit: self.safety.take_limits_hit(),
+                faults: self.faults.clone(),
+                backend: self.backend.name().to_owned(),
+                applied_twist: Some(msgs::Twist2D {
+                    vx: output.twist.vx,
+                    vy: output.twist.vy,
+                    wz: output.twist.wz,
+                }),
+                applied_tension_n: output.tension_n,
+                measured_tension_n: self.measured_tension_n,
+            }));
+        }
+    }
+}
+
+impl Backend for SimBackend {
+    fn name(&self) -> &'static str {
+        "sim"
+    }
+
+    fn advance(&mut self) -> Result<(), DriverError> {
+        self.step();
+        Ok(())
+    }
+
+    fn extras(&mut self, stamp_ns: u64, out: &mut Vec<Outgoing>) {
+        let Some(truth) = self.world().truth().copied() else {
+            return;
+        };
+        let header = |frame: &str| msgs::Header {
+            stamp_ns,
+            frame_id: frame.to_owned(),
+            ..Default::default()
+        };
+        out.push(Outgoing::TruthRobot(msgs::RobotState {
+            header: Some(header("map")),
+            pose: Some(msgs::Pose2D {
+                x: truth.robot_pose.x,
+                y: truth.robot_pose.y,
+                yaw: truth.robot_pose.yaw,
+            }),
+            twist: Some(msgs::Twist2D {
+                vx: truth.robot_twist.vx,
+                vy: truth.robot_twist.vy,
+                wz: truth.robot_twist.wz,
+            }),
+            pose_covariance: None,
+            on_free_cell: true,
+        }));
+        if truth.person_position_m.0.is_finite() {
+            out.push(Outgoing::TruthHuman(msgs::HumanState {
+                header: Some(header("map")),
+                position: Some(msgs::Vec2 {
+                    x: truth.person_position_m.0,
+                    y: truth.person_position_m.1,
+                }),
+                velocity: Some(msgs::Vec2 {
+                    x: truth.person_velocity_mps.0,
+                    y: truth.person_velocity_mps.1,
+                }),
+                source: msgs::HumanSource::GroundTruth as i32,
+                quality: 1.0,
+                ..Default::default()
+            }));
+        }
+        if let Some((x, y)) = self.frame().and_then(|f| f.tag_body_m) {
+            out.push(Outgoing::Torso(msgs::TorsoDetection {
+                header: Some(header("base_link")),
+                position: Some(msgs::Vec2 { x, y }),
+                sigma_m: self.world().params().sensors.tag_sigma_m,
+            }));
+        }
+        if let Some(scan) = self.take_scan() {
+            let s = &self.world().params().sensors;
+            out.push(Outgoing::Scan(msgs::LaserScan {
+                header: Some(header("base_link")),
+                angle_min_rad: scan.angle_min_rad,
+                angle_max_rad: scan.angle_min_rad
+                    + scan.angle_increment_rad * (scan.ranges_m.len().saturating_sub(1)) as f64,
+                angle_increment_rad: scan.angle_increment_rad,
+                time_increment_s: 0.0,
+                scan_time_s: 1.0 / s.lidar_hz.max(1e-9),
+                range_min_m: s.lidar_min_range_m,
+                range_max_m: s.lidar_max_range_m,
+                ranges_m: scan.ranges_m,
+                intensities: Vec::new(),
+            }));
+        }
+    }
+}

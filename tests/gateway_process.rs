@@ -1,0 +1,115 @@
+//! The gateway as a process with its simulation backend: a command publisher in another process is
+//! killed mid-run, and the gateway's own status shows the controlled stop (simulated robot).
+
+use std::time::{Duration, Instant};
+
+use bvip_system_tests::{Proc, router};
+
+#[test]
+fn the_robot_stops_safely_when_its_commander_dies() {
+    let (_router, endpoint) = router();
+    let _gateway = Proc::start("bvip-gateway", &["--connect", &endpoint]);
+    let status = Proc::start(
+        "bvip",
+        &[
+            "echo",
+            "status/gateway",
+            "--duration",
+            "60",
+            "--connect",
+            &endpoint,
+        ],
+    );
+    let mut commander = Proc::start(
+        "bvip",
+        &[
+            "pub",
+            "cmd/velocity",
+            r#"{"twist": {"vx": 0.6}}"#,
+            "--rate",
+            "50",
+            "--count",
+            "100000",
+            "--connect",
+            &endpoint,
+        ],
+    );
+    let _leash = Proc::start(
+        "bvip",
+        &[
+            "pub",
+            "cmd/leash",
+            r#"{"target_tension_n": 6.0}"#,
+            "--rate",
+            "50",
+            "--count",
+            "100000",
+            "--connect",
+            &endpoint,
+        ],
+    );
+    let parse =
+        |line: String| serde_json::from_str::<serde_json::Value>(&line).expect("JSON status");
+    let vx = |s: &serde_json::Value| s["applied_twist"]["vx"].as_f64().unwrap_or(0.0);
+    let stamp = |s: &serde_json::Value| {
+        s["header"]["stamp_ns"]
+            .as_str()
+            .unwrap()
+            .parse::<u64>()
+            .unwrap()
+    };
+    // Until the robot is cruising at the commanded speed.
+    let deadline = Instant::now() + Duration::from_secs(40);
+    loop {
+        let s = parse(status.line(Duration::from_secs(40)).expect("status"));
+        if s["mode"] == "GATEWAY_MODE_ACTIVE" && (vx(&s) - 0.6).abs() < 1e-6 {
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the gateway never became active at 0.6 m/s: {s}"
+        );
+    }
+    commander.kill();
+    let mut braking: Option<serde_json::Value> = None;
+    let mut stopped: Option<serde_json::Value> = None;
+    let mut max_tension: f64 = 0.0;
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while stopped.is_none() && Instant::now() < deadline {
+        let Some(line) = status.line(Duration::from_secs(5)) else {
+            break;
+        };
+        let s = parse(line);
+        max_tension = max_tension
+            .max(s["applied_tension_n"].as_f64().unwrap_or(0.0))
+            .max(s["measured_tension_n"].as_f64().unwrap_or(0.0));
+        if braking.is_none() && s["mode"] == "GATEWAY_MODE_DEADMAN_STOP" {
+            braking = Some(s.clone());
+        }
+        if braking.is_some() && vx(&s) == 0.0 {
+            stopped = Some(s);
+        }
+    }
+    let braking = braking.expect("the gateway entered a deadman stop");
+    let stopped = stopped.expect("the robot stopped");
+    let age = braking["last_velocity_command_age_s"].as_f64().unwrap();
+    let stop_s = (stamp(&stopped) - stamp(&braking)) as f64 * 1e-9;
+    eprintln!(
+        "deadman (simulated robot): braking began {:.0} ms after the last command, stopped {:.2} s later \
+         (status at 10 Hz: ±0.1 s), tension at most {:.1} N",
+        age * 1e3,
+        stop_s,
+        max_tension
+    );
+    assert!(age <= 0.170, "braking began {age} s after the last command");
+    assert!(
+        stop_s <= 1.0 + 0.1,
+        "stopped {stop_s} s after braking began"
+    );
+    assert!(max_tension <= 20.0, "tension reached {max_tension} N");
+    let hold = stopped["applied_tension_n"].as_f64().unwrap();
+    assert!(
+        (hold - 1.0).abs() < 1e-6,
+        "leash held at the gentle minimum: {hold} N"
+    );
+}
