@@ -113,3 +113,82 @@ fn the_robot_stops_safely_when_its_commander_dies() {
         "leash held at the gentle minimum: {hold} N"
     );
 }
+
+#[test]
+fn garbage_on_every_command_topic_does_not_stop_the_gateway() {
+    let (_router, endpoint) = router();
+    let _gateway = Proc::start("bvip-gateway", &["--connect", &endpoint]);
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap();
+    runtime.block_on(async {
+        let mut config = zenoh::Config::default();
+        config.insert_json5("mode", r#""client""#).unwrap();
+        config
+            .insert_json5("connect/endpoints", &format!(r#"["{endpoint}"]"#))
+            .unwrap();
+        config
+            .insert_json5("scouting/multicast/enabled", "false")
+            .unwrap();
+        let session = zenoh::open(config).await.unwrap();
+        // Wait until the gateway is up: its status arrives.
+        let status = session
+            .declare_subscriber("bvip/guide1/status/gateway")
+            .await
+            .unwrap();
+        tokio::time::timeout(Duration::from_secs(30), status.recv_async())
+            .await
+            .expect("gateway status")
+            .unwrap();
+        let garbage: [&[u8]; 4] = [
+            &[0xff; 32],
+            b"not a command",
+            &[],
+            &[0x0a, 0xff, 0xff, 0xff],
+        ];
+        for topic in ["cmd/velocity", "cmd/leash", "cmd/estop"] {
+            let key = format!("bvip/guide1/{topic}");
+            for bytes in garbage {
+                for encoding in [
+                    "application/protobuf;bvip.v1.VelocityCommand",
+                    "zenoh/bytes",
+                    "text/plain",
+                ] {
+                    session
+                        .put(&key, bytes.to_vec())
+                        .encoding(encoding)
+                        .await
+                        .unwrap();
+                }
+            }
+        }
+        // The gateway keeps publishing its status, and its heartbeat counts what it dropped.
+        let heartbeat = session
+            .declare_subscriber("bvip/guide1/heartbeat/gateway")
+            .await
+            .unwrap();
+        let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
+        let mut dropped = 0;
+        while dropped == 0 && tokio::time::Instant::now() < deadline {
+            let beat = tokio::time::timeout(Duration::from_secs(3), heartbeat.recv_async())
+                .await
+                .expect("heartbeat")
+                .unwrap();
+            let beat = <bvip_msgs::Heartbeat as prost::Message>::decode(
+                beat.payload().to_bytes().as_ref(),
+            )
+            .unwrap();
+            dropped = beat.bus.map_or(0, |b| b.decode_errors);
+        }
+        assert!(dropped > 0, "the gateway counted the garbage it dropped");
+        for _ in 0..5 {
+            tokio::time::timeout(Duration::from_secs(3), status.recv_async())
+                .await
+                .expect("status after the garbage")
+                .unwrap();
+        }
+        session.close().await.unwrap();
+    });
+}

@@ -120,9 +120,18 @@ impl Drop for Proc {
     }
 }
 
-/// A `bvip router` on a fresh loopback port, and the endpoint to connect to it.
+/// A `bvip router` on a fresh loopback port, listening, and the endpoint to connect to it.
 pub fn router() -> (Proc, String) {
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let port = free_port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
     let proc = Proc::start("bvip", &["router", "--listen", &endpoint]);
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(
+            Instant::now() < deadline,
+            "bvip router did not listen on {endpoint} within 20 s"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
     (proc, endpoint)
 }
