@@ -54,6 +54,8 @@ fn leash(seq: u64, stamp_ns: u64, source_stamp_ns: u64) -> LeashState {
         pitch_rad: -0.52,
         motor_current_a: 1.7,
         slack: false,
+        length_rate_mps: 0.042,
+        direction_yaw_rate_radps: -0.113,
     }
 }
 

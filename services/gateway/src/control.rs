@@ -185,6 +185,8 @@ impl<B: Backend> ControlLoop<B> {
                     pitch_rad: l.pitch_rad,
                     motor_current_a: l.current_a,
                     slack: l.tension_n < bvip_sim::sensors::SLACK_BELOW_N,
+                    length_rate_mps: l.length_rate_mps,
+                    direction_yaw_rate_radps: l.yaw_rate_radps,
                 }));
             }
             self.backend.extras(now_ns, out);

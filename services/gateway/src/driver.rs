@@ -55,6 +55,10 @@ pub struct LeashSensors {
     pub pitch_rad: f64,
     /// Motor current, A.
     pub current_a: f64,
+    /// Length rate from the motor's encoder, m/s.
+    pub length_rate_mps: f64,
+    /// Yaw rate of the leash direction in the world (leash IMU gyro), rad/s.
+    pub yaw_rate_radps: f64,
 }
 
 /// The quadruped's locomotion controller.
@@ -182,6 +186,8 @@ impl LeashDriver for SimBackend {
             yaw_rad: f.leash.yaw_rad,
             pitch_rad: f.leash.pitch_rad,
             current_a: f.leash.motor_current_a,
+            length_rate_mps: f.leash.length_rate_mps,
+            yaw_rate_radps: f.leash.yaw_rate_radps,
         })
     }
 }

@@ -41,6 +41,14 @@ pub struct Config {
     pub tag_sigma_m: f64,
     /// Spread between the hand on the leash and the body centre, m (1 σ).
     pub hand_offset_sigma_m: f64,
+    /// Odometry velocity noise, m/s (1 σ per component).
+    pub odometry_sigma_mps: f64,
+    /// Leash motor encoder length-rate noise, m/s (1 σ).
+    pub length_rate_sigma_mps: f64,
+    /// Leash IMU gyro noise, rad/s (1 σ).
+    pub gyro_sigma_radps: f64,
+    /// How fast the hand moves about the body centre while stepping, m/s (1 σ).
+    pub hand_motion_sigma_mps: f64,
     /// Person filter: white acceleration spectral density, (m/s²)²/Hz. 0.05: the lowest velocity error
     /// measured against the simulator among 0.02-1.0 (tests/locate_person.rs).
     pub person_accel_psd: f64,
@@ -59,6 +67,10 @@ impl Default for Config {
             robot_sigma_m: 0.01,
             tag_sigma_m: 0.03,
             hand_offset_sigma_m: 0.01,
+            odometry_sigma_mps: 0.02,
+            length_rate_sigma_mps: 0.01,
+            gyro_sigma_radps: 0.01,
+            hand_motion_sigma_mps: 0.02,
             person_accel_psd: 0.05,
         }
     }
@@ -73,6 +85,10 @@ impl Config {
             robot_sigma_m: self.robot_sigma_m,
             tag_sigma_m: self.tag_sigma_m,
             hand_offset_sigma_m: self.hand_offset_sigma_m,
+            odometry_sigma_mps: self.odometry_sigma_mps,
+            length_rate_sigma_mps: self.length_rate_sigma_mps,
+            gyro_sigma_radps: self.gyro_sigma_radps,
+            hand_motion_sigma_mps: self.hand_motion_sigma_mps,
         }
     }
 

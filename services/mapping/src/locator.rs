@@ -63,7 +63,7 @@ fn finite(message: &'static str, fields: &[(&'static str, f64)]) -> Result<(), R
 pub struct Locator {
     config: Config,
     layers: Option<Arc<MapLayers>>,
-    robot: Option<(person::Pose, u64)>,
+    robot: Option<(person::Pose, person::BodyTwist)>,
     filter: PersonFilter,
     filter_stamp_ns: Option<u64>,
     robot_stamper: HeaderStamper,
@@ -113,7 +113,11 @@ impl Locator {
                 y: pose.y,
                 yaw: pose.yaw,
             },
-            header.stamp_ns,
+            person::BodyTwist {
+                vx: twist.vx,
+                vy: twist.vy,
+                wz: twist.wz,
+            },
         ));
         let on_free_cell = self
             .layers
@@ -149,8 +153,12 @@ impl Locator {
 
     /// The latest robot pose, with the person's filter advanced to `stamp_ns`: what a person
     /// measurement of type `message` needs before it is folded in.
-    fn robot_at(&mut self, message: &'static str, stamp_ns: u64) -> Result<person::Pose, Rejected> {
-        let (robot, _) = self.robot.ok_or(Rejected::NoRobotPose { message })?;
+    fn robot_at(
+        &mut self,
+        message: &'static str,
+        stamp_ns: u64,
+    ) -> Result<(person::Pose, person::BodyTwist), Rejected> {
+        let robot = self.robot.ok_or(Rejected::NoRobotPose { message })?;
         if !self.advance_to(stamp_ns) {
             return Err(Rejected::Stale { message, stamp_ns });
         }
@@ -173,13 +181,15 @@ impl Locator {
                 ("pitch_rad", leash.pitch_rad),
             ],
         )?;
-        let robot = self.robot_at(M, header.stamp_ns)?;
+        let (robot, twist) = self.robot_at(M, header.stamp_ns)?;
         let reading = person::LeashReading {
             tension_n: leash.tension_n,
             length_m: leash.length_m,
             yaw_rad: leash.yaw_rad,
             pitch_rad: leash.pitch_rad,
             slack: leash.slack,
+            length_rate_mps: leash.length_rate_mps,
+            yaw_rate_radps: leash.direction_yaw_rate_radps,
         };
         let fixed = person::fix_from_leash(
             &robot,
@@ -188,6 +198,17 @@ impl Locator {
             &self.config.fix_noise(),
         )
         .is_some_and(|fix| self.filter.update(&fix));
+        if fixed
+            && let Some(v) = person::velocity_from_leash(
+                &robot,
+                &twist,
+                &self.config.leash_mount(),
+                &reading,
+                &self.config.fix_noise(),
+            )
+        {
+            self.filter.update_velocity(&v);
+        }
         let source = if fixed {
             HumanSource::Leash
         } else {
@@ -217,7 +238,7 @@ impl Locator {
                 ("sigma_m", torso.sigma_m),
             ],
         )?;
-        let robot = self.robot_at(M, header.stamp_ns)?;
+        let (robot, _) = self.robot_at(M, header.stamp_ns)?;
         let mut noise = self.config.fix_noise();
         if torso.sigma_m > 0.0 {
             noise.tag_sigma_m = torso.sigma_m;

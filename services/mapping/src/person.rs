@@ -31,6 +31,21 @@ pub struct LeashReading {
     pub pitch_rad: f64,
     /// The force sensor says slack.
     pub slack: bool,
+    /// Reeled length rate from the motor's encoder, m/s.
+    pub length_rate_mps: f64,
+    /// Yaw rate of the leash direction in the map frame (leash IMU gyro), rad/s.
+    pub yaw_rate_radps: f64,
+}
+
+/// The robot's body twist from odometry, m/s and rad/s.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct BodyTwist {
+    /// Forward, m/s.
+    pub vx: f64,
+    /// Left, m/s.
+    pub vy: f64,
+    /// Yaw rate, rad/s.
+    pub wz: f64,
 }
 
 /// A planar pose, m and rad.
@@ -66,6 +81,14 @@ pub struct FixNoise {
     pub tag_sigma_m: f64,
     /// The hand is not the torso: spread between the leash's end and the body centre, m (1 σ).
     pub hand_offset_sigma_m: f64,
+    /// Odometry velocity, m/s (1 σ per component).
+    pub odometry_sigma_mps: f64,
+    /// Encoder length rate, m/s (1 σ).
+    pub length_rate_sigma_mps: f64,
+    /// Leash gyro, rad/s (1 σ).
+    pub gyro_sigma_radps: f64,
+    /// The hand moves about the body centre as the person steps, m/s (1 σ).
+    pub hand_motion_sigma_mps: f64,
 }
 
 /// x_h = x_a + l e_l from a taut leash; `None` when slack or the reading is not finite.
@@ -108,6 +131,64 @@ pub fn fix_from_leash(
         + Matrix2::identity() * noise.robot_sigma_m.powi(2);
     Some(Fix {
         position: attach + e * l,
+        covariance,
+    })
+}
+
+/// The person's velocity from the taut leash: the attachment point's velocity plus the leash's rates,
+/// v_h = v_a + (dl/dt) e_l + l (dφ/dt) n, with l the horizontal length and φ the leash's yaw in the map.
+/// `None` when slack or a reading is not finite.
+pub fn velocity_from_leash(
+    robot: &Pose,
+    twist: &BodyTwist,
+    mount: &LeashMount,
+    leash: &LeashReading,
+    noise: &FixNoise,
+) -> Option<Fix> {
+    let inputs = [
+        robot.yaw,
+        twist.vx,
+        twist.vy,
+        twist.wz,
+        leash.length_m,
+        leash.yaw_rad,
+        leash.pitch_rad,
+        leash.length_rate_mps,
+        leash.yaw_rate_radps,
+    ];
+    let cos_pitch = leash.pitch_rad.cos();
+    if leash.slack
+        || !inputs.iter().all(|v| v.is_finite())
+        || leash.length_m <= 0.0
+        || cos_pitch < 0.1
+    {
+        return None;
+    }
+    let (s, c) = robot.yaw.sin_cos();
+    let robot_velocity = Vector2::new(c * twist.vx - s * twist.vy, s * twist.vx + c * twist.vy);
+    let arm = Vector2::new(
+        c * mount.attach_x_m - s * mount.attach_y_m,
+        s * mount.attach_x_m + c * mount.attach_y_m,
+    );
+    let attach_velocity = robot_velocity + Vector2::new(-arm.y, arm.x) * twist.wz;
+    let l = leash.length_m * cos_pitch;
+    // The hand stays at its height: the horizontal length changes by dL / cos(pitch).
+    let l_rate = leash.length_rate_mps / cos_pitch;
+    let heading = robot.yaw + leash.yaw_rad;
+    let e = Vector2::new(heading.cos(), heading.sin());
+    let n = Vector2::new(-e.y, e.x);
+    let velocity = attach_velocity + e * l_rate + n * (l * leash.yaw_rate_radps);
+    let along = (noise.length_rate_sigma_mps / cos_pitch).powi(2);
+    let across =
+        (l * noise.gyro_sigma_radps).powi(2) + (l_rate * noise.direction_sigma_rad).powi(2);
+    let covariance = e * e.transpose() * along
+        + n * n.transpose() * across
+        + Matrix2::identity()
+            * (noise.odometry_sigma_mps.powi(2)
+                + (arm.norm() * noise.odometry_sigma_mps).powi(2)
+                + noise.hand_motion_sigma_mps.powi(2));
+    Some(Fix {
+        position: velocity,
         covariance,
     })
 }
@@ -185,6 +266,15 @@ impl PersonFilter {
         self.since_fix_s += dt_s;
     }
 
+    /// Folds in a velocity measurement (`fix.position` holds the velocity, m/s); false when rejected.
+    pub fn update_velocity(&mut self, fix: &Fix) -> bool {
+        if !self.initialised {
+            return false;
+        }
+        let h = Matrix2x4::new(0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0);
+        self.correct(&h, fix, false)
+    }
+
     /// Folds in a position fix; returns false when it was rejected as an outlier.
     pub fn update(&mut self, fix: &Fix) -> bool {
         if !self.initialised {
@@ -200,6 +290,12 @@ impl PersonFilter {
             return true;
         }
         let h = Matrix2x4::new(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0);
+        self.correct(&h, fix, true)
+    }
+
+    /// The Kalman correction with measurement matrix `h`; a position fix refreshes the track's age.
+    fn correct(&mut self, h: &Matrix2x4<f64>, fix: &Fix, is_position: bool) -> bool {
+        let h = *h;
         let innovation = fix.position - h * self.state;
         let s = h * self.covariance * h.transpose() + fix.covariance;
         let Some(s_inv) = s.try_inverse() else {
@@ -219,7 +315,9 @@ impl PersonFilter {
         // Joseph form keeps the covariance symmetric and positive.
         self.covariance =
             i_kh * self.covariance * i_kh.transpose() + k * fix.covariance * k.transpose();
-        self.since_fix_s = 0.0;
+        if is_position {
+            self.since_fix_s = 0.0;
+        }
         true
     }
 
@@ -276,6 +374,10 @@ mod tests {
         robot_sigma_m: 0.01,
         tag_sigma_m: 0.03,
         hand_offset_sigma_m: 0.01,
+        odometry_sigma_mps: 0.02,
+        length_rate_sigma_mps: 0.01,
+        gyro_sigma_radps: 0.01,
+        hand_motion_sigma_mps: 0.02,
     };
 
     fn taut(yaw_rad: f64, length_m: f64) -> LeashReading {
@@ -285,6 +387,8 @@ mod tests {
             yaw_rad,
             pitch_rad: 0.0,
             slack: false,
+            length_rate_mps: 0.0,
+            yaw_rate_radps: 0.0,
         }
     }
 

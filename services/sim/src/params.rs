@@ -214,6 +214,10 @@ pub struct SensorParams {
     pub length_sigma_m: f64,
     /// Leash direction IMU noise, rad (yaw and pitch). 0.02.
     pub direction_sigma_rad: f64,
+    /// Motor encoder length-rate noise, m/s. 0.01 (a spool encoder's speed estimate).
+    pub length_rate_sigma_mps: f64,
+    /// Leash IMU gyro noise, rad/s. 0.01 (a MEMS gyro at 50 Hz, filtered).
+    pub gyro_sigma_radps: f64,
     /// Torso tag detection: enabled.
     pub tag_enabled: bool,
     /// Tag position noise, m. 0.03 (AprilTag at 1-2 m with a wide-angle camera).
@@ -241,6 +245,8 @@ impl Default for SensorParams {
             force_sigma_n: 0.1,
             length_sigma_m: 0.002,
             direction_sigma_rad: 0.02,
+            length_rate_sigma_mps: 0.01,
+            gyro_sigma_radps: 0.01,
             tag_enabled: true,
             tag_sigma_m: 0.03,
             tag_detection_prob: 0.9,

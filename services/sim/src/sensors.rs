@@ -43,6 +43,10 @@ pub struct LeashReading {
     pub motor_current_a: f64,
     /// Slack as the force sensor sees it.
     pub slack: bool,
+    /// Length rate from the motor's encoder, m/s.
+    pub length_rate_mps: f64,
+    /// Yaw rate of the leash direction in the map frame from the leash IMU's gyro, rad/s.
+    pub yaw_rate_radps: f64,
 }
 
 /// Everything the sensors give in one step.
@@ -114,6 +118,10 @@ impl Sensors {
             pitch_rad: ez.atan2(bx.hypot(by)) + dir_sigma * n.gauss(),
             motor_current_a: truth.motor_current_a,
             slack: tension_n < SLACK_BELOW_N,
+            length_rate_mps: truth.leash_length_rate_mps + s.length_rate_sigma_mps * n.gauss(),
+            // A slack line swings: its gyro reads the swing, not the person.
+            yaw_rate_radps: truth.leash_yaw_rate_radps
+                + if truth.slack { 10.0 } else { 1.0 } * s.gyro_sigma_radps * n.gauss(),
         };
 
         let tag_body_m = if s.tag_enabled && truth.person_position_m.0.is_finite() {

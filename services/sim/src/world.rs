@@ -55,6 +55,10 @@ pub struct Truth {
     pub slack: bool,
     /// Motor current, A.
     pub motor_current_a: f64,
+    /// Rate of the reeled length, m/s (what the motor's encoder sees).
+    pub leash_length_rate_mps: f64,
+    /// Rate of the leash direction's yaw in the map frame, rad/s (what a gyro on the leash sees).
+    pub leash_yaw_rate_radps: f64,
     /// Collision events so far.
     pub collisions: Collisions,
 }
@@ -275,7 +279,25 @@ impl World {
             leash_direction: direction,
             slack: self.leash.slack,
             motor_current_a: self.leash.motor_current_a(),
+            leash_length_rate_mps: 0.0,
+            leash_yaw_rate_radps: 0.0,
             collisions: self.collisions,
+        };
+        // Rates as the encoder and the gyro see them: the change since the last step.
+        let truth = match &self.last {
+            Some(prev) => Truth {
+                leash_length_rate_mps: (truth.leash_length_m - prev.leash_length_m) / dt,
+                leash_yaw_rate_radps: if direction.0 == 0.0 && direction.1 == 0.0 {
+                    0.0
+                } else {
+                    wrap_angle(
+                        direction.1.atan2(direction.0)
+                            - prev.leash_direction.1.atan2(prev.leash_direction.0),
+                    ) / dt
+                },
+                ..truth
+            },
+            None => truth,
         };
         self.last = Some(truth);
         truth
