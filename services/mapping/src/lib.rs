@@ -31,24 +31,8 @@ pub struct Config {
     pub leash_attach_x_m: f64,
     /// Leash attachment point, lateral, m.
     pub leash_attach_y_m: f64,
-    /// Length encoder noise, m (1 σ).
-    pub length_sigma_m: f64,
-    /// Leash direction IMU noise, rad (1 σ).
-    pub direction_sigma_rad: f64,
-    /// Robot position noise, m (1 σ).
-    pub robot_sigma_m: f64,
-    /// Torso tag noise, m (1 σ).
-    pub tag_sigma_m: f64,
-    /// Spread between the hand on the leash and the body centre, m (1 σ).
-    pub hand_offset_sigma_m: f64,
-    /// Odometry velocity noise, m/s (1 σ per component).
-    pub odometry_sigma_mps: f64,
-    /// Leash motor encoder length-rate noise, m/s (1 σ).
-    pub length_rate_sigma_mps: f64,
-    /// Leash IMU gyro noise, rad/s (1 σ).
-    pub gyro_sigma_radps: f64,
-    /// How fast the hand moves about the body centre while stepping, m/s (1 σ).
-    pub hand_motion_sigma_mps: f64,
+    /// Noise of the leash, tag and odometry measurements (`[mapping.noise]`).
+    pub noise: person::FixNoise,
     /// Person filter: white acceleration spectral density, (m/s²)²/Hz. 0.05: the lowest velocity error
     /// measured against the simulator among 0.02-1.0 (tests/locate_person.rs).
     pub person_accel_psd: f64,
@@ -62,36 +46,13 @@ impl Default for Config {
             person_radius_m: 0.25,
             leash_attach_x_m: -0.25,
             leash_attach_y_m: 0.0,
-            length_sigma_m: 0.002,
-            direction_sigma_rad: 0.02,
-            robot_sigma_m: 0.01,
-            tag_sigma_m: 0.03,
-            hand_offset_sigma_m: 0.01,
-            odometry_sigma_mps: 0.02,
-            length_rate_sigma_mps: 0.01,
-            gyro_sigma_radps: 0.01,
-            hand_motion_sigma_mps: 0.02,
+            noise: person::FixNoise::default(),
             person_accel_psd: 0.05,
         }
     }
 }
 
 impl Config {
-    /// The noise model of the person's fixes.
-    pub fn fix_noise(&self) -> person::FixNoise {
-        person::FixNoise {
-            length_sigma_m: self.length_sigma_m,
-            direction_sigma_rad: self.direction_sigma_rad,
-            robot_sigma_m: self.robot_sigma_m,
-            tag_sigma_m: self.tag_sigma_m,
-            hand_offset_sigma_m: self.hand_offset_sigma_m,
-            odometry_sigma_mps: self.odometry_sigma_mps,
-            length_rate_sigma_mps: self.length_rate_sigma_mps,
-            gyro_sigma_radps: self.gyro_sigma_radps,
-            hand_motion_sigma_mps: self.hand_motion_sigma_mps,
-        }
-    }
-
     /// The leash mount.
     pub fn leash_mount(&self) -> person::LeashMount {
         person::LeashMount {

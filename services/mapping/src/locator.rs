@@ -195,7 +195,7 @@ impl Locator {
             &robot,
             &self.config.leash_mount(),
             &reading,
-            &self.config.fix_noise(),
+            &self.config.noise,
         )
         .is_some_and(|fix| self.filter.update(&fix));
         if fixed
@@ -204,7 +204,7 @@ impl Locator {
                 &twist,
                 &self.config.leash_mount(),
                 &reading,
-                &self.config.fix_noise(),
+                &self.config.noise,
             )
         {
             self.filter.update_velocity(&v);
@@ -239,7 +239,7 @@ impl Locator {
             ],
         )?;
         let (robot, _) = self.robot_at(M, header.stamp_ns)?;
-        let mut noise = self.config.fix_noise();
+        let mut noise = self.config.noise;
         if torso.sigma_m > 0.0 {
             noise.tag_sigma_m = torso.sigma_m;
         }

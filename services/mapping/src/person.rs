@@ -68,8 +68,10 @@ pub struct Fix {
     pub covariance: Matrix2<f64>,
 }
 
-/// Noise of the measurements the locator combines.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// Noise of the measurements the locator combines. Defaults: the simulated sensors' (bvip-sim
+/// `SensorParams`), which follow common hardware (see there).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct FixNoise {
     /// Length encoder, m (1 σ).
     pub length_sigma_m: f64,
@@ -89,6 +91,22 @@ pub struct FixNoise {
     pub gyro_sigma_radps: f64,
     /// The hand moves about the body centre as the person steps, m/s (1 σ).
     pub hand_motion_sigma_mps: f64,
+}
+
+impl Default for FixNoise {
+    fn default() -> Self {
+        Self {
+            length_sigma_m: 0.002,
+            direction_sigma_rad: 0.02,
+            robot_sigma_m: 0.01,
+            tag_sigma_m: 0.03,
+            hand_offset_sigma_m: 0.01,
+            odometry_sigma_mps: 0.02,
+            length_rate_sigma_mps: 0.01,
+            gyro_sigma_radps: 0.01,
+            hand_motion_sigma_mps: 0.02,
+        }
+    }
 }
 
 /// x_h = x_a + l e_l from a taut leash; `None` when slack or the reading is not finite.
@@ -368,17 +386,9 @@ mod tests {
         attach_x_m: -0.25,
         attach_y_m: 0.0,
     };
-    const NOISE: FixNoise = FixNoise {
-        length_sigma_m: 0.002,
-        direction_sigma_rad: 0.02,
-        robot_sigma_m: 0.01,
-        tag_sigma_m: 0.03,
-        hand_offset_sigma_m: 0.01,
-        odometry_sigma_mps: 0.02,
-        length_rate_sigma_mps: 0.01,
-        gyro_sigma_radps: 0.01,
-        hand_motion_sigma_mps: 0.02,
-    };
+    fn noise() -> FixNoise {
+        FixNoise::default()
+    }
 
     fn taut(yaw_rad: f64, length_m: f64) -> LeashReading {
         LeashReading {
@@ -400,7 +410,8 @@ mod tests {
             yaw: std::f64::consts::FRAC_PI_2,
         };
         // Leash straight behind the robot, which faces +y: the person is below it.
-        let fix = fix_from_leash(&robot, &MOUNT, &taut(std::f64::consts::PI, 1.5), &NOISE).unwrap();
+        let fix =
+            fix_from_leash(&robot, &MOUNT, &taut(std::f64::consts::PI, 1.5), &noise()).unwrap();
         assert!((fix.position.x - 1.0).abs() < 1e-9);
         assert!((fix.position.y - (2.0 - 0.25 - 1.5)).abs() < 1e-9);
         // Across the leash (x here) the uncertainty is the yaw error times the length: larger than along it.
@@ -410,7 +421,7 @@ mod tests {
             pitch_rad: std::f64::consts::FRAC_PI_3,
             ..taut(std::f64::consts::PI, 2.0)
         };
-        let fix = fix_from_leash(&robot, &MOUNT, &pitched, &NOISE).unwrap();
+        let fix = fix_from_leash(&robot, &MOUNT, &pitched, &noise()).unwrap();
         assert!((fix.position.y - (2.0 - 0.25 - 1.0)).abs() < 1e-9);
     }
 
@@ -425,11 +436,11 @@ mod tests {
                     slack: true,
                     ..taut(3.0, 1.0)
                 },
-                &NOISE
+                &noise()
             )
             .is_none()
         );
-        assert!(fix_from_leash(&robot, &MOUNT, &taut(f64::NAN, 1.0), &NOISE).is_none());
+        assert!(fix_from_leash(&robot, &MOUNT, &taut(f64::NAN, 1.0), &noise()).is_none());
         assert!(
             fix_from_leash(
                 &Pose {
@@ -438,11 +449,11 @@ mod tests {
                 },
                 &MOUNT,
                 &taut(3.0, 1.0),
-                &NOISE
+                &noise()
             )
             .is_none()
         );
-        assert!(fix_from_tag(&robot, (f64::NAN, 0.0), &NOISE).is_none());
+        assert!(fix_from_tag(&robot, (f64::NAN, 0.0), &noise()).is_none());
     }
 
     #[test]

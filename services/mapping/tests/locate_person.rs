@@ -74,7 +74,7 @@ fn run(person_index: usize, seconds: f64, use_tag: bool) -> Errors {
             length_rate_mps: f.leash.length_rate_mps,
             yaw_rate_radps: f.leash.yaw_rate_radps,
         };
-        let (mount, noise) = (config.leash_mount(), config.fix_noise());
+        let (mount, noise) = (config.leash_mount(), config.noise);
         if let Some(fix) = fix_from_leash(&robot, &mount, &leash, &noise)
             && filter.update(&fix)
             && let Some(v) = velocity_from_leash(&robot, &twist, &mount, &leash, &noise)
