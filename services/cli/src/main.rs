@@ -6,9 +6,11 @@
 //! - `bvip pub <topic> <json>`: a message given as JSON, published once or at a rate.
 //! - `bvip call <service> [json]`: a query service asked, its reply printed as JSON.
 //! - `bvip sim people` / `bvip sim dataset`: the simulated volunteers and the paper's data protocols.
+//! - `bvip plan scen`: Dijkstra on a MovingAI benchmark, checked against its optimal lengths.
 
 mod call;
 mod echo;
+mod plan;
 mod publish;
 mod router;
 mod sim;
@@ -38,6 +40,9 @@ enum Command {
     Pub(publish::PubArgs),
     /// Query a service (e.g. srv/map) with a JSON request and print the reply as JSON.
     Call(call::CallArgs),
+    /// The planner's algorithms: MovingAI benchmark runs.
+    #[command(subcommand)]
+    Plan(plan::PlanCommand),
     /// The simulation: simulated people and the paper's data-collection protocols.
     #[command(subcommand)]
     Sim(sim::SimCommand),
@@ -62,8 +67,9 @@ async fn main() -> anyhow::Result<()> {
         Command::Echo(args) => echo::run(args, &config.bus).await,
         Command::Pub(args) => publish::run(args, &config.bus).await,
         Command::Call(args) => call::run(args, &config.bus).await,
-        // Offline: the simulation needs no bus.
+        // Offline: the simulation and the planner's tools need no bus.
         Command::Sim(command) => sim::run(command),
+        Command::Plan(command) => plan::run(command),
     }
 }
 

@@ -1,9 +1,11 @@
 //! The planner service's pure core: no Zenoh here, everything unit-testable; `main.rs` wires it to the bus.
 //!
-//! Role: Global path planning: Dijkstra on the grid, LOPS/WRPS smoothing, spline interpolation (IPS) and the speed-adaptive waypoint selector.
-//! The algorithms (Dijkstra, the smoothers, IPS and the waypoint selector) live in this crate as they land; the binary already runs as a real
-//! process: it loads its configuration, joins the bus, declares `bvip/<robot_id>/@alive/planner` and publishes
-//! its heartbeat.
+//! The paper's global path planning system. So far: [`dijkstra`] (8-connected octile search without
+//! corner cutting, exact on the MovingAI benchmark) and [`scen`] (MovingAI scenario files). The smoothers
+//! (LOPS/WRPS), the spline (IPS) and the waypoint selector land with the rest of the planner issue.
+
+pub mod dijkstra;
+pub mod scen;
 
 use serde::{Deserialize, Serialize};
 
@@ -15,3 +17,44 @@ pub const SERVICE: &str = "planner";
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Config {}
+
+/// Result of running a scenario file.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct BucketReport {
+    /// Bucket number.
+    pub bucket: u32,
+    /// Scenarios run.
+    pub solved: usize,
+    /// Lengths that differ from the optimum by more than the tolerance.
+    pub mismatches: usize,
+    /// Total search time, ms.
+    pub time_ms: f64,
+}
+
+/// Runs `scenarios` on `grid` (a MovingAI map, raw: no inflation) and reports per bucket; `every` runs one
+/// scenario in that many (1: all).
+pub fn run_scenarios(
+    grid: &bvip_grid::Grid,
+    scenarios: &[scen::Scenario],
+    every: usize,
+) -> Vec<BucketReport> {
+    let mut search = dijkstra::Dijkstra::new(grid);
+    let mut reports: std::collections::BTreeMap<u32, BucketReport> = Default::default();
+    for s in scenarios.iter().step_by(every.max(1)) {
+        let to_cell = |(x, y): (i64, i64)| bvip_grid::movingai::to_grid_cell(grid.height(), x, y);
+        let t = std::time::Instant::now();
+        let found = search.search(to_cell(s.start), to_cell(s.goal));
+        let elapsed = t.elapsed().as_secs_f64() * 1e3;
+        let r = reports.entry(s.bucket).or_insert_with(|| BucketReport {
+            bucket: s.bucket,
+            ..Default::default()
+        });
+        r.solved += 1;
+        r.time_ms += elapsed;
+        let ok = found.is_ok_and(|p| (p.length_cells - s.optimal).abs() <= s.tolerance);
+        if !ok {
+            r.mismatches += 1;
+        }
+    }
+    reports.into_values().collect()
+}
