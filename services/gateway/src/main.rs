@@ -68,7 +68,7 @@ fn sim_backend(settings: &Config) -> anyhow::Result<SimBackend> {
         )
     })?;
     let grid = match &sim.map {
-        Some(path) => Arc::new(load_map(path)?),
+        Some(path) => Arc::new(bvip_grid::load(path)?),
         None => bvip_sim::protocol::hmp_hall(),
     };
     let mut params = bvip_sim::SimParams {
@@ -87,15 +87,6 @@ fn sim_backend(settings: &Config) -> anyhow::Result<SimBackend> {
     let back = params.leash.attach_x_m - 1.5;
     let person_at = (robot.x + c * back, robot.y + s * back);
     Ok(SimBackend::new(params, grid, robot, Some(person_at))?)
-}
-
-/// Loads the simulated world's map by its extension.
-fn load_map(path: &std::path::Path) -> anyhow::Result<bvip_grid::Grid> {
-    let grid = match path.extension().and_then(|e| e.to_str()) {
-        Some("map") => bvip_grid::movingai::load(path)?,
-        _ => bvip_grid::ros::load(path)?,
-    };
-    Ok(grid)
 }
 
 /// The control thread: one tick every period, commands drained before each tick.

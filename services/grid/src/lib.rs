@@ -18,6 +18,19 @@ pub mod ros;
 
 use std::path::PathBuf;
 
+/// Loads a map by its extension: `.yaml`/`.yml` (ROS map_server) or `.map` (MovingAI).
+pub fn load(path: &std::path::Path) -> Result<Grid, GridError> {
+    match path.extension().and_then(|e| e.to_str()) {
+        Some("yaml") | Some("yml") => ros::load(path),
+        Some("map") => movingai::load(path),
+        _ => Err(GridError::format(
+            path,
+            "file name",
+            "expected a ROS map .yaml or a MovingAI .map",
+        )),
+    }
+}
+
 /// Value of an unknown cell.
 pub const UNKNOWN: i8 = -1;
 /// Value of a free cell.

@@ -8,9 +8,9 @@
 pub mod locator;
 pub mod person;
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
-use bvip_grid::{Grid, GridError, inflate};
+use bvip_grid::{Grid, inflate};
 use serde::{Deserialize, Serialize};
 
 /// Name of this service: its liveliness token, heartbeat instance and config table.
@@ -62,18 +62,8 @@ impl Config {
     }
 }
 
-/// Loads a map by its extension: `.yaml` (ROS map_server) or `.map` (MovingAI).
-pub fn load_map(path: &Path) -> Result<Grid, GridError> {
-    match path.extension().and_then(|e| e.to_str()) {
-        Some("yaml") | Some("yml") => bvip_grid::ros::load(path),
-        Some("map") => bvip_grid::movingai::load(path),
-        _ => Err(GridError::Format {
-            path: path.to_path_buf(),
-            location: "file name".into(),
-            message: "expected a ROS map .yaml or a MovingAI .map".into(),
-        }),
-    }
-}
+/// Loads a map by its extension (`.yaml` ROS map_server, `.map` MovingAI).
+pub use bvip_grid::load as load_map;
 
 /// The loaded map and its inflated layers.
 #[derive(Debug, Clone)]
@@ -161,7 +151,9 @@ mod tests {
         assert_eq!((msg.width, msg.height, msg.data.len()), (10, 10, 100));
         assert_eq!(msg.data[0] as i8, UNKNOWN);
         assert_eq!(msg.data[55] as i8, OCCUPIED);
-        let err = load_map(Path::new("/x/y.png")).unwrap_err().to_string();
+        let err = load_map(std::path::Path::new("/x/y.png"))
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("y.png"), "{err}");
     }
 }

@@ -1,8 +1,6 @@
 //! What the robot measures, with noise: SLAM pose and odometry, the leash's force sensor, length encoder
 //! and direction IMU, the person's torso tag (when seen), and a 2D LiDAR by ray casting against the map.
 
-use std::sync::Arc;
-
 use bvip_grid::{Grid, distance, line};
 
 use crate::noise::Noise;
@@ -72,13 +70,13 @@ pub struct Sensors {
     noise: Noise,
     next_scan_s: f64,
     /// Clearance of every map cell, m, for fast ray casting; computed only when the LiDAR is on.
-    clearance_m: Option<Arc<Vec<f32>>>,
+    clearance_m: Option<Vec<f32>>,
 }
 
 impl Sensors {
     /// Sensors with their own seed, for `grid`.
     pub fn new(params: &SensorParams, grid: &Grid, seed: u64) -> Self {
-        let clearance_m = (params.lidar_hz > 0.0).then(|| Arc::new(distance::clearance_m(grid)));
+        let clearance_m = (params.lidar_hz > 0.0).then(|| distance::clearance_m(grid));
         Self {
             noise: Noise::new(seed),
             next_scan_s: 0.0,
@@ -139,23 +137,21 @@ impl Sensors {
             None
         };
 
-        let scan = if s.lidar_hz > 0.0 && truth.t_s + 1e-9 >= self.next_scan_s {
-            self.next_scan_s = truth.t_s + 1.0 / s.lidar_hz;
-            let clearance = self
-                .clearance_m
-                .get_or_insert_with(|| Arc::new(distance::clearance_m(grid)))
-                .clone();
-            Some(scan(
-                s,
-                grid,
-                &clearance,
-                &pose,
-                truth.person_position_m,
-                params.person.radius_m,
-                n,
-            ))
-        } else {
-            None
+        // The clearance exists exactly when the LiDAR is on (computed once, at construction).
+        let scan = match &self.clearance_m {
+            Some(clearance) if truth.t_s + 1e-9 >= self.next_scan_s => {
+                self.next_scan_s = truth.t_s + 1.0 / s.lidar_hz;
+                Some(scan(
+                    s,
+                    grid,
+                    clearance,
+                    &pose,
+                    truth.person_position_m,
+                    params.person.radius_m,
+                    n,
+                ))
+            }
+            _ => None,
         };
         SensorFrame {
             t_s: truth.t_s,
