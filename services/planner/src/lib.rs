@@ -1,11 +1,15 @@
 //! The planner service's pure core: no Zenoh here, everything unit-testable; `main.rs` wires it to the bus.
 //!
-//! The paper's global path planning system. So far: [`dijkstra`] (8-connected octile search without
-//! corner cutting, exact on the MovingAI benchmark) and [`scen`] (MovingAI scenario files). The smoothers
-//! (LOPS/WRPS), the spline (IPS) and the waypoint selector land with the rest of the planner issue.
+//! The paper's global path planning system, in the order data flows: [`dijkstra`] (8-connected octile
+//! search without corner cutting, exact on the MovingAI benchmark) → [`smooth`] (LOPS and WRPS) →
+//! [`spline`] (IPS, the analytical path) — chained with clearance checks by [`plan`] — and
+//! [`waypoints`] (the speed-adaptive waypoint selector). [`scen`] reads MovingAI scenario files.
 
 pub mod dijkstra;
+pub mod plan;
 pub mod scen;
+pub mod smooth;
+pub mod spline;
 
 use serde::{Deserialize, Serialize};
 
