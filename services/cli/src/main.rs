@@ -40,9 +40,8 @@ enum Command {
     Pub(publish::PubArgs),
     /// Query a service (e.g. srv/map) with a JSON request and print the reply as JSON.
     Call(call::CallArgs),
-    /// The planner's algorithms: MovingAI benchmark runs.
-    #[command(subcommand)]
-    Plan(plan::PlanCommand),
+    /// Plan a path on a map file (`--map --from --to`, JSON out), or run MovingAI benchmarks (`scen`).
+    Plan(plan::PlanArgs),
     /// The simulation: simulated people and the paper's data-collection protocols.
     #[command(subcommand)]
     Sim(sim::SimCommand),
@@ -69,7 +68,11 @@ async fn main() -> anyhow::Result<()> {
         Command::Call(args) => call::run(args, &config.bus).await,
         // Offline: the simulation and the planner's tools need no bus.
         Command::Sim(command) => sim::run(command),
-        Command::Plan(command) => plan::run(command),
+        Command::Plan(args) => {
+            let planner =
+                bvip_node::load_config::<bvip_planner::Config>(bvip_planner::SERVICE, &cli.node)?;
+            plan::run(args, &planner.service)
+        }
     }
 }
 

@@ -3,7 +3,47 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
+use bvip_planner::plan::GlobalPlanner;
 use bvip_planner::{run_scenarios, scen};
+
+/// `bvip plan`: plan one path on a map file, or run a benchmark subcommand.
+#[derive(Debug, clap::Args)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+pub struct PlanArgs {
+    /// A benchmark subcommand instead of one path.
+    #[command(subcommand)]
+    pub command: Option<PlanCommand>,
+    /// Map file: ROS `.yaml` (positions in map-frame metres) or MovingAI `.map` (positions in cells,
+    /// x = column, y = row from the top, as in `.scen` files).
+    #[arg(long, required = true)]
+    pub map: Option<PathBuf>,
+    /// Start position X,Y.
+    #[arg(long, value_parser = parse_xy, required = true, allow_hyphen_values = true)]
+    pub from: Option<(f64, f64)>,
+    /// Goal position X,Y.
+    #[arg(long, value_parser = parse_xy, required = true, allow_hyphen_values = true)]
+    pub to: Option<(f64, f64)>,
+    /// Inflation radius, m (default: the configured `[planner].robot_radius_m`; cells for `.map`).
+    #[arg(long)]
+    pub inflate: Option<f64>,
+    /// Spacing of the printed path's samples, m (cells for `.map`).
+    #[arg(long, default_value_t = 0.05)]
+    pub step: f64,
+}
+
+fn parse_xy(text: &str) -> Result<(f64, f64), String> {
+    let (x, y) = text
+        .split_once(',')
+        .ok_or_else(|| format!("`{text}` is not X,Y"))?;
+    let parse = |v: &str| {
+        v.trim()
+            .parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite())
+            .ok_or_else(|| format!("`{v}` is not a finite number"))
+    };
+    Ok((parse(x)?, parse(y)?))
+}
 
 /// `bvip plan` subcommands.
 #[derive(Debug, clap::Subcommand)]
@@ -25,8 +65,98 @@ pub enum PlanCommand {
     },
 }
 
-/// Runs a `bvip plan` subcommand; an error or a mismatch is a non-zero exit.
-pub fn run(command: PlanCommand) -> anyhow::Result<()> {
+/// Runs `bvip plan`; an error or a mismatch is a non-zero exit. `settings` is the `[planner]` table.
+pub fn run(args: PlanArgs, settings: &bvip_planner::Config) -> anyhow::Result<()> {
+    let Some(command) = args.command else {
+        return plan_one(&args, settings);
+    };
+    scenarios(command)
+}
+
+/// Plans one path and prints it as JSON.
+fn plan_one(args: &PlanArgs, settings: &bvip_planner::Config) -> anyhow::Result<()> {
+    let (Some(map), Some(from), Some(to)) = (&args.map, args.from, args.to) else {
+        anyhow::bail!("--map, --from and --to are required");
+    };
+    anyhow::ensure!(
+        args.step.is_finite() && args.step > 0.0,
+        "--step must be positive"
+    );
+    let grid = bvip_grid::load(map)?;
+    let movingai = map.extension().is_some_and(|e| e == "map");
+    let h = grid.height() as f64;
+    // MovingAI cells (row 0 at the top) to the grid's frame (row 0 at the bottom), and back.
+    let to_map = |(x, y): (f64, f64)| {
+        if movingai {
+            (x + 0.5, h - y - 0.5)
+        } else {
+            (x, y)
+        }
+    };
+    let from_map = |(x, y): (f64, f64)| {
+        if movingai {
+            (x - 0.5, h - y - 0.5)
+        } else {
+            (x, y)
+        }
+    };
+    let radius_m = args.inflate.unwrap_or(settings.robot_radius_m);
+    anyhow::ensure!(
+        radius_m.is_finite() && radius_m >= 0.0,
+        "--inflate must be zero or positive"
+    );
+    let params = bvip_planner::plan::PlanParams {
+        radius_m,
+        ..settings.plan_params()
+    };
+    let started = std::time::Instant::now();
+    let mut planner = GlobalPlanner::new(&grid, &params);
+    let inflate_ms = started.elapsed().as_secs_f64() * 1e3;
+    let plan = planner.plan(to_map(from), to_map(to)).with_context(|| {
+        let unit = if movingai { "cells" } else { "m" };
+        format!(
+            "{}: planning from {},{} to {},{} ({unit})",
+            map.display(),
+            from.0,
+            from.1,
+            to.0,
+            to.1
+        )
+    })?;
+    let t = plan.times;
+    let path: Vec<[f64; 2]> = plan
+        .samples(args.step)
+        .iter()
+        .map(|p| {
+            let (x, y) = from_map((p.x, p.y));
+            [x, y]
+        })
+        .collect();
+    let out = serde_json::json!({
+        "map": map.display().to_string(),
+        "unit": if movingai { "cell" } else { "m" },
+        "inflation_radius": radius_m,
+        "raw_length_m": plan.raw_length_m,
+        "smoothed_length_m": plan.length_m(),
+        "expanded": plan.expanded,
+        "kept_after_lops": plan.kept_after_lops,
+        "kept_after_wrps": plan.kept_after_wrps,
+        "reinserted": plan.reinserted,
+        "polyline": plan.polyline,
+        "times_ms": {
+            "inflate": inflate_ms, "dijkstra": t.dijkstra_ms, "smooth": t.smooth_ms,
+            "spline": t.spline_ms, "plan": t.dijkstra_ms + t.smooth_ms + t.spline_ms,
+        },
+        "path": path,
+    });
+    // A closed pipe (`| head`) ends the output quietly instead of panicking.
+    use std::io::Write;
+    let _ = writeln!(std::io::stdout().lock(), "{out}");
+    Ok(())
+}
+
+/// Runs a benchmark subcommand.
+fn scenarios(command: PlanCommand) -> anyhow::Result<()> {
     let PlanCommand::Scen {
         file,
         map,
@@ -56,7 +186,7 @@ pub fn run(command: PlanCommand) -> anyhow::Result<()> {
     if json {
         let out = serde_json::json!({
             "scen": file.display().to_string(), "map": map.display().to_string(),
-            "solved": solved, "mismatches": mismatches, "time_ms": time_ms, "buckets": reports,
+            "scenarios": solved, "solved": solved, "mismatches": mismatches, "time_ms": time_ms, "buckets": reports,
         });
         println!("{out}");
     } else {

@@ -13,6 +13,7 @@
 pub mod distance;
 pub mod inflate;
 pub mod line;
+pub mod message;
 pub mod movingai;
 pub mod ros;
 

@@ -42,8 +42,8 @@ impl Default for Config {
     fn default() -> Self {
         Self {
             map: None,
-            robot_radius_m: 0.30,
-            person_radius_m: 0.25,
+            robot_radius_m: bvip_msgs::defaults::ROBOT_RADIUS_M,
+            person_radius_m: bvip_msgs::defaults::PERSON_RADIUS_M,
             leash_attach_x_m: -0.25,
             leash_attach_y_m: 0.0,
             noise: person::FixNoise::default(),
@@ -107,27 +107,7 @@ impl MapLayers {
     }
 }
 
-/// The contract's `OccupancyGrid` for a grid (cells as signed bytes, ROS convention).
-pub fn to_message(
-    grid: &Grid,
-    source: &str,
-    header: bvip_msgs::Header,
-) -> bvip_msgs::OccupancyGrid {
-    let o = grid.origin();
-    bvip_msgs::OccupancyGrid {
-        header: Some(header),
-        resolution_m: grid.resolution_m(),
-        width: grid.width() as u32,
-        height: grid.height() as u32,
-        origin: Some(bvip_msgs::Pose2D {
-            x: o.x_m,
-            y: o.y_m,
-            yaw: o.yaw_rad,
-        }),
-        data: grid.cells().iter().map(|&v| v as u8).collect(),
-        source: source.to_owned(),
-    }
-}
+pub use bvip_grid::message::to_message;
 
 #[cfg(test)]
 mod tests {

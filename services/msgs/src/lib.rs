@@ -6,6 +6,7 @@
 //! stamps come from.
 
 pub mod clock;
+pub mod defaults;
 mod header;
 
 pub use header::HeaderStamper;

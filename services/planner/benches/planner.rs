@@ -7,6 +7,7 @@ use std::time::Instant;
 use bvip_bench::{Report, summarize};
 use bvip_grid::Grid;
 use bvip_planner::dijkstra::Dijkstra;
+use bvip_planner::plan::GlobalPlanner;
 use bvip_planner::scen;
 
 /// Fixed-point octile costs for `pathfinding`, whose costs must be integers.
@@ -181,5 +182,48 @@ fn main() {
         report.set_summary(&format!("{key}_pathfinding_ms"), &p);
         report.set(&format!("{key}_ratio"), ratio);
     }
+    full_plan_on_willow(&data, &cases[2], &mut report);
     println!("wrote {}", report.write().expect("report").display());
+}
+
+/// Plan + smooth + spline (the whole analytical path) on Willow Garage, the same queries as above.
+fn full_plan_on_willow(data: &std::path::Path, case: &Case, report: &mut Report) {
+    let raw = bvip_grid::load(&data.join("maps/ros/willow_garage/willow-2010-02-18-0.10.yaml"))
+        .expect("willow garage");
+    let params = bvip_planner::Config::default().plan_params();
+    let mut planner = GlobalPlanner::new(&raw, &params);
+    let (mut total, mut dijkstra, mut rest, mut ratio) = (vec![], vec![], vec![], vec![]);
+    for &(a, b) in &case.queries {
+        let (pa, pb) = (raw.cell_center(a.0, a.1), raw.cell_center(b.0, b.1));
+        let t = Instant::now();
+        let plan = planner
+            .plan(pa, pb)
+            .expect("the Dijkstra queries are connected");
+        total.push(t.elapsed().as_secs_f64() * 1e3);
+        dijkstra.push(plan.times.dijkstra_ms);
+        rest.push(plan.times.smooth_ms + plan.times.spline_ms);
+        ratio.push(plan.length_m() / plan.raw_length_m);
+    }
+    let (t, d, r, q) = (
+        summarize(&total).unwrap(),
+        summarize(&dijkstra).unwrap(),
+        summarize(&rest).unwrap(),
+        summarize(&ratio).unwrap(),
+    );
+    println!(
+        "  willow_garage plan + smooth + spline ({} queries, robot radius {} m): p50 {:.2} ms p99 {:.2} ms \
+         (Dijkstra p50 {:.2} ms, smoothing + spline p50 {:.2} ms); spline / raw length p50 {:.3}, max {:.3}",
+        case.queries.len(),
+        params.radius_m,
+        t.p50,
+        t.p99,
+        d.p50,
+        r.p50,
+        q.p50,
+        q.max
+    );
+    report.set_summary("willow_plan_ms", &t);
+    report.set_summary("willow_plan_dijkstra_ms", &d);
+    report.set_summary("willow_plan_smooth_spline_ms", &r);
+    report.set_summary("willow_spline_over_raw", &q);
 }

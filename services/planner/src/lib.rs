@@ -8,8 +8,10 @@
 pub mod dijkstra;
 pub mod plan;
 pub mod scen;
+pub mod service;
 pub mod smooth;
 pub mod spline;
+pub mod waypoints;
 
 use serde::{Deserialize, Serialize};
 
@@ -18,9 +20,97 @@ pub const SERVICE: &str = "planner";
 
 /// The `[planner]` table of the service's configuration file (`BVIP_PLANNER__*` in the environment).
 /// Unknown keys are refused, so a misspelt setting is an error rather than silently ignored.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-pub struct Config {}
+pub struct Config {
+    /// Obstacles are inflated by this for planning, m (the robot's radius).
+    pub robot_radius_m: f64,
+    /// Weight of the clearance cost per cell entered; 0 plans shortest paths.
+    pub clearance_weight: f64,
+    /// Clearance beyond which a cell costs nothing extra, m.
+    pub clearance_cost_radius_m: f64,
+    /// Most distance between spline knots along a straight shortcut, m.
+    pub knot_spacing_m: f64,
+    /// Spacing of the published path's samples, m.
+    pub path_step_m: f64,
+    /// Rate of the `Waypoints` messages, Hz (the control rate).
+    pub waypoint_rate_hz: f64,
+    /// Step T between waypoints when no forecast is fresh, s.
+    pub step_s: f64,
+    /// Waypoints when no forecast is fresh (the MPC's horizon).
+    pub horizon_steps: usize,
+    /// A forecast older than this is stale, s.
+    pub forecast_timeout_s: f64,
+    /// Speed below which targets are not spaced, m/s: the targets always lead a person at rest.
+    pub min_speed_mps: f64,
+    /// A person farther than this from the path gets a new path from where they are, m.
+    pub replan_off_path_m: f64,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Self {
+            robot_radius_m: bvip_msgs::defaults::ROBOT_RADIUS_M,
+            clearance_weight: 0.0,
+            clearance_cost_radius_m: 1.0,
+            knot_spacing_m: 0.5,
+            path_step_m: 0.05,
+            waypoint_rate_hz: 50.0,
+            step_s: bvip_msgs::defaults::PLANNING_STEP_S,
+            horizon_steps: 25,
+            forecast_timeout_s: 0.5,
+            min_speed_mps: 0.3,
+            replan_off_path_m: 1.5,
+        }
+    }
+}
+
+impl Config {
+    /// Refuses settings no planner can use, naming the key.
+    pub fn validate(&self) -> Result<(), String> {
+        let positive = [
+            ("planner.knot_spacing_m", self.knot_spacing_m),
+            ("planner.path_step_m", self.path_step_m),
+            ("planner.waypoint_rate_hz", self.waypoint_rate_hz),
+            ("planner.step_s", self.step_s),
+            ("planner.forecast_timeout_s", self.forecast_timeout_s),
+            ("planner.replan_off_path_m", self.replan_off_path_m),
+            (
+                "planner.clearance_cost_radius_m",
+                self.clearance_cost_radius_m,
+            ),
+        ];
+        let non_negative = [
+            ("planner.robot_radius_m", self.robot_radius_m),
+            ("planner.clearance_weight", self.clearance_weight),
+            ("planner.min_speed_mps", self.min_speed_mps),
+        ];
+        for (key, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{key} = {v}: must be positive"));
+            }
+        }
+        for (key, v) in non_negative {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("{key} = {v}: must be zero or positive"));
+            }
+        }
+        if self.horizon_steps == 0 {
+            return Err("planner.horizon_steps = 0: must be at least 1".into());
+        }
+        Ok(())
+    }
+
+    /// The planning parameters these settings give.
+    pub fn plan_params(&self) -> plan::PlanParams {
+        plan::PlanParams {
+            radius_m: self.robot_radius_m,
+            clearance_weight: self.clearance_weight,
+            clearance_cost_radius_m: self.clearance_cost_radius_m,
+            knot_spacing_m: self.knot_spacing_m,
+        }
+    }
+}
 
 /// Result of running a scenario file.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]

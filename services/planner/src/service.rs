@@ -1,0 +1,303 @@
+//! The planner service's state machine, with no bus: map, goal, person and forecast in; path, waypoints
+//! and plan replies out. `main.rs` feeds it from Zenoh and publishes what it returns.
+
+use std::time::Instant;
+
+use bvip_grid::Grid;
+use bvip_msgs as msgs;
+
+use crate::Config;
+use crate::plan::{GlobalPlanner, Plan, PlanError};
+use crate::waypoints::{SelectError, WaypointSelector};
+
+/// What the core could not do, with the reason.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CoreError {
+    /// The map message is inconsistent.
+    #[error("map message refused: {0}")]
+    BadMap(String),
+    /// No map yet.
+    #[error("no map yet: the planner waits for the mapping service's map")]
+    NoMap,
+    /// A message field is missing or not finite.
+    #[error("{0}")]
+    BadInput(String),
+    /// Planning failed.
+    #[error(transparent)]
+    Plan(#[from] PlanError),
+    /// Waypoint selection failed.
+    #[error(transparent)]
+    Select(#[from] SelectError),
+}
+
+/// The contract's `Path` for a plan, sampled every `step_m`.
+pub fn path_message(plan: &Plan, step_m: f64, goal_id: &str) -> msgs::Path {
+    msgs::Path {
+        header: None,
+        samples: plan
+            .samples(step_m)
+            .into_iter()
+            .map(|p| msgs::PathSample {
+                position: Some(msgs::Vec2 { x: p.x, y: p.y }),
+                s_m: p.s,
+                heading_rad: p.heading_rad,
+                curvature_per_m: p.curvature,
+            })
+            .collect(),
+        length_m: plan.length_m(),
+        goal_id: goal_id.to_owned(),
+    }
+}
+
+/// The person's latest state.
+#[derive(Debug, Clone, Copy)]
+struct Person {
+    position_m: (f64, f64),
+    speed_mps: f64,
+}
+
+/// The latest HMP forecast and when it arrived.
+#[derive(Debug, Clone)]
+struct Forecast {
+    speeds_mps: Vec<f64>,
+    step_s: f64,
+    received: Instant,
+}
+
+/// The planner service's state.
+pub struct PlannerCore {
+    config: Config,
+    map: Option<Grid>,
+    planner: Option<GlobalPlanner>,
+    goal: Option<msgs::Goal>,
+    plan: Option<Plan>,
+    path_changed: bool,
+    selector: WaypointSelector,
+    person: Option<Person>,
+    forecast: Option<Forecast>,
+}
+
+fn finite_xy(v: Option<msgs::Vec2>, what: &str) -> Result<(f64, f64), CoreError> {
+    match v {
+        Some(p) if p.x.is_finite() && p.y.is_finite() => Ok((p.x, p.y)),
+        Some(p) => Err(CoreError::BadInput(format!(
+            "{what} ({}, {}) is not finite",
+            p.x, p.y
+        ))),
+        None => Err(CoreError::BadInput(format!("{what} is missing"))),
+    }
+}
+
+impl PlannerCore {
+    /// A core with no map yet.
+    pub fn new(config: Config) -> Self {
+        Self {
+            config,
+            map: None,
+            planner: None,
+            goal: None,
+            plan: None,
+            path_changed: false,
+            selector: WaypointSelector::default(),
+            person: None,
+            forecast: None,
+        }
+    }
+
+    /// A new map: inflates it and replans towards the current goal, if any.
+    pub fn on_map(&mut self, msg: &msgs::OccupancyGrid) -> Result<(), CoreError> {
+        let grid =
+            bvip_grid::message::from_message(msg).map_err(|e| CoreError::BadMap(e.to_string()))?;
+        self.set_map(&grid);
+        self.replan()
+    }
+
+    /// Uses `grid` as the map (no replan).
+    pub fn set_map(&mut self, grid: &Grid) {
+        self.planner = Some(GlobalPlanner::new(grid, &self.config.plan_params()));
+        self.map = Some(grid.clone());
+    }
+
+    /// A new goal: plans from the person's position (the plan waits for one if none came yet).
+    pub fn on_goal(&mut self, goal: &msgs::Goal) -> Result<(), CoreError> {
+        finite_xy(goal.position, "goal position")?;
+        self.goal = Some(goal.clone());
+        self.replan()
+    }
+
+    /// The person's latest state (position and velocity from the mapping service).
+    pub fn on_person(&mut self, state: &msgs::HumanState) -> Result<(), CoreError> {
+        let position_m = finite_xy(state.position, "person position")?;
+        let v = state.velocity.unwrap_or_default();
+        let speed_mps = if v.x.is_finite() && v.y.is_finite() {
+            v.x.hypot(v.y)
+        } else {
+            0.0
+        };
+        let first = self.person.is_none();
+        self.person = Some(Person {
+            position_m,
+            speed_mps,
+        });
+        if first && self.plan.is_none() && self.goal.is_some() {
+            self.replan()?;
+        }
+        Ok(())
+    }
+
+    /// The HMP's forecast of the person's velocity.
+    pub fn on_forecast(&mut self, forecast: &msgs::HumanForecast) -> Result<(), CoreError> {
+        let speeds_mps: Vec<f64> = forecast.velocities.iter().map(|v| v.x.hypot(v.y)).collect();
+        if let Some(i) = speeds_mps.iter().position(|v| !v.is_finite()) {
+            return Err(CoreError::BadInput(format!(
+                "forecast velocity {i} is not finite"
+            )));
+        }
+        if !(forecast.step_s.is_finite() && forecast.step_s > 0.0) {
+            return Err(CoreError::BadInput(format!(
+                "forecast step {} s is not positive",
+                forecast.step_s
+            )));
+        }
+        self.forecast = Some(Forecast {
+            speeds_mps,
+            step_s: forecast.step_s,
+            received: Instant::now(),
+        });
+        Ok(())
+    }
+
+    /// Replans from the person's position to the goal, when both and a map are known.
+    fn replan(&mut self) -> Result<(), CoreError> {
+        let (Some(goal), Some(person)) = (&self.goal, self.person) else {
+            return Ok(());
+        };
+        let planner = self.planner.as_mut().ok_or(CoreError::NoMap)?;
+        let to = finite_xy(goal.position, "goal position")?;
+        match planner.plan(person.position_m, to) {
+            Ok(plan) => {
+                self.plan = Some(plan);
+                self.path_changed = true;
+                self.selector.reset();
+                Ok(())
+            }
+            Err(e) => {
+                self.plan = None;
+                Err(e.into())
+            }
+        }
+    }
+
+    /// The path, sampled every `path_step_m`, when it changed since the last call.
+    pub fn take_path(&mut self) -> Option<msgs::Path> {
+        if !std::mem::take(&mut self.path_changed) {
+            return None;
+        }
+        let plan = self.plan.as_ref()?;
+        let goal_id = self.goal.as_ref().map_or("", |g| g.goal_id.as_str());
+        Some(path_message(plan, self.config.path_step_m, goal_id))
+    }
+
+    /// The person's next targets, or `None` without a plan or a person. Speeds come from a fresh HMP
+    /// forecast, else the person's current speed over the configured horizon; either is raised to
+    /// `min_speed_mps`, so that the targets always lead a person who stands still (before the robot's
+    /// first pull, the HMP rightly predicts rest, and targets on the person would ask for no pull).
+    /// A person who strayed beyond `replan_off_path_m` gets a new path first.
+    pub fn waypoints(&mut self) -> Option<Result<msgs::Waypoints, CoreError>> {
+        let person = self.person?;
+        self.plan.as_ref()?;
+        let (mut speeds, step_s) = match &self.forecast {
+            Some(f) if f.received.elapsed().as_secs_f64() <= self.config.forecast_timeout_s => {
+                (f.speeds_mps.clone(), f.step_s)
+            }
+            _ => (
+                vec![person.speed_mps; self.config.horizon_steps],
+                self.config.step_s,
+            ),
+        };
+        for v in &mut speeds {
+            *v = v.max(self.config.min_speed_mps);
+        }
+        let mut selection = {
+            let plan = self.plan.as_ref()?;
+            self.selector
+                .select(&plan.spline, person.position_m, &speeds, step_s)
+        };
+        if let Ok(s) = &selection
+            && s.off_path_m > self.config.replan_off_path_m
+        {
+            if let Err(e) = self.replan() {
+                return Some(Err(e));
+            }
+            let plan = self.plan.as_ref()?;
+            selection = self
+                .selector
+                .select(&plan.spline, person.position_m, &speeds, step_s);
+        }
+        Some(selection.map_err(CoreError::from).map(|s| {
+            msgs::Waypoints {
+                header: None,
+                waypoints: s
+                    .targets
+                    .iter()
+                    .map(|t| msgs::Waypoint {
+                        position: Some(msgs::Vec2 { x: t.x_m, y: t.y_m }),
+                        t_s: t.t_s,
+                        s_m: t.s_m,
+                    })
+                    .collect(),
+                step_s,
+                ends_at_goal: s.ends_at_goal,
+                remaining_m: s.remaining_m,
+            }
+        }))
+    }
+
+    /// Answers a `PlanRequest` (a radius other than the configured one inflates the map afresh).
+    pub fn answer(&mut self, request: &msgs::PlanRequest) -> msgs::PlanResponse {
+        let started = Instant::now();
+        let fail = |error: String| msgs::PlanResponse {
+            error,
+            planning_time_s: started.elapsed().as_secs_f64(),
+            ..Default::default()
+        };
+        let (from, to) = match (
+            finite_xy(request.start, "start"),
+            finite_xy(request.goal, "goal"),
+        ) {
+            (Ok(a), Ok(b)) => (a, b),
+            (Err(e), _) | (_, Err(e)) => return fail(e.to_string()),
+        };
+        let radius = request.inflation_radius_m;
+        let result = if radius > 0.0 && (radius - self.config.robot_radius_m).abs() > 1e-9 {
+            let Some(grid) = &self.map else {
+                return fail(CoreError::NoMap.to_string());
+            };
+            if !radius.is_finite() {
+                return fail(format!("inflation radius {radius} m is not finite"));
+            }
+            let params = crate::plan::PlanParams {
+                radius_m: radius,
+                ..self.config.plan_params()
+            };
+            GlobalPlanner::new(grid, &params).plan(from, to)
+        } else {
+            match self.planner.as_mut() {
+                Some(p) => p.plan(from, to),
+                None => return fail(CoreError::NoMap.to_string()),
+            }
+        };
+        match result {
+            Ok(plan) => msgs::PlanResponse {
+                header: None,
+                raw_length_m: plan.raw_length_m,
+                smoothed_length_m: plan.length_m(),
+                expanded: plan.expanded,
+                path: Some(path_message(&plan, self.config.path_step_m, "")),
+                error: String::new(),
+                planning_time_s: started.elapsed().as_secs_f64(),
+            },
+            Err(e) => fail(e.to_string()),
+        }
+    }
+}

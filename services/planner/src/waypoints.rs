@@ -1,0 +1,286 @@
+//! The waypoint selector (paper III-D): from the person's position projected on the analytical path and
+//! the HMP's forecast of their speed over the horizon, the next targets with
+//! ‖x*_{k+1} − x*_k‖ = ‖ṽ_k‖ T along the path — faster people get wider spacing — never beyond the goal,
+//! and, once the goal is within reach, ending there at rest (the remaining targets on the goal).
+//!
+//! Spacing is measured along the path (arc length), which equals the straight distance on straight
+//! stretches and keeps targets on the path in turns.
+
+use crate::spline::Spline;
+
+/// Coarse step of the projection search, m.
+const PROJECTION_STEP_M: f64 = 0.1;
+/// Golden-section iterations refining the projection (the bracket shrinks to 0.2 m · 0.618^n).
+const PROJECTION_REFINE: usize = 24;
+
+/// One target for the person.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Target {
+    /// Position, map frame, m.
+    pub x_m: f64,
+    /// Position, m.
+    pub y_m: f64,
+    /// Arc length along the path, m.
+    pub s_m: f64,
+    /// Time from now at which the person should be there, s.
+    pub t_s: f64,
+}
+
+/// The selector's output.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Selection {
+    /// Targets x*_1 .. x*_M.
+    pub targets: Vec<Target>,
+    /// True when the last target is the goal.
+    pub ends_at_goal: bool,
+    /// Arc length from the person's projection to the goal, m.
+    pub remaining_m: f64,
+    /// Arc length of the person's projection, m.
+    pub projection_s_m: f64,
+    /// Distance from the person to the path, m.
+    pub off_path_m: f64,
+}
+
+/// Bad selector input.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SelectError {
+    /// A forecast speed is negative or not finite.
+    #[error("forecast speed {index} is {value} m/s; speeds must be finite and non-negative")]
+    BadSpeed {
+        /// Index in the forecast.
+        index: usize,
+        /// The value.
+        value: f64,
+    },
+    /// The person's position is not finite.
+    #[error("person position ({0}, {1}) is not finite")]
+    BadPosition(f64, f64),
+    /// The forecast step is not positive.
+    #[error("forecast step {0} s must be positive and finite")]
+    BadStep(f64),
+}
+
+/// The arc length of the point of `path` nearest to `point`, searched within `window` = (from, to) of
+/// arc length (the whole path when `None`).
+pub fn project(path: &Spline, point: (f64, f64), window: Option<(f64, f64)>) -> (f64, f64) {
+    let length = path.length();
+    let (lo, hi) = window.map_or((0.0, length), |(a, b)| (a.max(0.0), b.min(length)));
+    let dist = |s: f64| {
+        let p = path.sample(s);
+        (p.x - point.0).hypot(p.y - point.1)
+    };
+    let n = ((hi - lo) / PROJECTION_STEP_M).ceil().max(1.0) as usize;
+    let (mut best_s, mut best_d) = (lo, f64::INFINITY);
+    for k in 0..=n {
+        let s = lo + (hi - lo) * k as f64 / n as f64;
+        let d = dist(s);
+        if d < best_d {
+            (best_s, best_d) = (s, d);
+        }
+    }
+    // Golden-section refinement in the bracket around the coarse minimum.
+    let step = (hi - lo) / n as f64;
+    let (mut a, mut b) = ((best_s - step).max(lo), (best_s + step).min(hi));
+    let r = (5f64.sqrt() - 1.0) / 2.0;
+    let (mut c, mut d) = (b - r * (b - a), a + r * (b - a));
+    let (mut fc, mut fd) = (dist(c), dist(d));
+    for _ in 0..PROJECTION_REFINE {
+        if fc < fd {
+            (b, d, fd) = (d, c, fc);
+            c = b - r * (b - a);
+            fc = dist(c);
+        } else {
+            (a, c, fc) = (c, d, fd);
+            d = a + r * (b - a);
+            fd = dist(d);
+        }
+    }
+    let s = (a + b) / 2.0;
+    let ds = dist(s);
+    if ds < best_d {
+        (s, ds)
+    } else {
+        (best_s, best_d)
+    }
+}
+
+/// The waypoint selector, keeping the last projection so that the person's progress is followed along the
+/// path (a path passing near itself cannot make the projection jump).
+#[derive(Debug, Clone)]
+pub struct WaypointSelector {
+    last_s_m: Option<f64>,
+    /// Projection window around the last projection: this far back, m.
+    back_m: f64,
+    /// And this far ahead, m.
+    ahead_m: f64,
+    /// Beyond this distance from the path within the window, search the whole path, m.
+    lost_m: f64,
+}
+
+impl Default for WaypointSelector {
+    fn default() -> Self {
+        Self {
+            last_s_m: None,
+            back_m: 1.0,
+            ahead_m: 3.0,
+            lost_m: 1.0,
+        }
+    }
+}
+
+impl WaypointSelector {
+    /// Forgets the last projection (a new path).
+    pub fn reset(&mut self) {
+        self.last_s_m = None;
+    }
+
+    /// The next targets for the person at `person_m` with forecast speeds ‖ṽ_1‖ .. ‖ṽ_M‖ (m/s), one
+    /// per step of `step_s`.
+    pub fn select(
+        &mut self,
+        path: &Spline,
+        person_m: (f64, f64),
+        speeds_mps: &[f64],
+        step_s: f64,
+    ) -> Result<Selection, SelectError> {
+        if !(person_m.0.is_finite() && person_m.1.is_finite()) {
+            return Err(SelectError::BadPosition(person_m.0, person_m.1));
+        }
+        if !(step_s.is_finite() && step_s > 0.0) {
+            return Err(SelectError::BadStep(step_s));
+        }
+        if let Some((index, &value)) = speeds_mps
+            .iter()
+            .enumerate()
+            .find(|(_, v)| !(v.is_finite() && **v >= 0.0))
+        {
+            return Err(SelectError::BadSpeed { index, value });
+        }
+        let mut found = None;
+        if let Some(last) = self.last_s_m {
+            let near = project(
+                path,
+                person_m,
+                Some((last - self.back_m, last + self.ahead_m)),
+            );
+            if near.1 <= self.lost_m {
+                found = Some(near);
+            }
+        }
+        let (s0, off_path_m) = found.unwrap_or_else(|| project(path, person_m, None));
+        self.last_s_m = Some(s0);
+        let length = path.length();
+        let mut s = s0;
+        let targets = speeds_mps
+            .iter()
+            .enumerate()
+            .map(|(k, v)| {
+                s = (s + v * step_s).min(length);
+                let p = path.sample(s);
+                Target {
+                    x_m: p.x,
+                    y_m: p.y,
+                    s_m: s,
+                    t_s: (k + 1) as f64 * step_s,
+                }
+            })
+            .collect::<Vec<_>>();
+        Ok(Selection {
+            ends_at_goal: targets.last().is_some_and(|t| t.s_m >= length),
+            targets,
+            remaining_m: length - s0,
+            projection_s_m: s0,
+            off_path_m,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn line(length: f64) -> Spline {
+        Spline::through(&[(0.0, 0.0), (length, 0.0)]).unwrap()
+    }
+
+    #[test]
+    fn spacing_follows_the_forecast_speed() {
+        let path = line(20.0);
+        let mut sel = WaypointSelector::default();
+        let slow = sel.select(&path, (2.0, 0.3), &[0.5; 10], 0.1).unwrap();
+        let fast = sel.select(&path, (2.0, 0.3), &[1.2; 10], 0.1).unwrap();
+        assert!((slow.projection_s_m - 2.0).abs() < 1e-6);
+        assert!((slow.off_path_m - 0.3).abs() < 1e-6);
+        for (sel, v) in [(&slow, 0.5), (&fast, 1.2)] {
+            let mut prev = (2.0, 0.0);
+            for t in &sel.targets {
+                let d = (t.x_m - prev.0).hypot(t.y_m - prev.1);
+                assert!((d - v * 0.1).abs() < 1e-6, "{d}");
+                prev = (t.x_m, t.y_m);
+            }
+            assert!(!sel.ends_at_goal);
+        }
+        // A varying forecast: each spacing is that step's speed times T.
+        let varying = [0.2, 0.4, 0.8, 1.0];
+        let got = sel.select(&path, (2.0, 0.0), &varying, 0.5).unwrap();
+        let s: Vec<f64> = got.targets.iter().map(|t| t.s_m).collect();
+        assert!(
+            (s[0] - 2.1).abs() < 1e-6 && (s[3] - (2.0 + 0.5 * 2.4)).abs() < 1e-6,
+            "{s:?}"
+        );
+        assert!((got.targets[2].t_s - 1.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn never_beyond_the_goal_and_ends_at_rest() {
+        let path = line(5.0);
+        let mut sel = WaypointSelector::default();
+        let got = sel.select(&path, (4.5, 0.0), &[1.0; 20], 0.1).unwrap();
+        assert!(got.ends_at_goal);
+        assert!((got.remaining_m - 0.5).abs() < 1e-6);
+        let last = got.targets.last().unwrap();
+        assert!((last.x_m - 5.0).abs() < 1e-9);
+        // At rest: the last targets coincide on the goal.
+        let tail = &got.targets[got.targets.len() - 5..];
+        assert!(tail.iter().all(|t| (t.s_m - 5.0).abs() < 1e-12));
+    }
+
+    #[test]
+    fn projection_follows_progress_on_a_path_passing_near_itself() {
+        // A hairpin: out along y = 0, back along y = 0.6.
+        let path =
+            Spline::through(&[(0.0, 0.0), (5.0, 0.0), (5.3, 0.3), (5.0, 0.6), (0.0, 0.6)]).unwrap();
+        let mut sel = WaypointSelector::default();
+        let a = sel.select(&path, (1.0, 0.25), &[1.0], 0.1).unwrap();
+        assert!(a.projection_s_m < 2.0, "{}", a.projection_s_m);
+        let b = sel.select(&path, (2.0, 0.32), &[1.0], 0.1).unwrap();
+        // Nearer the return leg, but the person is still walking out.
+        assert!(b.projection_s_m < 3.0, "{}", b.projection_s_m);
+        // Far off the window: a global search finds the return leg.
+        sel.reset();
+        let c = sel.select(&path, (1.0, 0.65), &[1.0], 0.1).unwrap();
+        assert!(c.projection_s_m > path.length() - 2.0);
+    }
+
+    #[test]
+    fn bad_input_is_refused() {
+        let path = line(5.0);
+        let mut sel = WaypointSelector::default();
+        let e = sel
+            .select(&path, (1.0, 0.0), &[0.5, f64::NAN], 0.1)
+            .unwrap_err();
+        assert!(matches!(e, SelectError::BadSpeed { index: 1, .. }), "{e}");
+        assert!(matches!(
+            sel.select(&path, (1.0, 0.0), &[-0.1], 0.1),
+            Err(SelectError::BadSpeed { index: 0, .. })
+        ));
+        assert!(matches!(
+            sel.select(&path, (f64::INFINITY, 0.0), &[0.5], 0.1),
+            Err(SelectError::BadPosition(..))
+        ));
+        assert!(matches!(
+            sel.select(&path, (1.0, 0.0), &[0.5], 0.0),
+            Err(SelectError::BadStep(..))
+        ));
+    }
+}
