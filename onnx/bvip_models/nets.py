@@ -1,0 +1,169 @@
+"""The learned architectures of the paper (CNN, LSTM, TCN) and the normalising wrapper they share.
+
+Every exported model takes physical units in and gives physical units out: the normalisation is a
+fixed affine layer inside the graph, so the Rust side never needs to know it (the sidecar still
+records it). Layout: inputs [batch, time, channel], outputs [batch, channel] for a window model and
+[batch, time, channel] for the TCN's sequence form.
+"""
+
+import copy
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+from torch.nn.utils import parametrize
+from torch.nn.utils.parametrizations import weight_norm
+
+from . import spec
+
+
+class Normalized(nn.Module):
+    """(x - in_mean) / in_std -> core -> y * out_std + out_mean, with the constants as buffers."""
+
+    def __init__(self, core, in_mean, in_std, out_mean, out_std):
+        super().__init__()
+        self.core = core
+        self.register_buffer("in_mean", torch.as_tensor(in_mean, dtype=torch.float32))
+        self.register_buffer("in_std", torch.as_tensor(in_std, dtype=torch.float32))
+        self.register_buffer("out_mean", torch.as_tensor(out_mean, dtype=torch.float32))
+        self.register_buffer("out_std", torch.as_tensor(out_std, dtype=torch.float32))
+
+    def forward(self, x):
+        return self.core((x - self.in_mean) / self.in_std) * self.out_std + self.out_mean
+
+    def normalized_forward(self, x):
+        """The core's output in normalised units, for the loss."""
+        return self.core((x - self.in_mean) / self.in_std)
+
+
+class Cnn(nn.Module):
+    """Two valid 1-D convolutions (8 and 16 channels, kernel 3, ReLU), then one fully connected layer."""
+
+    def __init__(self, c_in, c_out, window):
+        super().__init__()
+        self.conv1 = nn.Conv1d(c_in, 8, 3)
+        self.conv2 = nn.Conv1d(8, 16, 3)
+        self.fc = nn.Linear(16 * (window - 4), c_out)
+
+    def forward(self, x):
+        h = x.transpose(1, 2)
+        h = torch.relu(self.conv1(h))
+        h = torch.relu(self.conv2(h))
+        return self.fc(h.flatten(1))
+
+
+class Lstm(nn.Module):
+    """Three stacked unidirectional LSTM layers of 16 units; the last step's output through one fully
+    connected layer."""
+
+    def __init__(self, c_in, c_out):
+        super().__init__()
+        self.lstm = nn.LSTM(c_in, 16, num_layers=3, batch_first=True)
+        self.fc = nn.Linear(16, c_out)
+
+    def forward(self, x):
+        # Explicit zero initial states sized from the input: the exported graph then takes any batch
+        # (without them the exporter bakes a batch of 1 into the LSTM's initial state).
+        zeros = x.new_zeros(self.lstm.num_layers, x.shape[0], self.lstm.hidden_size)
+        h, _ = self.lstm(x, (zeros, zeros))
+        return self.fc(h[:, -1, :])
+
+
+class CausalConv(nn.Module):
+    """A dilated causal convolution written as left padding followed by a valid convolution: the form
+    that exports with a dynamic time axis and streams in tract-pulse."""
+
+    def __init__(self, c_in, c_out, kernel, dilation, norm=True):
+        super().__init__()
+        self.pad = (kernel - 1) * dilation
+        conv = nn.Conv1d(c_in, c_out, kernel, dilation=dilation)
+        self.conv = weight_norm(conv) if norm else conv
+
+    def forward(self, x):
+        return self.conv(F.pad(x, (self.pad, 0)))
+
+
+class TemporalBlock(nn.Module):
+    """RoNIN-TCN's block: two weight-normalised causal dilated convolutions with PReLU and dropout,
+    plus a residual (a 1x1 projection where the channel count changes)."""
+
+    def __init__(self, c_in, c_out, kernel, dilation, dropout, norm=True):
+        super().__init__()
+        self.conv1 = CausalConv(c_in, c_out, kernel, dilation, norm)
+        self.act1 = nn.PReLU(c_out)
+        self.drop1 = nn.Dropout(dropout)
+        self.conv2 = CausalConv(c_out, c_out, kernel, dilation, norm)
+        self.act2 = nn.PReLU(c_out)
+        self.drop2 = nn.Dropout(dropout)
+        self.residual = nn.Conv1d(c_in, c_out, 1) if c_in != c_out else nn.Identity()
+        self.act = nn.PReLU(c_out)
+
+    def forward(self, x):
+        h = self.drop1(self.act1(self.conv1(x)))
+        h = self.drop2(self.act2(self.conv2(h)))
+        return self.act(h + self.residual(x))
+
+
+class Tcn(nn.Module):
+    """RoNIN-TCN: six temporal blocks (channels 32 ... 36, kernel 3, dilations 1 ... 32), a 1x1 conv
+    head. `forward` gives the last step [N, C_out] (the window contract); `sequence` gives every step
+    [N, T, C_out] (training, and the streamable export)."""
+
+    def __init__(self, c_in, c_out, channels=spec.TCN_CHANNELS, kernel=spec.TCN_KERNEL, dropout=0.2, norm=True):
+        super().__init__()
+        blocks = []
+        prev = c_in
+        for i, c in enumerate(channels):
+            blocks.append(TemporalBlock(prev, c, kernel, 2**i, dropout, norm))
+            prev = c
+        self.blocks = nn.Sequential(*blocks)
+        self.head = nn.Conv1d(prev, c_out, 1)
+
+    def sequence(self, x):
+        return self.head(self.blocks(x.transpose(1, 2))).transpose(1, 2)
+
+    def forward(self, x):
+        return self.sequence(x)[:, -1, :]
+
+
+def without_weight_norm(model, task):
+    """A plain copy of a normalised TCN: the same network built without weight norm, each weight set to
+    the normalised weight g v / |v| (for saving — a weight-normalised module does not pickle — and for
+    export). A model without weight norm is simply copied."""
+    if not any(parametrize.is_parametrized(m) for m in model.modules()):
+        return copy.deepcopy(model).eval()
+    twin = Normalized(
+        Tcn(len(task.inputs), len(task.outputs), norm=False),
+        *[getattr(model, k) for k in ("in_mean", "in_std", "out_mean", "out_std")],
+    )
+    with torch.no_grad():
+        for name, param in twin.named_parameters():
+            source = model
+            for part in name.split("."):
+                source = getattr(source, part)
+            param.copy_(source)
+    return twin.eval()
+
+
+class Sequence(nn.Module):
+    """A normalised TCN exposed in its sequence form: [1, T, C_in] -> [1, T, C_out]."""
+
+    def __init__(self, normalized):
+        super().__init__()
+        self.n = normalized
+
+    def forward(self, x):
+        n = self.n
+        return n.core.sequence((x - n.in_mean) / n.in_std) * n.out_std + n.out_mean
+
+
+def build(arch, task, window):
+    """A fresh core network of a learned architecture."""
+    c_in, c_out = len(task.inputs), len(task.outputs)
+    if arch == "cnn":
+        return Cnn(c_in, c_out, window)
+    if arch == "lstm":
+        return Lstm(c_in, c_out)
+    if arch == "tcn":
+        return Tcn(c_in, c_out)
+    raise ValueError(f"unknown learned architecture {arch!r}")

@@ -1,0 +1,58 @@
+"""Reference inputs and onnxruntime outputs for every model file, so that the Rust predictor's tract
+runs can be checked against onnxruntime without Python at test time (`models/reference.json`)."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from . import spec
+
+#: Windows per fixed/batch model, steps per stream model.
+WINDOWS = 3
+STREAM_STEPS = spec.TCN_RECEPTIVE_FIELD + 20
+#: Plausible ranges of each unit, for the random inputs.
+SCALE = {"m/s": 1.2, "N": 15.0, "rad/s": 0.8}
+
+
+def _inputs(rng, shape, sidecar):
+    scale = np.array([SCALE[c["unit"]] for c in sidecar["inputs"]], dtype=np.float32)
+    # A smooth random walk, closer to real sequences than white noise.
+    x = np.cumsum(rng.normal(size=shape).astype(np.float32), axis=-2) * 0.1
+    return np.tanh(x) * scale
+
+
+def write(models_dir, out=None):
+    import onnxruntime as ort
+
+    models_dir = Path(models_dir)
+    rng = np.random.default_rng(12345)
+    cases = []
+    for side_path in sorted(models_dir.glob("*.json")):
+        if side_path.name == "reference.json":
+            continue
+        sidecar = json.loads(side_path.read_text())
+        onnx_path = side_path.with_suffix(".onnx")
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = 1
+        session = ort.InferenceSession(str(onnx_path), opts, providers=["CPUExecutionProvider"])
+        c = len(sidecar["inputs"])
+        if sidecar["variant"] == "stream":
+            x = _inputs(rng, (1, STREAM_STEPS, c), sidecar)
+        elif sidecar["variant"] == "batch":
+            x = _inputs(rng, (WINDOWS, sidecar["window"], c), sidecar)
+        else:
+            x = _inputs(rng, (1, sidecar["window"], c), sidecar)
+        y = session.run(None, {"inputs": x})[0]
+        cases.append({
+            "model": onnx_path.name,
+            "task": sidecar["task"],
+            "variant": sidecar["variant"],
+            "input_shape": list(x.shape),
+            "inputs": [float(v) for v in x.ravel()],
+            "output_shape": list(y.shape),
+            "outputs": [float(v) for v in y.ravel()],
+        })
+    out = Path(out) if out else models_dir / "reference.json"
+    out.write_text(json.dumps({"generator": "onnxruntime", "cases": cases}) + "\n")
+    return out
