@@ -1,9 +1,17 @@
-//! The predictor service's pure core: no Zenoh here, everything unit-testable; `main.rs` wires it to the bus.
+//! The predictor service's pure core: no Zenoh here, everything unit-testable; `main.rs` wires it to the
+//! bus.
 //!
-//! Role: Runs the Human Motion Predictor (HMP) and the Robot Dynamics Model (RDM) on ONNX models and publishes their forecasts.
-//! The algorithms (model loading, streaming inference and linearisation) live in this crate as they land; the binary already runs as a real
-//! process: it loads its configuration, joins the bus, declares `bvip/<robot_id>/@alive/predictor` and publishes
-//! its heartbeat.
+//! The Human Motion Predictor (HMP) and the Robot Dynamics Model (RDM) as ONNX models run with tract, in
+//! the order data flows: [`contract`] (what a model must take and give) → [`sidecar`] (each model's JSON
+//! sidecar, checked against it) → [`history`] (the ring buffer of past inputs) → [`model`] (window models,
+//! and streaming models pulsed one step at a time with a cloneable state) → [`rollout`] (rollouts over a
+//! horizon with given future tensions or commands, and local linearisations for the MPC).
+
+pub mod contract;
+pub mod history;
+pub mod model;
+pub mod rollout;
+pub mod sidecar;
 
 use serde::{Deserialize, Serialize};
 

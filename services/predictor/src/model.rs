@@ -1,0 +1,322 @@
+//! ONNX models of the contract run with tract: a window model (`fixed` [1, W, C] or `batch` [N, W, C])
+//! and a streaming model (`stream`: the TCN pulsed over its time axis, one step per call, its state
+//! cheaply cloned so that a rollout can branch).
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use tract_onnx::prelude::*;
+use tract_pulse::model::{PulsedModel, PulsedModelExt};
+
+use crate::contract::Task;
+use crate::sidecar::{ModelError, Sidecar};
+
+fn onnx_err(path: &Path) -> impl Fn(TractError) -> ModelError + '_ {
+    move |e| ModelError::Onnx {
+        path: path.to_path_buf(),
+        message: format!("{e:#}"),
+    }
+}
+
+/// Why a prediction could not be made.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PredictError {
+    /// An input value is not finite.
+    #[error("input {channel} is {value} at step {step}: inputs must be finite")]
+    NotFinite {
+        /// Channel name.
+        channel: &'static str,
+        /// Step within the window (0 = oldest).
+        step: usize,
+        /// The value.
+        value: f32,
+    },
+    /// The input has the wrong length.
+    #[error("expected {expected} input values, got {found}")]
+    WrongLength {
+        /// Values expected.
+        expected: usize,
+        /// Values given.
+        found: usize,
+    },
+    /// Not enough history for the model's window yet.
+    #[error("not enough history yet: {have} of {need} steps")]
+    NotReady {
+        /// Steps available.
+        have: usize,
+        /// Steps needed.
+        need: usize,
+    },
+    /// tract failed while running.
+    #[error("inference failed: {0}")]
+    Run(String),
+}
+
+/// Checks that `values` (rows of `task`'s inputs) are all finite.
+pub fn check_finite(task: Task, values: &[f32]) -> Result<(), PredictError> {
+    let c = task.inputs().len();
+    match values.iter().position(|v| !v.is_finite()) {
+        None => Ok(()),
+        Some(i) => Err(PredictError::NotFinite {
+            channel: task.inputs()[i % c].0,
+            step: i / c,
+            value: values[i],
+        }),
+    }
+}
+
+fn run_err(e: TractError) -> PredictError {
+    PredictError::Run(format!("{e:#}"))
+}
+
+fn output_values(out: &TValue) -> Result<Vec<f32>, PredictError> {
+    let view = out.to_plain_array_view::<f32>().map_err(run_err)?;
+    Ok(view.iter().copied().collect())
+}
+
+fn read_sidecar(path: &Path, task: Task, variants: &[&str]) -> Result<Sidecar, ModelError> {
+    let sidecar = Sidecar::load(&Sidecar::path_for(path), task)?;
+    if !variants.contains(&sidecar.variant.as_str()) {
+        return Err(ModelError::Mismatch {
+            path: Sidecar::path_for(path),
+            field: "variant".into(),
+            expected: variants.join(" or "),
+            found: sidecar.variant,
+        });
+    }
+    Ok(sidecar)
+}
+
+/// Plans of a batched model by batch size.
+type PlanCache = Arc<std::sync::Mutex<std::collections::HashMap<usize, Arc<TypedRunnableModel>>>>;
+
+/// Loads `path` with the input pinned to [n, w, c], optimised and runnable.
+fn load_plan(
+    path: &Path,
+    n: usize,
+    w: usize,
+    c: usize,
+) -> Result<Arc<TypedRunnableModel>, ModelError> {
+    let err = onnx_err(path);
+    tract_onnx::onnx()
+        .model_for_path(path)
+        .and_then(|m| m.with_input_fact(0, f32::fact([n, w, c]).into()))
+        .and_then(|m| m.into_optimized())
+        .and_then(|m| m.into_runnable())
+        .map_err(&err)
+}
+
+/// A window model: the next velocity from the last W input rows.
+///
+/// A `batch` model is pinned to each batch size it is asked for (one plan per size, made on first use
+/// and kept): concrete shapes optimise best, and tract's LSTM (a Scan) does not run a symbolic batch.
+#[derive(Clone)]
+pub struct WindowModel {
+    plan: Arc<TypedRunnableModel>,
+    batch_plans: PlanCache,
+    task: Task,
+    window: usize,
+    batched: bool,
+    sidecar: Arc<Sidecar>,
+    path: PathBuf,
+}
+
+impl WindowModel {
+    /// Loads a `fixed` or `batch` model of `task` with its sidecar (`<file>.json`), shapes pinned
+    /// ([1, W, C], or [N, W, C] with N symbolic), optimised.
+    pub fn load(path: &Path, task: Task) -> Result<Self, ModelError> {
+        let sidecar = read_sidecar(path, task, &["fixed", "batch"])?;
+        let (w, c) = (sidecar.window, task.inputs().len());
+        let batched = sidecar.variant == "batch";
+        let plan = load_plan(path, 1, w, c)?;
+        Ok(Self {
+            plan,
+            batch_plans: PlanCache::default(),
+            task,
+            window: w,
+            batched,
+            sidecar: Arc::new(sidecar),
+            path: path.to_path_buf(),
+        })
+    }
+
+    /// The window W, steps.
+    pub fn window(&self) -> usize {
+        self.window
+    }
+
+    /// The task.
+    pub fn task(&self) -> Task {
+        self.task
+    }
+
+    /// The sidecar.
+    pub fn sidecar(&self) -> &Sidecar {
+        &self.sidecar
+    }
+
+    /// The model file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// The next velocity from one window (W rows of the task's inputs, oldest first, row-major).
+    pub fn predict(&self, window: &[f32]) -> Result<Vec<f32>, PredictError> {
+        self.predict_batch(window, 1)
+    }
+
+    /// The next velocities of `n` windows (row-major [n, W, C]); a `fixed` model runs them one by one.
+    pub fn predict_batch(&self, windows: &[f32], n: usize) -> Result<Vec<f32>, PredictError> {
+        let (w, c) = (self.window, self.task.inputs().len());
+        if windows.len() != n * w * c {
+            return Err(PredictError::WrongLength {
+                expected: n * w * c,
+                found: windows.len(),
+            });
+        }
+        check_finite(self.task, windows)?;
+        if n == 1 || self.batched {
+            let plan = if n == 1 {
+                self.plan.clone()
+            } else {
+                self.batch_plan(n)?
+            };
+            let x = Tensor::from_shape(&[n, w, c], windows).map_err(run_err)?;
+            let out = plan.run(tvec!(x.into_tvalue())).map_err(run_err)?;
+            return output_values(&out[0]);
+        }
+        let mut all = Vec::with_capacity(n * self.task.outputs().len());
+        for one in windows.chunks(w * c) {
+            all.extend(self.predict_batch(one, 1)?);
+        }
+        Ok(all)
+    }
+}
+
+impl WindowModel {
+    /// The plan for batch size `n`, made on first use.
+    fn batch_plan(&self, n: usize) -> Result<Arc<TypedRunnableModel>, PredictError> {
+        let mut cache = self
+            .batch_plans
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        if let Some(plan) = cache.get(&n) {
+            return Ok(plan.clone());
+        }
+        let plan = load_plan(&self.path, n, self.window, self.task.inputs().len())
+            .map_err(|e| PredictError::Run(e.to_string()))?;
+        cache.insert(n, plan.clone());
+        Ok(plan)
+    }
+}
+
+/// A streaming model: one input row per step, its receptive field kept in the state.
+#[derive(Clone)]
+pub struct StreamModel {
+    plan: Arc<TypedRunnableModel>,
+    task: Task,
+    receptive_field: usize,
+    sidecar: Arc<Sidecar>,
+}
+
+impl StreamModel {
+    /// Loads a `stream` model (dynamic time axis) and pulses it one step at a time; a model whose
+    /// pulsed output lags its input (non-causal padding) is refused.
+    pub fn load(path: &Path, task: Task) -> Result<Self, ModelError> {
+        let sidecar = read_sidecar(path, task, &["stream"])?;
+        let c = task.inputs().len();
+        let err = onnx_err(path);
+        let mut model = tract_onnx::onnx().model_for_path(path).map_err(&err)?;
+        let t = model.symbols.sym("time");
+        model
+            .set_input_fact(
+                0,
+                f32::fact(ShapeFact::from(&[
+                    1.to_dim(),
+                    TDim::from(t.clone()),
+                    c.to_dim(),
+                ]))
+                .into(),
+            )
+            .map_err(&err)?;
+        let mut typed = model.into_typed().map_err(&err)?;
+        typed.declutter().map_err(&err)?;
+        let pulsed = PulsedModel::new(&typed, t, &1.to_dim()).map_err(&err)?;
+        let delay = pulsed
+            .output_fact(0)
+            .map_err(&err)?
+            .stream
+            .as_ref()
+            .map_or(0, |s| s.delay);
+        if delay != 0 {
+            return Err(ModelError::Mismatch {
+                path: path.to_path_buf(),
+                field: "pulsed output delay".into(),
+                expected: "0 steps (causal left padding)".into(),
+                found: format!("{delay} steps"),
+            });
+        }
+        let plan = pulsed
+            .into_typed()
+            .and_then(|m| m.into_optimized())
+            .and_then(|m| m.into_runnable())
+            .map_err(&err)?;
+        Ok(Self {
+            plan,
+            task,
+            receptive_field: sidecar.receptive_field,
+            sidecar: Arc::new(sidecar),
+        })
+    }
+
+    /// The receptive field: rows before the output equals the full-window model's, steps.
+    pub fn receptive_field(&self) -> usize {
+        self.receptive_field
+    }
+
+    /// The sidecar.
+    pub fn sidecar(&self) -> &Sidecar {
+        &self.sidecar
+    }
+
+    /// A fresh state (as if preceded by zeros, the causal padding).
+    pub fn start(&self) -> Result<StreamState, PredictError> {
+        Ok(StreamState {
+            state: TypedSimpleState::new(&self.plan).map_err(run_err)?,
+            task: self.task,
+            steps: 0,
+        })
+    }
+}
+
+/// The state of a streaming model; `clone` branches it (its delay buffers are copied, the weights
+/// shared).
+#[derive(Clone)]
+pub struct StreamState {
+    state: TypedSimpleState,
+    task: Task,
+    steps: usize,
+}
+
+impl StreamState {
+    /// Feeds one input row; returns the predicted next velocity.
+    pub fn step(&mut self, row: &[f32]) -> Result<Vec<f32>, PredictError> {
+        let c = self.task.inputs().len();
+        if row.len() != c {
+            return Err(PredictError::WrongLength {
+                expected: c,
+                found: row.len(),
+            });
+        }
+        check_finite(self.task, row)?;
+        let x = Tensor::from_shape(&[1, 1, c], row).map_err(run_err)?;
+        let out = self.state.run(tvec!(x.into_tvalue())).map_err(run_err)?;
+        self.steps += 1;
+        output_values(&out[0])
+    }
+
+    /// Rows fed so far.
+    pub fn steps(&self) -> usize {
+        self.steps
+    }
+}

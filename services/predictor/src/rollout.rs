@@ -1,0 +1,172 @@
+//! Rollouts and local linearisations on the learned models.
+//!
+//! A rollout feeds each predicted velocity back as the next row's velocity inputs, with the exogenous
+//! inputs (the HMP's tension, the RDM's command and force) given for every future step — the MPC's
+//! "future tension = the decision variables". A linearisation is the next velocity and its Jacobian
+//! with respect to the latest input row (a local linear model, as real-time neural MPC uses), by forward
+//! differences: C + 1 evaluations, run as one batch on a batched window model and as C + 1 branches of
+//! the stream state on the TCN. Forward rather than central differences halve the cost; the nets are
+//! piecewise linear (ReLU, PReLU), where forward differences are exact within a linear region.
+
+use crate::contract::Task;
+use crate::model::{PredictError, StreamState, WindowModel};
+
+/// Relative perturbation of the finite differences (scaled by max(1, |x|)).
+pub const FD_STEP: f32 = 1e-2;
+
+/// Next velocity and its Jacobian with respect to the latest input row.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Linearisation {
+    /// The next velocity (the task's outputs).
+    pub value: Vec<f32>,
+    /// ∂value/∂row, row-major [outputs × inputs].
+    pub jacobian: Vec<f32>,
+}
+
+/// Indices of the exogenous input channels (those not fed back from the outputs), in order.
+pub fn exogenous_channels(task: Task) -> Vec<usize> {
+    task.feedback()
+        .iter()
+        .enumerate()
+        .filter(|(_, f)| f.is_none())
+        .map(|(i, _)| i)
+        .collect()
+}
+
+/// The next row: fed-back channels from `velocity`, the others from `exogenous`.
+fn next_row(task: &[Option<usize>], velocity: &[f32], exogenous: &[f32]) -> Vec<f32> {
+    let mut k = 0;
+    task.iter()
+        .map(|f| match f {
+            Some(o) => velocity[*o],
+            None => {
+                k += 1;
+                exogenous[k - 1]
+            }
+        })
+        .collect()
+}
+
+fn check_exogenous(task: Task, exogenous: &[f32], steps: usize) -> Result<usize, PredictError> {
+    let n_exo = exogenous_channels(task).len();
+    if exogenous.len() != steps * n_exo {
+        return Err(PredictError::WrongLength {
+            expected: steps * n_exo,
+            found: exogenous.len(),
+        });
+    }
+    Ok(n_exo)
+}
+
+/// Rolls a window model `steps` steps ahead from `window` (W rows), with the exogenous inputs of rows
+/// k+1 .. k+steps-1 given row-major in `exogenous` ([steps - 1, n_exo]; the first prediction needs
+/// none). Returns the predicted velocities, row-major [steps, outputs].
+pub fn rollout_window(
+    model: &WindowModel,
+    window: &[f32],
+    exogenous: &[f32],
+    steps: usize,
+) -> Result<Vec<f32>, PredictError> {
+    let task = model.task();
+    let n_exo = check_exogenous(task, exogenous, steps.saturating_sub(1))?;
+    let c = task.inputs().len();
+    let feedback = task.feedback();
+    let mut win = window.to_vec();
+    let mut out = Vec::with_capacity(steps * task.outputs().len());
+    for k in 0..steps {
+        let v = model.predict(&win)?;
+        if k + 1 < steps {
+            let row = next_row(&feedback, &v, &exogenous[k * n_exo..(k + 1) * n_exo]);
+            win.drain(..c);
+            win.extend(row);
+        }
+        out.extend(v);
+    }
+    Ok(out)
+}
+
+/// Rolls a stream state ahead: `state` has consumed the history and `first` is its last output (the
+/// predicted next velocity); the state itself is left untouched (the rollout runs on a branch).
+pub fn rollout_stream(
+    state: &StreamState,
+    task: Task,
+    first: &[f32],
+    exogenous: &[f32],
+    steps: usize,
+) -> Result<Vec<f32>, PredictError> {
+    let n_exo = check_exogenous(task, exogenous, steps.saturating_sub(1))?;
+    let feedback = task.feedback();
+    let mut branch = state.clone();
+    let mut v = first.to_vec();
+    let mut out = Vec::with_capacity(steps * task.outputs().len());
+    out.extend_from_slice(&v);
+    for k in 0..steps.saturating_sub(1) {
+        let row = next_row(&feedback, &v, &exogenous[k * n_exo..(k + 1) * n_exo]);
+        v = branch.step(&row)?;
+        out.extend_from_slice(&v);
+    }
+    Ok(out)
+}
+
+fn perturbations(row: &[f32]) -> Vec<f32> {
+    row.iter().map(|x| FD_STEP * x.abs().max(1.0)).collect()
+}
+
+fn jacobian_from(base: &[f32], perturbed: &[Vec<f32>], steps: &[f32]) -> Vec<f32> {
+    let (n_out, n_in) = (base.len(), steps.len());
+    let mut j = vec![0.0; n_out * n_in];
+    for (i, (p, h)) in perturbed.iter().zip(steps).enumerate() {
+        for o in 0..n_out {
+            j[o * n_in + i] = (p[o] - base[o]) / h;
+        }
+    }
+    j
+}
+
+/// Linearises a window model at `window`: all C + 1 windows in one batch call.
+pub fn linearise_window(
+    model: &WindowModel,
+    window: &[f32],
+) -> Result<Linearisation, PredictError> {
+    let c = model.task().inputs().len();
+    let last = window
+        .len()
+        .checked_sub(c)
+        .ok_or(PredictError::WrongLength {
+            expected: model.window() * c,
+            found: window.len(),
+        })?;
+    let steps = perturbations(&window[last..]);
+    let mut batch = Vec::with_capacity((c + 1) * window.len());
+    batch.extend_from_slice(window);
+    for (i, h) in steps.iter().enumerate() {
+        let start = batch.len();
+        batch.extend_from_slice(window);
+        batch[start + last + i] += h;
+    }
+    let all = model.predict_batch(&batch, c + 1)?;
+    let n_out = model.task().outputs().len();
+    let base = all[..n_out].to_vec();
+    let perturbed: Vec<Vec<f32>> = all[n_out..].chunks(n_out).map(<[f32]>::to_vec).collect();
+    Ok(Linearisation {
+        jacobian: jacobian_from(&base, &perturbed, &steps),
+        value: base,
+    })
+}
+
+/// Linearises a stream model: `before` has consumed the history up to the row before `row`; each of
+/// the C + 1 evaluations runs on its own branch of it.
+pub fn linearise_stream(before: &StreamState, row: &[f32]) -> Result<Linearisation, PredictError> {
+    let base = before.clone().step(row)?;
+    let steps = perturbations(row);
+    let mut perturbed = Vec::with_capacity(row.len());
+    for (i, h) in steps.iter().enumerate() {
+        let mut r = row.to_vec();
+        r[i] += h;
+        perturbed.push(before.clone().step(&r)?);
+    }
+    Ok(Linearisation {
+        jacobian: jacobian_from(&base, &perturbed, &steps),
+        value: base,
+    })
+}

@@ -1,0 +1,202 @@
+//! Every committed model in `onnx/models` through tract: outputs equal to onnxruntime's on the recorded
+//! inputs (`onnx/models/reference.json`, written by `python -m bvip_models reference`), streaming equal
+//! to the full window, and bad models refused with their file named.
+
+use std::path::{Path, PathBuf};
+
+use bvip_predictor::contract::Task;
+use bvip_predictor::model::{PredictError, StreamModel, WindowModel};
+use bvip_predictor::rollout::{linearise_stream, linearise_window, rollout_stream, rollout_window};
+use bvip_predictor::sidecar::ModelError;
+
+fn models_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../onnx/models")
+}
+
+fn task_of(name: &str) -> Task {
+    match name {
+        "hmp" => Task::Hmp,
+        "rdm" => Task::Rdm,
+        other => panic!("unknown task {other}"),
+    }
+}
+
+fn close(a: &[f32], b: &[f32], what: &str) {
+    assert_eq!(a.len(), b.len(), "{what}: lengths");
+    for (i, (x, y)) in a.iter().zip(b).enumerate() {
+        assert!(
+            (x - y).abs() <= 1e-5 * y.abs().max(1.0),
+            "{what}: value {i}: tract {x} vs onnxruntime {y}"
+        );
+    }
+}
+
+#[test]
+fn tract_matches_onnxruntime_on_every_committed_model() {
+    let text = std::fs::read_to_string(models_dir().join("reference.json"))
+        .expect("onnx/models/reference.json (python -m bvip_models reference)");
+    let reference: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let cases = reference["cases"].as_array().unwrap();
+    assert!(
+        cases.len() >= 10,
+        "every committed model has a reference case"
+    );
+    let floats = |v: &serde_json::Value| -> Vec<f32> {
+        v.as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap() as f32)
+            .collect()
+    };
+    for case in cases {
+        let file = models_dir().join(case["model"].as_str().unwrap());
+        let task = task_of(case["task"].as_str().unwrap());
+        let (inputs, want) = (floats(&case["inputs"]), floats(&case["outputs"]));
+        let shape: Vec<usize> = case["input_shape"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_u64().unwrap() as usize)
+            .collect();
+        let got = if case["variant"] == "stream" {
+            let model = StreamModel::load(&file, task).unwrap();
+            let mut state = model.start().unwrap();
+            let c = task.inputs().len();
+            inputs
+                .chunks(c)
+                .flat_map(|row| state.step(row).unwrap())
+                .collect::<Vec<f32>>()
+        } else {
+            let model = WindowModel::load(&file, task).unwrap();
+            model.predict_batch(&inputs, shape[0]).unwrap()
+        };
+        close(&got, &want, &file.display().to_string());
+    }
+}
+
+#[test]
+fn streaming_equals_the_full_window_and_rollouts_agree() {
+    for task in [Task::Hmp, Task::Rdm] {
+        let dir = models_dir();
+        let fixed =
+            WindowModel::load(&dir.join(format!("{}_tcn.onnx", task.name())), task).unwrap();
+        let stream =
+            StreamModel::load(&dir.join(format!("{}_tcn.stream.onnx", task.name())), task).unwrap();
+        let w = fixed.window();
+        assert_eq!(stream.receptive_field(), w);
+        let c = task.inputs().len();
+        // A smooth input sequence of 2 W steps.
+        let rows: Vec<f32> = (0..2 * w)
+            .flat_map(|k| (0..c).map(move |i| (0.05 * k as f32 + i as f32).sin() * 0.8))
+            .collect();
+        let mut state = stream.start().unwrap();
+        let mut before = state.clone();
+        let mut last = Vec::new();
+        for k in 0..2 * w {
+            before = state.clone();
+            last = state.step(&rows[k * c..(k + 1) * c]).unwrap();
+            if k + 1 >= w {
+                let window = &rows[(k + 1 - w) * c..(k + 1) * c];
+                close(&last, &fixed.predict(window).unwrap(), "stream vs window");
+            }
+        }
+        // A rollout on a branch of the stream equals the window model's rollout; the state is untouched.
+        let n_exo = bvip_predictor::rollout::exogenous_channels(task).len();
+        let steps = 10;
+        let exo: Vec<f32> = (0..(steps - 1) * n_exo)
+            .map(|i| (i as f32 * 0.3).cos())
+            .collect();
+        let window = &rows[w * c..];
+        let a = rollout_window(&fixed, window, &exo, steps).unwrap();
+        let b = rollout_stream(&state, task, &last, &exo, steps).unwrap();
+        close(&b, &a, "stream rollout vs window rollout");
+        assert_eq!(state.steps(), 2 * w);
+        // Linearisations agree too.
+        let lw = linearise_window(&fixed, window).unwrap();
+        let ls = linearise_stream(&before, &rows[(2 * w - 1) * c..]).unwrap();
+        close(&ls.value, &lw.value, "linearisation value");
+        for (x, y) in ls.jacobian.iter().zip(&lw.jacobian) {
+            assert!(
+                (x - y).abs() < 1e-3 * y.abs().max(1.0),
+                "jacobian {x} vs {y}"
+            );
+        }
+    }
+}
+
+#[test]
+fn bad_models_and_inputs_are_refused_with_the_file_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = models_dir();
+    let copy = |name: &str| {
+        for ext in ["onnx", "json"] {
+            std::fs::copy(
+                src.join(format!("{name}.{ext}")),
+                dir.path().join(format!("{name}.{ext}")),
+            )
+            .unwrap();
+        }
+        dir.path().join(format!("{name}.onnx"))
+    };
+    // The wrong task: an HMP loaded as an RDM.
+    let cnn = copy("hmp_cnn");
+    let e = WindowModel::load(&cnn, Task::Rdm).err().unwrap();
+    assert!(
+        matches!(&e, ModelError::Mismatch { field, .. } if field == "task"),
+        "{e}"
+    );
+    assert!(e.to_string().contains("hmp_cnn.json"), "{e}");
+    // A sidecar whose window disagrees with the graph: tract refuses the shape, naming the file.
+    let side = dir.path().join("hmp_cnn.json");
+    let text = std::fs::read_to_string(&side).unwrap();
+    std::fs::write(&side, text.replace("\"window\": 50", "\"window\": 60")).unwrap();
+    let e = WindowModel::load(&cnn, Task::Hmp).err().unwrap();
+    assert!(matches!(e, ModelError::Onnx { .. }), "{e}");
+    assert!(e.to_string().contains("hmp_cnn.onnx"), "{e}");
+    // Units in another order.
+    std::fs::write(&side, text.replace("\"unit\": \"N\"", "\"unit\": \"kgf\"")).unwrap();
+    let e = WindowModel::load(&cnn, Task::Hmp).err().unwrap();
+    assert!(e.to_string().contains("inputs: expected"), "{e}");
+    // Missing sidecar.
+    std::fs::remove_file(&side).unwrap();
+    let e = WindowModel::load(&cnn, Task::Hmp).err().unwrap();
+    assert!(
+        matches!(e, ModelError::Io { .. }) && e.to_string().contains("hmp_cnn.json"),
+        "{e}"
+    );
+    // A corrupt model file.
+    let lstm = copy("hmp_lstm");
+    std::fs::write(&lstm, b"not an onnx file").unwrap();
+    let e = WindowModel::load(&lstm, Task::Hmp).err().unwrap();
+    assert!(
+        matches!(e, ModelError::Onnx { .. }) && e.to_string().contains("hmp_lstm.onnx"),
+        "{e}"
+    );
+    // NaN inputs name the channel and step; the wrong length is refused.
+    let model = WindowModel::load(&src.join("hmp_linear.onnx"), Task::Hmp).unwrap();
+    let mut window = vec![0.5; model.window() * 4];
+    window[4 * 7 + 2] = f32::NAN;
+    let e = model.predict(&window).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            PredictError::NotFinite {
+                channel: "force_hx",
+                step: 7,
+                ..
+            }
+        ),
+        "{e}"
+    );
+    assert!(
+        model
+            .predict(&window)
+            .unwrap_err()
+            .to_string()
+            .contains("force_hx is NaN at step 7")
+    );
+    assert!(matches!(
+        model.predict(&[0.0; 3]),
+        Err(PredictError::WrongLength { .. })
+    ));
+}
