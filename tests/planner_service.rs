@@ -4,7 +4,7 @@
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use bvip_system_tests::{Proc, bin, router};
+use bvip_system_tests::{Proc, bin, json_output, router};
 
 #[test]
 fn plans_over_the_bus_and_publishes_path_and_waypoints() {
@@ -21,25 +21,19 @@ fn plans_over_the_bus_and_publishes_path_and_waypoints() {
     );
     let _planner = Proc::start("bvip-planner", &["--connect", &endpoint]);
     let call = |json: &str| -> serde_json::Value {
-        let out = Command::new(bin("bvip"))
-            .args([
-                "call",
-                "srv/plan",
-                json,
-                "--timeout",
-                "10",
-                "--connect",
-                &endpoint,
-            ])
-            .env("RUST_LOG", "warn")
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        serde_json::from_slice(&out.stdout).unwrap()
+        json_output(
+            Command::new(bin("bvip"))
+                .args([
+                    "call",
+                    "srv/plan",
+                    json,
+                    "--timeout",
+                    "10",
+                    "--connect",
+                    &endpoint,
+                ])
+                .env("RUST_LOG", "warn"),
+        )
     };
     let request = r#"{"start": {"x": 1.725, "y": -0.725}, "goal": {"x": -0.675, "y": 1.975}}"#;
     // The planner answers "no map yet" until its map query is served.

@@ -135,3 +135,16 @@ pub fn router() -> (Proc, String) {
     }
     (proc, endpoint)
 }
+
+/// Runs `command` to completion, asserts that it succeeded (showing its stderr if not) and parses its
+/// stdout as JSON.
+pub fn json_output(command: &mut Command) -> serde_json::Value {
+    let out = command.output().expect("the command starts");
+    assert!(
+        out.status.success(),
+        "{:?} failed: {}",
+        command,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("the command prints JSON")
+}
