@@ -67,6 +67,14 @@ struct Node {
     mark: u32,
 }
 
+/// The bucket queue's ring for steps costing at most √2 (1 + `max_cell_cost`): entries in flight span
+/// at most one step's cost beyond the current bucket. A power of two, so a bucket's slot is a mask
+/// rather than a division.
+fn bucket_ring(max_cell_cost: f64) -> Vec<Vec<u32>> {
+    let n = ((DIAGONAL * (1.0 + max_cell_cost)).floor() as usize + 2).next_power_of_two();
+    vec![Vec::new(); n]
+}
+
 /// A reusable Dijkstra search over one grid's passability.
 pub struct Dijkstra {
     width: usize,
@@ -133,7 +141,7 @@ impl Dijkstra {
             moves,
             cell_cost: Vec::new(),
             generation: 0,
-            buckets: Vec::new(),
+            buckets: bucket_ring(0.0),
         }
     }
 
@@ -151,6 +159,7 @@ impl Dijkstra {
             padded[(r + 1) * self.stride + 1..(r + 1) * self.stride + 1 + self.width]
                 .copy_from_slice(row);
         }
+        self.buckets = bucket_ring(costs.iter().copied().fold(0.0, f64::max));
         self.cell_cost = padded;
         self
     }
@@ -175,13 +184,6 @@ impl Dijkstra {
             // Wrapped after two billion queries: start the marks afresh.
             self.nodes.iter_mut().for_each(|n| n.mark = 0);
             self.generation = 1;
-        }
-        let max_cost = self.cell_cost.iter().copied().fold(0.0, f64::max);
-        // Entries in flight span at most one step's cost beyond the current bucket.
-        // A power of two, so a bucket's slot is a mask rather than a division.
-        let n_buckets = ((DIAGONAL * (1.0 + max_cost)).floor() as usize + 2).next_power_of_two();
-        if self.buckets.len() < n_buckets {
-            self.buckets.resize_with(n_buckets, Vec::new);
         }
         self.buckets.iter_mut().for_each(Vec::clear);
         if self.cell_cost.is_empty() {

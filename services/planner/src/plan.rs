@@ -188,7 +188,6 @@ impl GlobalPlanner {
             }
         }
         knots.push(centre(cells[*kept.last().expect("a path has cells")]));
-        knots.push(centre(cells[*kept.last().expect("a path has cells")]));
         (knots, segment_of_piece)
     }
 

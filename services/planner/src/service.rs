@@ -205,7 +205,6 @@ impl PlannerCore {
     /// A person who strayed beyond `replan_off_path_m` gets a new path first.
     pub fn waypoints(&mut self) -> Option<Result<msgs::Waypoints, CoreError>> {
         let person = self.person?;
-        self.plan.as_ref()?;
         let (mut speeds, step_s) = match &self.forecast {
             Some(f) if f.received.elapsed().as_secs_f64() <= self.config.forecast_timeout_s => {
                 (f.speeds_mps.clone(), f.step_s)
