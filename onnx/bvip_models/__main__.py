@@ -16,7 +16,7 @@ def main(argv=None):
     t.add_argument("--task", choices=list(spec.TASKS), required=True)
     t.add_argument("--dataset", required=True, help="folder written by `bvip sim dataset`")
     t.add_argument("--arch", default="all", help="comma-separated architectures, or all")
-    t.add_argument("--folds", type=int, default=5)
+    t.add_argument("--folds", type=int, default=pipeline.DEFAULT_FOLDS)
     t.add_argument("--seed", type=int, default=1)
     t.add_argument("--runs", default="runs", help="where trained models and fold scores go")
 
@@ -25,7 +25,7 @@ def main(argv=None):
     e.add_argument("--runs", default="runs")
     e.add_argument("--heldout", required=True, help="held-out dataset scored into each sidecar")
     e.add_argument("--out", default="models")
-    e.add_argument("--stride", type=int, default=10, help="score every n-th held-out target")
+    e.add_argument("--stride", type=int, default=pipeline.HELDOUT_STRIDE, help="score every n-th held-out target")
 
     v = sub.add_parser("evaluate", help="score the exported models afresh, check sidecars, write reports")
     v.add_argument("--task", choices=list(spec.TASKS), required=True)

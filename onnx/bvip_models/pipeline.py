@@ -17,6 +17,10 @@ from . import __version__, data, evaluate, nets, spec, train
 #: Metrics the sidecar's must equal a fresh run's within (relative), onnxruntime being deterministic on
 #: one thread up to float summation order.
 METRIC_TOLERANCE = 1e-4
+#: Folds of the cross-validation by default (10 volunteers: 2 test volunteers per fold).
+DEFAULT_FOLDS = 5
+#: Every n-th held-out target is scored by default (the TCN's fixed window runs one call per target).
+HELDOUT_STRIDE = 10
 
 
 def _run_dir(runs, task, arch):
@@ -219,7 +223,7 @@ def evaluate_all(task_name, dataset_dir, heldout_dir, models_dir, results_dir):
     held = data.load(heldout_dir, task_name)
     keys = metric_keys(task)
     mismatches, rows = [], []
-    folds = None
+    folds, stride = DEFAULT_FOLDS, HELDOUT_STRIDE
     for arch in spec.ARCHITECTURES[task_name]:
         sidecars = sorted(Path(models_dir).glob(f"{task_name}_{arch}*.json"))
         if not sidecars:
@@ -241,19 +245,19 @@ def evaluate_all(task_name, dataset_dir, heldout_dir, models_dir, results_dir):
         rows.append((arch, cv["mean"], cv["std"], fresh["fixed"], sidecar["training"]["cv_wall_s"], cv["per_fold"]))
     # The persistence reference, on the same folds and held-out targets.
     per_fold = []
-    for f in data.folds(ds.volunteers(), folds or 5):
+    for f in data.folds(ds.volunteers(), folds):
         test = ds.of(f["test"])
         targets = data.evaluation_targets(test)
         per_fold.append(evaluate.metrics(task, evaluate.predict_persistence(task, test, targets), evaluate.truth(test, targets)))
-    htargets = heldout_targets(held, 10)
+    htargets = heldout_targets(held, stride)
     href = evaluate.metrics(task, evaluate.predict_persistence(task, held.segments, htargets), evaluate.truth(held.segments, htargets))
     ref = _cv_summary(per_fold, keys)
     rows.append(("persistence (reference)", ref["mean"], ref["std"], href, 0.0, None))
-    _write_report(task, ds, held, folds or 5, rows, keys, Path(results_dir), mismatches)
+    _write_report(task, ds, held, folds, stride, rows, keys, Path(results_dir), mismatches)
     return mismatches
 
 
-def _write_report(task, ds, held, folds, rows, keys, results, mismatches):
+def _write_report(task, ds, held, folds, stride, rows, keys, results, mismatches):
     results.mkdir(parents=True, exist_ok=True)
     title = {"hmp": "Human Motion Predictor (paper Table I)", "rdm": "Robot Dynamics Model (paper Table II)"}
     names = {"linear": "Linear", "geoc": "GeoC", "vdcm": "VDCM", "cnn": "CNN", "lstm": "LSTM", "tcn": "TCN"}
@@ -269,7 +273,7 @@ def _write_report(task, ds, held, folds, rows, keys, results, mismatches):
         + ("volunteer" if task.name == "hmp" else "session")
         + f" (no one in both training and test of a fold). Held-out check: {len(held.volunteers())} "
         + ("people the training never saw" if task.name == "hmp" else "sessions with another seed")
-        + f", {held.minutes():.0f} minutes, every 10th target.",
+        + f", {held.minutes():.0f} minutes, every {stride}th target.",
         "",
         "Errors are root mean square errors of the predicted next velocity (one step, 20 ms ahead); "
         "e is the mean of e_x and e_y as in the paper's tables. Cross-validation columns are mean (std) "

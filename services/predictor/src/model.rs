@@ -122,8 +122,8 @@ pub struct WindowModel {
 }
 
 impl WindowModel {
-    /// Loads a `fixed` or `batch` model of `task` with its sidecar (`<file>.json`), shapes pinned
-    /// ([1, W, C], or [N, W, C] with N symbolic), optimised.
+    /// Loads a `fixed` or `batch` model of `task` with its sidecar (`<file>.json`), its input pinned to
+    /// [1, W, C] and optimised; a `batch` model gets a plan per other batch size on first use.
     pub fn load(path: &Path, task: Task) -> Result<Self, ModelError> {
         let sidecar = read_sidecar(path, task, &["fixed", "batch"])?;
         let (w, c) = (sidecar.window, task.inputs().len());
