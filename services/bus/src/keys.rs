@@ -173,6 +173,8 @@ catalog! {
         MAP_SERVICE: msgs::MapRequest => msgs::OccupancyGrid = "srv/map";
         /// A global path between two points.
         PLAN_SERVICE: msgs::PlanRequest => msgs::PlanResponse = "srv/plan";
+        /// Reload the predictor's models from disk, optionally switching architecture.
+        RELOAD_MODELS_SERVICE: msgs::ReloadModelsRequest => msgs::ReloadModelsResponse = "srv/predictor/reload";
     }
 }
 

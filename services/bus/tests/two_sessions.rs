@@ -154,6 +154,7 @@ async fn every_message_type_round_trips_field_for_field() {
     roundtrip(&a, &b, topics::SIM_TRUTH_HUMAN).await;
     service_roundtrip(&a, &b, topics::MAP_SERVICE).await;
     service_roundtrip(&a, &b, topics::PLAN_SERVICE).await;
+    service_roundtrip(&a, &b, topics::RELOAD_MODELS_SERVICE).await;
 
     // Per-instance topics: each publisher has its own key, one subscriber hears them all.
     let sub = b.subscriber(topics::HEARTBEAT).await.unwrap();
@@ -185,7 +186,7 @@ async fn every_message_type_round_trips_field_for_field() {
     );
 
     // Every catalog topic and service was exercised above (the catalog cannot grow untested).
-    let exercised = 18 + 2 + 1;
+    let exercised = 18 + 3 + 1;
     assert_eq!(bvip_bus::catalog().len(), exercised);
 }
 

@@ -124,7 +124,7 @@ impl Locator {
             .as_ref()
             .is_none_or(|l| l.robot_on_free_cell(pose.x, pose.y));
         let mut out_header = self.robot_stamper.stamp_at(header.stamp_ns);
-        out_header.source_stamp_ns = source(header);
+        out_header.source_stamp_ns = msgs::source_stamp_ns(header);
         Ok(msgs::RobotState {
             header: Some(out_header),
             pose: Some(pose),
@@ -215,7 +215,7 @@ impl Locator {
             HumanSource::Predicted
         };
         let mut out_header = self.human_stamper.stamp_at(header.stamp_ns);
-        out_header.source_stamp_ns = self::source(header);
+        out_header.source_stamp_ns = msgs::source_stamp_ns(header);
         Ok(self.human_state(out_header, source))
     }
 
@@ -267,15 +267,6 @@ impl Locator {
             source: source as i32,
             quality: self.filter.quality(),
         }
-    }
-}
-
-/// The oldest sensor stamp behind a message: its own for raw sensor data.
-fn source(header: &msgs::Header) -> u64 {
-    if header.source_stamp_ns == 0 {
-        header.stamp_ns
-    } else {
-        header.source_stamp_ns
     }
 }
 

@@ -7,3 +7,5 @@ pub const ROBOT_RADIUS_M: f64 = 0.30;
 pub const PERSON_RADIUS_M: f64 = 0.25;
 /// The planners' step T, s (the paper's 50 Hz control rate).
 pub const PLANNING_STEP_S: f64 = 0.02;
+/// The planners' horizon and the forecasts' length, steps (0.5 s at T; the paper gives no M_h).
+pub const HORIZON_STEPS: usize = 25;

@@ -2,6 +2,16 @@
 
 use crate::{Header, clock};
 
+/// The oldest sensor stamp behind a message, ns: its own stamp for raw sensor data (whose
+/// `source_stamp_ns` is 0), else the source it carries.
+pub fn source_stamp_ns(header: &Header) -> u64 {
+    if header.source_stamp_ns == 0 {
+        header.stamp_ns
+    } else {
+        header.source_stamp_ns
+    }
+}
+
 /// Makes the headers of one publisher: fixed robot id and frame, monotonic stamps, sequence numbers from 1.
 #[derive(Debug, Clone)]
 pub struct HeaderStamper {

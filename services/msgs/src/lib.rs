@@ -9,7 +9,7 @@ pub mod clock;
 pub mod defaults;
 mod header;
 
-pub use header::HeaderStamper;
+pub use header::{HeaderStamper, source_stamp_ns};
 
 /// Generated `bvip.v1` types.
 #[allow(

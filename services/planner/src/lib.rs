@@ -57,7 +57,7 @@ impl Default for Config {
             path_step_m: 0.05,
             waypoint_rate_hz: 50.0,
             step_s: bvip_msgs::defaults::PLANNING_STEP_S,
-            horizon_steps: 25,
+            horizon_steps: bvip_msgs::defaults::HORIZON_STEPS,
             forecast_timeout_s: 0.5,
             min_speed_mps: 0.3,
             replan_off_path_m: 1.5,
