@@ -13,8 +13,8 @@ use crate::contract::Task;
 use crate::history::History;
 use crate::model::{PredictError, StreamModel, StreamState, WindowModel};
 use crate::rollout::{
-    Linearisation, exogenous_channels, linearise_stream, linearise_window, rollout_stream,
-    rollout_window,
+    Linearisation, Sensitivity, exogenous_channels, linearise_stream, linearise_window,
+    rollout_stream, rollout_window, sensitivity_window,
 };
 use crate::sidecar::ModelError;
 
@@ -333,6 +333,37 @@ impl OnlinePredictor {
             .flatten()
             .collect();
         self.rollout(&future, steps)
+    }
+
+    /// A rollout under `exogenous` and its sensitivity to blocked changes of the exogenous `controls`
+    /// (see [`sensitivity_window`]). Window models run it batched in lockstep; the streamed TCN has no
+    /// batched state, so it is refused here: an MPC on the TCN uses [`OnlinePredictor::linearise`].
+    pub fn sensitivity(
+        &self,
+        exogenous: &[f32],
+        steps: usize,
+        controls: &[usize],
+        blocks: &[std::ops::Range<usize>],
+    ) -> Result<Sensitivity, PredictError> {
+        if !self.ready() {
+            return Err(self.not_ready());
+        }
+        match &self.engine {
+            Engine::Window(model) => sensitivity_window(
+                model,
+                &self.history.window(self.needed)?,
+                exogenous,
+                steps,
+                controls,
+                blocks,
+            ),
+            Engine::Stream { .. } => Err(PredictError::Run(format!(
+                "{}: rollout sensitivities need a batched window model (tcn streams one branch at a \
+                 time: {} rollouts of {steps} steps would not fit a control period)",
+                self.path.display(),
+                1 + controls.len() * blocks.len()
+            ))),
+        }
     }
 
     /// The next velocity and its Jacobian with respect to the last row received.

@@ -170,3 +170,79 @@ pub fn linearise_stream(before: &StreamState, row: &[f32]) -> Result<Linearisati
         value: base,
     })
 }
+
+/// A rollout and its sensitivity to blocked changes of some exogenous channels (the MPC's decision
+/// variables: the HMP's tension, the RDM's command).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sensitivity {
+    /// The nominal rollout, row-major [steps, outputs].
+    pub nominal: Vec<f32>,
+    /// ∂rollout/∂(block, control), row-major [steps × outputs, blocks × controls]: column
+    /// `b * controls + c` is the effect of adding 1 to control `c` on every future row of block `b`.
+    pub jacobian: Vec<f32>,
+}
+
+/// The rollout of `steps` steps from `window` under `exogenous` ([steps - 1, n_exo], as
+/// [`rollout_window`]) and its sensitivity to the exogenous channels `controls` (indices into the
+/// exogenous row) moved together over each of `blocks` (ranges of future rows, 0 = the first
+/// future row; move blocking keeps the derivative count small). Forward differences, every perturbed
+/// rollout run in lockstep with the nominal one: `steps` batch calls of 1 + blocks × controls windows.
+pub fn sensitivity_window(
+    model: &WindowModel,
+    window: &[f32],
+    exogenous: &[f32],
+    steps: usize,
+    controls: &[usize],
+    blocks: &[std::ops::Range<usize>],
+) -> Result<Sensitivity, PredictError> {
+    let task = model.task();
+    let n_exo = check_exogenous(task, exogenous, steps.saturating_sub(1))?;
+    let (c, n_out) = (task.inputs().len(), task.outputs().len());
+    let feedback = task.feedback();
+    let n_pert = blocks.len() * controls.len();
+    let n = 1 + n_pert;
+    let wlen = window.len();
+    // Every branch's exogenous sequence: the nominal one plus its perturbation.
+    let mut exo_of: Vec<Vec<f32>> = vec![exogenous.to_vec(); n];
+    let mut h = vec![0.0f32; n_pert];
+    for (b, range) in blocks.iter().enumerate() {
+        for (k, &ctrl) in controls.iter().enumerate() {
+            let i = b * controls.len() + k;
+            let base = range
+                .clone()
+                .filter(|&r| r < steps.saturating_sub(1))
+                .map(|r| exogenous[r * n_exo + ctrl].abs())
+                .fold(0.0f32, f32::max);
+            h[i] = FD_STEP * base.max(1.0);
+            for r in range.clone().filter(|&r| r < steps.saturating_sub(1)) {
+                exo_of[1 + i][r * n_exo + ctrl] += h[i];
+            }
+        }
+    }
+    let mut windows: Vec<f32> = std::iter::repeat_n(window, n).flatten().copied().collect();
+    let mut outs = vec![Vec::with_capacity(steps * n_out); n];
+    for k in 0..steps {
+        let v = model.predict_batch(&windows, n)?;
+        for (i, out) in outs.iter_mut().enumerate() {
+            let vi = &v[i * n_out..(i + 1) * n_out];
+            out.extend_from_slice(vi);
+            if k + 1 < steps {
+                let row = next_row(&feedback, vi, &exo_of[i][k * n_exo..(k + 1) * n_exo]);
+                let w = &mut windows[i * wlen..(i + 1) * wlen];
+                w.copy_within(c.., 0);
+                w[wlen - c..].copy_from_slice(&row);
+            }
+        }
+    }
+    let rows = steps * n_out;
+    let mut jacobian = vec![0.0f32; rows * n_pert];
+    for (i, hi) in h.iter().enumerate() {
+        for r in 0..rows {
+            jacobian[r * n_pert + i] = (outs[1 + i][r] - outs[0][r]) / hi;
+        }
+    }
+    Ok(Sensitivity {
+        nominal: std::mem::take(&mut outs[0]),
+        jacobian,
+    })
+}

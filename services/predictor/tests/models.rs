@@ -200,3 +200,40 @@ fn bad_models_and_inputs_are_refused_with_the_file_named() {
         Err(PredictError::WrongLength { .. })
     ));
 }
+
+#[test]
+fn rollout_sensitivities_match_separate_rollouts() {
+    use bvip_predictor::rollout::sensitivity_window;
+    let model = WindowModel::load(&models_dir().join("hmp_cnn.batch.onnx"), Task::Hmp).unwrap();
+    let c = 4;
+    let window: Vec<f32> = (0..model.window() * c)
+        .map(|i| ((i as f32) * 0.37).sin() * if i % c < 2 { 1.0 } else { 8.0 })
+        .collect();
+    let steps = 10;
+    let exo: Vec<f32> = (0..(steps - 1) * 2).map(|i| 3.0 + i as f32 * 0.1).collect();
+    let blocks = [0..3, 3..9];
+    let s = sensitivity_window(&model, &window, &exo, steps, &[0, 1], &blocks).unwrap();
+    let nominal = rollout_window(&model, &window, &exo, steps).unwrap();
+    close(&s.nominal, &nominal, "nominal rollout");
+    // Column 3 = block 1, control 1 (force_hy on future rows 3..9): a separate perturbed rollout.
+    let h = 0.5f32;
+    let mut moved = exo.clone();
+    for r in 3..9 {
+        moved[r * 2 + 1] += h;
+    }
+    let perturbed = rollout_window(&model, &window, &moved, steps).unwrap();
+    let n_cols = 4;
+    for r in 0..steps * 2 {
+        let predicted = nominal[r] + h * s.jacobian[r * n_cols + 3];
+        assert!(
+            (predicted - perturbed[r]).abs() < 0.05 + 0.2 * (perturbed[r] - nominal[r]).abs(),
+            "row {r}: linear {predicted} vs rollout {}",
+            perturbed[r]
+        );
+    }
+    // Rows before the block starts affect nothing before them: the first 4 velocities (v_1 needs no
+    // future row; v_2..v_4 read rows 0..2) do not depend on block 1.
+    for r in 0..4 * 2 {
+        assert_eq!(s.jacobian[r * n_cols + 3], 0.0, "row {r} is causal");
+    }
+}
