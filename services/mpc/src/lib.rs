@@ -5,6 +5,10 @@
 //! process: it loads its configuration, joins the bus, declares `bvip/<robot_id>/@alive/mpc` and publishes
 //! its heartbeat.
 
+pub mod human;
+pub mod qp;
+pub mod quad;
+
 use serde::{Deserialize, Serialize};
 
 /// Name of this service: its liveliness token, heartbeat instance and config table.

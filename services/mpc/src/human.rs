@@ -1,0 +1,515 @@
+//! The human motion planner: the tension on the person and where the robot stands relative to them, so
+//! that the HMP-predicted person follows the waypoints (paper, J_h and its constraints).
+//!
+//! Exact formulation (one convex subproblem per control period, a real-time iteration):
+//! - Decision variables, move-blocked over B blocks of the horizon M: the force on the person
+//!   f_b ∈ R² (map frame, N) and the robot's offset from the person d_b = l_b e_θb ∈ R² (m), so the
+//!   leash length is ‖d_b‖ and its angle the angle of d_b; one obstacle slack σ ≥ 0.
+//! - Model: the HMP rollout under the nominal forces f̄ (the previous plan shifted by a period) and
+//!   its sensitivity J to each block's force; v_k ≈ v̄_k + J_k (f − f̄), x_k = x_0 + T Σ_{i≤k} v_i.
+//! - Cost: ω1 Σ‖x_k − x*_k‖² + ω2 Σ‖f_{b+1} − f_b‖² + ω3 Σ(‖f_{b+1}‖ − ‖f_b‖)² with ‖f‖ ≈ ē·f (ē the
+//!   nominal direction) + ω4 Σ(1 − cos Δθ) ≈ ω4/2 Σ Δθ², Δθ ≈ n̄·Δd / l̄ + ω5 Σ(ē·Δd)² (length
+//!   change), the first differences taken from the force and leash now; + ρσ + ρσ².
+//! - Constraints: ‖f_b‖ ≤ F_max (cone); ē_b·f_b ≥ F_min (the lower bound, convexified on the nominal
+//!   direction: it implies ‖f_b‖ ≥ F_min); the direction turns at most φ_F per step from the current
+//!   pull: ‖f_b‖ cos(k_b φ_F) ≤ ē_now·f_b (cone; the paper's ⟨F_k, F_{k+1}⟩ ≤ φ_F written as a bound
+//!   on the angle, which is what it means); the leash pulls along itself: f_b and d_b both within φ_θ
+//!   of the nominal direction ē_b (two cones: their angle is at most 2φ_θ); l_min ≤ ē_b·d_b and
+//!   ‖d_b‖ ≤ l_max; clearance r_obs of the person x_k and of the robot target x*_k + d_b from the
+//!   nearest obstacle, as half-planes through it at the nominal positions, softened by σ.
+
+use crate::quad::{Cost, Rows};
+
+/// Nearest obstacle queries for the clearance half-planes.
+pub trait Clearance {
+    /// Distance to the nearest obstacle, m, and the unit direction from it to `p`; `None` when no
+    /// obstacle is within the field's range.
+    fn nearest(&self, p: [f64; 2]) -> Option<(f64, [f64; 2])>;
+}
+
+/// No obstacles (open space, tests).
+pub struct OpenSpace;
+
+impl Clearance for OpenSpace {
+    fn nearest(&self, _p: [f64; 2]) -> Option<(f64, [f64; 2])> {
+        None
+    }
+}
+
+/// The human motion planner's weights and thresholds.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct HumanWeights {
+    /// ω1: waypoint tracking, per m².
+    pub tracking: f64,
+    /// ω2: force change, per N².
+    pub force_change: f64,
+    /// ω3: force magnitude change, per N².
+    pub force_magnitude_change: f64,
+    /// ω4: leash angle change (1 − cos Δθ).
+    pub angle_change: f64,
+    /// ω5: leash length change, per m².
+    pub length_change: f64,
+    /// F_min, N: the leash stays taut.
+    pub force_min_n: f64,
+    /// F_max, N.
+    pub force_max_n: f64,
+    /// l_min, m.
+    pub length_min_m: f64,
+    /// l_max, m.
+    pub length_max_m: f64,
+    /// φ_F: most turn of the force direction per step, rad.
+    pub force_turn_per_step_rad: f64,
+    /// φ_θ: most angle between force (and leash) and the nominal leash direction, rad.
+    pub force_leash_angle_rad: f64,
+    /// r_obs: clearance of the person and the robot target from obstacles, m.
+    pub obstacle_clearance_m: f64,
+    /// Obstacles farther than this from a nominal position get no half-plane, m.
+    pub obstacle_horizon_m: f64,
+    /// ρ: penalty of the clearance slack, per m (and per m²).
+    pub slack_penalty: f64,
+}
+
+impl Default for HumanWeights {
+    fn default() -> Self {
+        Self {
+            tracking: 100.0,
+            force_change: 0.05,
+            force_magnitude_change: 0.05,
+            angle_change: 1.0,
+            length_change: 1.0,
+            force_min_n: 2.0,
+            force_max_n: 20.0,
+            length_min_m: 0.8,
+            length_max_m: 1.8,
+            force_turn_per_step_rad: 0.05,
+            force_leash_angle_rad: 0.35,
+            obstacle_clearance_m: 0.35,
+            obstacle_horizon_m: 1.0,
+            slack_penalty: 1e3,
+        }
+    }
+}
+
+/// What the human motion planner is given each period.
+#[derive(Debug, Clone)]
+pub struct HumanProblem<'a> {
+    /// The person's position now, map frame, m.
+    pub position: [f64; 2],
+    /// Waypoints x*_1 .. x*_M, m.
+    pub waypoints: &'a [[f64; 2]],
+    /// The force on the person now (−F e_l), N.
+    pub force_now: [f64; 2],
+    /// The robot's offset from the person now (d = x_r − x_h), m.
+    pub offset_now: [f64; 2],
+    /// Nominal force per block, N.
+    pub nominal_force: &'a [[f64; 2]],
+    /// Nominal robot offset per block, m.
+    pub nominal_offset: &'a [[f64; 2]],
+    /// The HMP rollout under the nominal forces: velocities v̄_1 .. v̄_M, m/s, row-major [M, 2].
+    pub velocities: &'a [f32],
+    /// Its sensitivity to each block's force: row-major [M × 2, B × 2].
+    pub jacobian: &'a [f32],
+    /// Step T, s.
+    pub step_s: f64,
+}
+
+/// The human motion planner's solution.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HumanPlan {
+    /// Force on the person per block, N.
+    pub forces: Vec<[f64; 2]>,
+    /// Robot offset from the person per block, m.
+    pub offsets: Vec<[f64; 2]>,
+    /// Predicted person positions x̃_1 .. x̃_M under the planned forces, m.
+    pub person: Vec<[f64; 2]>,
+    /// Robot targets x*_k + d_b(k), m (the paper's x_r* = x_h* + l* e_θ*).
+    pub robot_targets: Vec<[f64; 2]>,
+    /// The obstacle slack used, m (0 when every clearance holds).
+    pub slack_m: f64,
+}
+
+impl HumanPlan {
+    /// The tension to command now, N.
+    pub fn tension_n(&self) -> f64 {
+        norm(self.forces[0])
+    }
+
+    /// The leash length to command now, m.
+    pub fn length_m(&self) -> f64 {
+        norm(self.offsets[0])
+    }
+}
+
+fn norm(v: [f64; 2]) -> f64 {
+    v[0].hypot(v[1])
+}
+
+fn unit(v: [f64; 2], fallback: [f64; 2]) -> [f64; 2] {
+    let n = norm(v);
+    if n > 1e-6 {
+        [v[0] / n, v[1] / n]
+    } else {
+        fallback
+    }
+}
+
+/// Block of each step for `steps` steps in `blocks` equal blocks (the last one takes the rest).
+pub fn block_of(step: usize, steps: usize, blocks: usize) -> usize {
+    let per = steps.div_ceil(blocks).max(1);
+    (step / per).min(blocks - 1)
+}
+
+/// The ranges of future rows per block, as the predictor's sensitivity takes them: step k's force
+/// enters the model's row k (row 0 = the first future row).
+pub fn block_ranges(steps: usize, blocks: usize) -> Vec<std::ops::Range<usize>> {
+    let per = steps.div_ceil(blocks).max(1);
+    (0..blocks)
+        .map(|b| {
+            (b * per).min(steps)..if b + 1 == blocks {
+                steps
+            } else {
+                ((b + 1) * per).min(steps)
+            }
+        })
+        .collect()
+}
+
+/// Builds the human subproblem: (cost, rows) on z = [f_0..f_{B−1}, d_0..d_{B−1}, σ].
+pub fn build(
+    problem: &HumanProblem<'_>,
+    w: &HumanWeights,
+    clearance: &dyn Clearance,
+) -> (Cost, Rows) {
+    let m = problem.waypoints.len();
+    let b = problem.nominal_force.len();
+    let n = 4 * b + 1;
+    let (fi, di, sigma) = (|k: usize| 2 * k, |k: usize| 2 * b + 2 * k, 4 * b);
+    let t = problem.step_s;
+    let mut cost = Cost::new(n);
+    let mut rows = Rows::new(n);
+    let e_now = unit(problem.force_now, unit(problem.offset_now, [1.0, 0.0]));
+    let e_nom: Vec<[f64; 2]> = problem
+        .nominal_force
+        .iter()
+        .map(|f| unit(*f, e_now))
+        .collect();
+
+    // Person positions: x_k = c_k + G_k f, with c_k = x̄_k − G_k f̄.
+    let cols = 2 * b;
+    let jac = |r: usize, c: usize| f64::from(problem.jacobian[r * cols + c]);
+    let mut x_bar = problem.position;
+    let mut g = vec![[0.0f64; 2]; cols]; // G_k columns: ∂x_k/∂f_c
+    let mut persons = Vec::with_capacity(m);
+    for k in 0..m {
+        let v = &problem.velocities[2 * k..2 * k + 2];
+        x_bar = [
+            x_bar[0] + t * f64::from(v[0]),
+            x_bar[1] + t * f64::from(v[1]),
+        ];
+        for (c, gc) in g.iter_mut().enumerate() {
+            gc[0] += t * jac(2 * k, c);
+            gc[1] += t * jac(2 * k + 1, c);
+        }
+        let f_bar_term = |axis: usize| -> f64 {
+            (0..cols)
+                .map(|c| g[c][axis] * problem.nominal_force[c / 2][c % 2])
+                .sum()
+        };
+        let c_k = [x_bar[0] - f_bar_term(0), x_bar[1] - f_bar_term(1)];
+        for axis in 0..2 {
+            let coeffs: Vec<(usize, f64)> = (0..cols).map(|c| (c, g[c][axis])).collect();
+            cost.square(w.tracking, c_k[axis] - problem.waypoints[k][axis], &coeffs);
+        }
+        persons.push((x_bar, c_k, g.clone()));
+    }
+
+    // Smoothness, from the force and leash now.
+    let l_now = norm(problem.offset_now).max(w.length_min_m);
+    for k in 0..b {
+        for axis in 0..2 {
+            let prev = if k == 0 {
+                (problem.force_now[axis], None)
+            } else {
+                (0.0, Some(fi(k - 1) + axis))
+            };
+            let mut coeffs = vec![(fi(k) + axis, 1.0)];
+            coeffs.extend(prev.1.map(|j| (j, -1.0)));
+            cost.square(w.force_change, -prev.0, &coeffs);
+        }
+        let e = e_nom[k];
+        let mut mag = vec![(fi(k), e[0]), (fi(k) + 1, e[1])];
+        let mut c0 = 0.0;
+        if k == 0 {
+            c0 = -norm(problem.force_now);
+        } else {
+            let ep = e_nom[k - 1];
+            mag.extend([(fi(k - 1), -ep[0]), (fi(k - 1) + 1, -ep[1])]);
+        }
+        cost.square(w.force_magnitude_change, c0, &mag);
+        // Leash: angle change across ē (normal n̄ = ē rotated by 90°), length change along it.
+        let d_dir = unit(problem.nominal_offset[k], e);
+        let normal = [-d_dir[1], d_dir[0]];
+        let l_bar = norm(problem.nominal_offset[k]).max(l_now.min(w.length_min_m));
+        for (dir, weight) in [
+            (normal, w.angle_change / (2.0 * l_bar * l_bar)),
+            (d_dir, w.length_change),
+        ] {
+            let mut coeffs = vec![(di(k), dir[0]), (di(k) + 1, dir[1])];
+            let mut c0 = 0.0;
+            if k == 0 {
+                c0 = -(dir[0] * problem.offset_now[0] + dir[1] * problem.offset_now[1]);
+            } else {
+                coeffs.extend([(di(k - 1), -dir[0]), (di(k - 1) + 1, -dir[1])]);
+            }
+            cost.square(weight, c0, &coeffs);
+        }
+    }
+    cost.linear(sigma, w.slack_penalty);
+    cost.square(w.slack_penalty, 0.0, &[(sigma, 1.0)]);
+    // A small proximal term keeps the Hessian positive definite where the model is flat.
+    for i in 0..4 * b {
+        cost.square(1e-6, 0.0, &[(i, 1.0)]);
+    }
+
+    // Constraints.
+    rows.at_least(&[(sigma, 1.0)], 0.0);
+    let per = m.div_ceil(b).max(1);
+    for (k, &e) in e_nom.iter().enumerate() {
+        let f = (fi(k), fi(k) + 1);
+        let d = (di(k), di(k) + 1);
+        rows.norm2_at_most(f, w.force_max_n, &[]);
+        rows.at_least(&[(f.0, e[0]), (f.1, e[1])], w.force_min_n);
+        let turn = (w.force_turn_per_step_rad * ((k * per + 1) as f64)).min(1.5);
+        rows.norm2_at_most(
+            f,
+            0.0,
+            &[(f.0, e_now[0] / turn.cos()), (f.1, e_now[1] / turn.cos())],
+        );
+        let along = 1.0 / w.force_leash_angle_rad.cos();
+        rows.norm2_at_most(f, 0.0, &[(f.0, e[0] * along), (f.1, e[1] * along)]);
+        rows.norm2_at_most(d, 0.0, &[(d.0, e[0] * along), (d.1, e[1] * along)]);
+        rows.norm2_at_most(d, w.length_max_m, &[]);
+        rows.at_least(&[(d.0, e[0]), (d.1, e[1])], w.length_min_m);
+    }
+    // Clearance half-planes: one for the person and one for the robot target at the end of each
+    // block; a row with no obstacle near is kept (zero coefficients) so the problem's shape is fixed.
+    for k in 0..b {
+        let step = ((k + 1) * per).min(m) - 1;
+        let (x_bar, c_k, g_k) = &persons[step];
+        let person_row = clearance
+            .nearest(*x_bar)
+            .filter(|(dist, _)| *dist < w.obstacle_horizon_m);
+        match person_row {
+            Some((dist, nrm)) => {
+                // n·x ≥ n·x̄ − dist + r_obs − σ, with x = c + G f.
+                let mut coeffs: Vec<(usize, f64)> = (0..cols)
+                    .map(|c| (c, nrm[0] * g_k[c][0] + nrm[1] * g_k[c][1]))
+                    .collect();
+                coeffs.push((sigma, 1.0));
+                let rhs = nrm[0] * x_bar[0] + nrm[1] * x_bar[1] - dist + w.obstacle_clearance_m
+                    - (nrm[0] * c_k[0] + nrm[1] * c_k[1]);
+                rows.at_least(&coeffs, rhs);
+            }
+            None => rows.at_least(&[], -1.0),
+        }
+        let target = [
+            problem.waypoints[step][0] + problem.nominal_offset[k][0],
+            problem.waypoints[step][1] + problem.nominal_offset[k][1],
+        ];
+        match clearance
+            .nearest(target)
+            .filter(|(dist, _)| *dist < w.obstacle_horizon_m)
+        {
+            Some((dist, nrm)) => {
+                let rhs = nrm[0] * target[0] + nrm[1] * target[1] - dist + w.obstacle_clearance_m
+                    - (nrm[0] * problem.waypoints[step][0] + nrm[1] * problem.waypoints[step][1]);
+                rows.at_least(&[(di(k), nrm[0]), (di(k) + 1, nrm[1]), (sigma, 1.0)], rhs);
+            }
+            None => rows.at_least(&[], -1.0),
+        }
+    }
+    (cost, rows)
+}
+
+/// The plan from a solution z of [`build`]'s problem.
+pub fn plan_from(problem: &HumanProblem<'_>, z: &[f64]) -> HumanPlan {
+    let m = problem.waypoints.len();
+    let b = problem.nominal_force.len();
+    let forces: Vec<[f64; 2]> = (0..b).map(|k| [z[2 * k], z[2 * k + 1]]).collect();
+    let offsets: Vec<[f64; 2]> = (0..b)
+        .map(|k| [z[2 * b + 2 * k], z[2 * b + 2 * k + 1]])
+        .collect();
+    let cols = 2 * b;
+    let t = problem.step_s;
+    let mut x = problem.position;
+    let mut person = Vec::with_capacity(m);
+    let mut robot_targets = Vec::with_capacity(m);
+    for k in 0..m {
+        let mut v = [
+            f64::from(problem.velocities[2 * k]),
+            f64::from(problem.velocities[2 * k + 1]),
+        ];
+        for c in 0..cols {
+            let delta = forces[c / 2][c % 2] - problem.nominal_force[c / 2][c % 2];
+            v[0] += f64::from(problem.jacobian[2 * k * cols + c]) * delta;
+            v[1] += f64::from(problem.jacobian[(2 * k + 1) * cols + c]) * delta;
+        }
+        x = [x[0] + t * v[0], x[1] + t * v[1]];
+        person.push(x);
+        let d = offsets[block_of(k, m, b)];
+        robot_targets.push([
+            problem.waypoints[k][0] + d[0],
+            problem.waypoints[k][1] + d[1],
+        ]);
+    }
+    HumanPlan {
+        forces,
+        offsets,
+        person,
+        robot_targets,
+        slack_m: z[4 * b].max(0.0),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::qp::{SolveLimits, solve_in};
+
+    const BETA: f64 = 0.1; // toy person: speed 0.1 m/s per N of pull, at once
+
+    /// A toy HMP: v_1 = v_now, v_k = β f_{block(k−1)} after.
+    fn toy(m: usize, b: usize, forces: &[[f64; 2]], v_now: [f64; 2]) -> (Vec<f32>, Vec<f32>) {
+        let cols = 2 * b;
+        let mut v = Vec::new();
+        let mut j = vec![0.0f32; 2 * m * cols];
+        for k in 0..m {
+            if k == 0 {
+                v.extend([v_now[0] as f32, v_now[1] as f32]);
+                continue;
+            }
+            let blk = block_of(k - 1, m, b);
+            v.extend([
+                (BETA * forces[blk][0]) as f32,
+                (BETA * forces[blk][1]) as f32,
+            ]);
+            j[2 * k * cols + 2 * blk] = BETA as f32;
+            j[(2 * k + 1) * cols + 2 * blk + 1] = BETA as f32;
+        }
+        (v, j)
+    }
+
+    fn solve(problem: &HumanProblem<'_>, w: &HumanWeights, c: &dyn Clearance) -> HumanPlan {
+        let (cost, rows) = build(problem, w, c);
+        let mut slot = None;
+        let limits = SolveLimits {
+            max_iter: 100,
+            time_limit_s: 1.0,
+        };
+        let s = solve_in(&mut slot, &cost, &rows, limits).unwrap();
+        plan_from(problem, &s.x)
+    }
+
+    #[test]
+    fn pulls_the_person_along_the_waypoints_within_the_limits() {
+        let (m, b) = (25, 5);
+        // Waypoints at 1 m/s along +x; the person walks 1 m/s under 10 N now.
+        let waypoints: Vec<[f64; 2]> = (1..=m).map(|k| [0.02 * k as f64, 0.0]).collect();
+        let nominal = vec![[4.0, 0.0]; b];
+        let offsets = vec![[1.2, 0.0]; b];
+        let (v, j) = toy(m, b, &nominal, [1.0, 0.0]);
+        let problem = HumanProblem {
+            position: [0.0, 0.0],
+            waypoints: &waypoints,
+            force_now: [10.0, 0.0],
+            offset_now: [1.2, 0.0],
+            nominal_force: &nominal,
+            nominal_offset: &offsets,
+            velocities: &v,
+            jacobian: &j,
+            step_s: 0.02,
+        };
+        let w = HumanWeights::default();
+        let plan = solve(&problem, &w, &OpenSpace);
+        // 1 m/s needs 10 N on this person: the plan asks about that, along +x.
+        assert!((plan.tension_n() - 10.0).abs() < 0.5, "{:?}", plan.forces);
+        for f in &plan.forces {
+            assert!(
+                norm(*f) <= w.force_max_n + 1e-6 && f[0] > 0.0 && f[1].abs() < 0.1,
+                "{f:?}"
+            );
+        }
+        let end = plan.person.last().unwrap();
+        assert!(
+            (end[0] - 0.5).abs() < 0.03 && end[1].abs() < 0.01,
+            "{end:?}"
+        );
+        let l = plan.length_m();
+        assert!(
+            (w.length_min_m - 1e-6..=w.length_max_m + 1e-6).contains(&l),
+            "{l}"
+        );
+        assert!(plan.slack_m < 1e-6);
+        // A slow target (0.3 m/s) asks for less but never below F_min.
+        let slow: Vec<[f64; 2]> = (1..=m).map(|k| [0.006 * k as f64, 0.0]).collect();
+        let plan = solve(
+            &HumanProblem {
+                waypoints: &slow,
+                ..problem.clone()
+            },
+            &w,
+            &OpenSpace,
+        );
+        assert!(
+            plan.tension_n() < 9.0 && plan.tension_n() >= w.force_min_n - 1e-6,
+            "{}",
+            plan.tension_n()
+        );
+    }
+
+    struct Wall;
+    impl Clearance for Wall {
+        // A wall along y = 0.1 (the person walks along y = 0 towards it... on it).
+        fn nearest(&self, p: [f64; 2]) -> Option<(f64, [f64; 2])> {
+            Some((
+                (0.1 - p[1]).abs(),
+                [0.0, if p[1] < 0.1 { -1.0 } else { 1.0 }],
+            ))
+        }
+    }
+
+    #[test]
+    fn keeps_the_person_off_a_wall_and_turns_the_force_slowly() {
+        let (m, b) = (25, 5);
+        // Waypoints that drift into the wall at y = 0.1.
+        let waypoints: Vec<[f64; 2]> = (1..=m)
+            .map(|k| [0.02 * k as f64, 0.01 * k as f64])
+            .collect();
+        let nominal = vec![[10.0, 0.0]; b];
+        let offsets = vec![[1.2, -0.2]; b];
+        let (v, j) = toy(m, b, &nominal, [1.0, 0.0]);
+        let problem = HumanProblem {
+            position: [0.0, -0.3],
+            waypoints: &waypoints,
+            force_now: [10.0, 0.0],
+            offset_now: [1.2, 0.0],
+            nominal_force: &nominal,
+            nominal_offset: &offsets,
+            velocities: &v,
+            jacobian: &j,
+            step_s: 0.02,
+        };
+        let w = HumanWeights::default();
+        let plan = solve(&problem, &w, &Wall);
+        for p in &plan.person {
+            assert!(
+                p[1] <= 0.1 - w.obstacle_clearance_m + 0.02 + plan.slack_m,
+                "{p:?}"
+            );
+        }
+        // The first block may turn the pull by at most φ_F per step from the pull now.
+        let angle = plan.forces[0][1].atan2(plan.forces[0][0]).abs();
+        assert!(angle <= w.force_turn_per_step_rad * 5.0 + 1e-3, "{angle}");
+    }
+}
