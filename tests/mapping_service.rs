@@ -4,7 +4,7 @@
 use std::process::Command;
 use std::time::Duration;
 
-use bvip_system_tests::{Proc, bin, router};
+use bvip_system_tests::{Proc, bin, echo_once, publish, router};
 
 #[test]
 fn serves_the_map_and_locates_the_person_over_the_bus() {
@@ -52,35 +52,8 @@ fn serves_the_map_and_locates_the_person_over_the_bus() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("no layer `sky`"));
 
     // The person: odometry and a taut leash straight behind the robot.
-    let human = Proc::start(
-        "bvip",
-        &[
-            "echo",
-            "state/human",
-            "--count",
-            "1",
-            "--duration",
-            "30",
-            "--connect",
-            &endpoint,
-        ],
-    );
-    let publish = |topic: &str, json: &str| {
-        Proc::start(
-            "bvip",
-            &[
-                "pub",
-                topic,
-                json,
-                "--count",
-                "400",
-                "--rate",
-                "50",
-                "--connect",
-                &endpoint,
-            ],
-        )
-    };
+    let human = echo_once(&endpoint, "state/human", 30);
+    let publish = |topic: &str, json: &str| publish(&endpoint, topic, json, 400, 50);
     let _odom = publish(
         "state/robot/odom",
         r#"{"pose": {"x": 0.0, "y": 0.0, "yaw": 0.0}}"#,

@@ -4,7 +4,7 @@
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use bvip_system_tests::{Proc, bin, json_output, router};
+use bvip_system_tests::{Proc, bin, echo_once, json_output, router};
 
 #[test]
 fn plans_over_the_bus_and_publishes_path_and_waypoints() {
@@ -65,21 +65,7 @@ fn plans_over_the_bus_and_publishes_path_and_waypoints() {
     );
 
     // A goal for the person: the path once, then waypoints at the control rate.
-    let echo = |topic: &str| {
-        Proc::start(
-            "bvip",
-            &[
-                "echo",
-                topic,
-                "--count",
-                "1",
-                "--duration",
-                "30",
-                "--connect",
-                &endpoint,
-            ],
-        )
-    };
+    let echo = |topic: &str| echo_once(&endpoint, topic, 30);
     let path = echo("plan/path");
     let waypoints = echo("plan/waypoints");
     std::thread::sleep(Duration::from_millis(500));

@@ -5,7 +5,7 @@ use std::path::Path;
 use std::process::Command;
 use std::time::Duration;
 
-use bvip_system_tests::{Proc, bin, json_output, router};
+use bvip_system_tests::{Proc, bin, echo_once, json_output, publish, router};
 
 #[test]
 fn publishes_forecasts_from_states_on_the_bus_and_reloads_on_request() {
@@ -15,41 +15,12 @@ fn publishes_forecasts_from_states_on_the_bus_and_reloads_on_request() {
         "bvip-predictor",
         &["--connect", &endpoint, "--models", models.to_str().unwrap()],
     );
-    let echo = |topic: &str| {
-        Proc::start(
-            "bvip",
-            &[
-                "echo",
-                topic,
-                "--count",
-                "1",
-                "--duration",
-                "60",
-                "--connect",
-                &endpoint,
-            ],
-        )
-    };
+    let echo = |topic: &str| echo_once(&endpoint, topic, 60);
     let human = echo("forecast/human");
     let robot = echo("forecast/robot");
     std::thread::sleep(Duration::from_millis(500));
     // Recorded states of a robot walking at 0.8 m/s leading a person on a 6 N leash, at 50 Hz.
-    let publish = |topic: &str, json: &str| {
-        Proc::start(
-            "bvip",
-            &[
-                "pub",
-                topic,
-                json,
-                "--count",
-                "3000",
-                "--rate",
-                "50",
-                "--connect",
-                &endpoint,
-            ],
-        )
-    };
+    let publish = |topic: &str, json: &str| publish(&endpoint, topic, json, 3000, 50);
     let _states = [
         publish(
             "state/robot",

@@ -148,3 +148,41 @@ pub fn json_output(command: &mut Command) -> serde_json::Value {
     );
     serde_json::from_slice(&out.stdout).expect("the command prints JSON")
 }
+
+/// `bvip echo TOPIC --count 1`: prints the first message on `topic` as one JSON line (read it with
+/// [`Proc::line`]); gives up after `duration_s`.
+pub fn echo_once(endpoint: &str, topic: &str, duration_s: u32) -> Proc {
+    let duration = duration_s.to_string();
+    Proc::start(
+        "bvip",
+        &[
+            "echo",
+            topic,
+            "--count",
+            "1",
+            "--duration",
+            &duration,
+            "--connect",
+            endpoint,
+        ],
+    )
+}
+
+/// `bvip pub TOPIC JSON`: publishes `json` `count` times at `rate_hz`.
+pub fn publish(endpoint: &str, topic: &str, json: &str, count: u32, rate_hz: u32) -> Proc {
+    let (count, rate) = (count.to_string(), rate_hz.to_string());
+    Proc::start(
+        "bvip",
+        &[
+            "pub",
+            topic,
+            json,
+            "--count",
+            &count,
+            "--rate",
+            &rate,
+            "--connect",
+            endpoint,
+        ],
+    )
+}

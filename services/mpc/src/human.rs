@@ -400,6 +400,28 @@ mod tests {
         (v, j)
     }
 
+    /// A person at `position` walking 1 m/s under a 10 N pull along +x, the robot 1.2 m ahead.
+    fn walking<'a>(
+        position: [f64; 2],
+        waypoints: &'a [[f64; 2]],
+        nominal_force: &'a [[f64; 2]],
+        nominal_offset: &'a [[f64; 2]],
+        velocities: &'a [f32],
+        jacobian: &'a [f32],
+    ) -> HumanProblem<'a> {
+        HumanProblem {
+            position,
+            waypoints,
+            force_now: [10.0, 0.0],
+            offset_now: [1.2, 0.0],
+            nominal_force,
+            nominal_offset,
+            velocities,
+            jacobian,
+            step_s: 0.02,
+        }
+    }
+
     fn solve(problem: &HumanProblem<'_>, w: &HumanWeights, c: &dyn Clearance) -> HumanPlan {
         let (cost, rows) = build(problem, w, c);
         let mut slot = None;
@@ -419,17 +441,7 @@ mod tests {
         let nominal = vec![[4.0, 0.0]; b];
         let offsets = vec![[1.2, 0.0]; b];
         let (v, j) = toy(m, b, &nominal, [1.0, 0.0]);
-        let problem = HumanProblem {
-            position: [0.0, 0.0],
-            waypoints: &waypoints,
-            force_now: [10.0, 0.0],
-            offset_now: [1.2, 0.0],
-            nominal_force: &nominal,
-            nominal_offset: &offsets,
-            velocities: &v,
-            jacobian: &j,
-            step_s: 0.02,
-        };
+        let problem = walking([0.0, 0.0], &waypoints, &nominal, &offsets, &v, &j);
         let w = HumanWeights::default();
         let plan = solve(&problem, &w, &OpenSpace);
         // 1 m/s needs 10 N on this person: the plan asks about that, along +x.
@@ -489,17 +501,7 @@ mod tests {
         let nominal = vec![[10.0, 0.0]; b];
         let offsets = vec![[1.2, -0.2]; b];
         let (v, j) = toy(m, b, &nominal, [1.0, 0.0]);
-        let problem = HumanProblem {
-            position: [0.0, -0.3],
-            waypoints: &waypoints,
-            force_now: [10.0, 0.0],
-            offset_now: [1.2, 0.0],
-            nominal_force: &nominal,
-            nominal_offset: &offsets,
-            velocities: &v,
-            jacobian: &j,
-            step_s: 0.02,
-        };
+        let problem = walking([0.0, -0.3], &waypoints, &nominal, &offsets, &v, &j);
         let w = HumanWeights::default();
         let plan = solve(&problem, &w, &Wall);
         for p in &plan.person {
