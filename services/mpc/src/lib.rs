@@ -8,6 +8,7 @@
 pub mod human;
 pub mod qp;
 pub mod quad;
+pub mod robot;
 
 use serde::{Deserialize, Serialize};
 

@@ -1,0 +1,299 @@
+//! The robot motion planner: body velocity commands so that the RDM-predicted robot reaches the targets
+//! the human motion planner set (paper, J_r and its box bounds).
+//!
+//! Exact formulation (one convex subproblem per control period):
+//! - Decision variables: the command u_b = (vx, vy, wz) per block b of the horizon M (move blocking).
+//! - Model: the RDM rollout of body twists under the nominal commands ū (the previous plan shifted)
+//!   and the measured leash force held, and its sensitivity J to each block's command. The pose is
+//!   integrated in the map frame, x_k = x_{k−1} + T R(ψ_{k−1}) v_k^{xy}, ψ_k = ψ_{k−1} + T v_k^{wz},
+//!   linearised about the nominal rollout (including the rotation's dependence on the heading).
+//! - Cost: ω6 Σ‖x_k − x*_k‖² + ω6_yaw Σ(ψ_k − ψ*_k)² + ω7 Σ‖u_b‖² (per component) + a smoothness term
+//!   on the command changes (from the command now), the paper's J_r plus what keeps the quadruped's
+//!   gait steady.
+//! - Constraints: |u_x| ≤ u_xmax, |u_y| ≤ u_ymax, |u_ω| ≤ u_ωmax (the paper's infinity-norm bounds).
+
+use crate::quad::{Cost, Rows};
+
+/// The robot motion planner's weights and bounds.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RobotWeights {
+    /// ω6: position tracking, per m².
+    pub tracking: f64,
+    /// ω6 (yaw): heading tracking, per rad².
+    pub yaw_tracking: f64,
+    /// ω7: effort on (vx, vy, wz).
+    pub effort: [f64; 3],
+    /// Command change, per (m/s)² or (rad/s)².
+    pub command_change: f64,
+    /// u_max: bounds on (vx, vy, wz), m/s and rad/s.
+    pub command_max: [f64; 3],
+    /// Below this target speed the heading target is the heading now, m/s.
+    pub heading_speed_min_mps: f64,
+}
+
+impl Default for RobotWeights {
+    fn default() -> Self {
+        Self {
+            tracking: 100.0,
+            yaw_tracking: 2.0,
+            effort: [0.05, 0.2, 0.05],
+            command_change: 0.5,
+            command_max: [1.5, 0.5, 1.5],
+            heading_speed_min_mps: 0.15,
+        }
+    }
+}
+
+/// What the robot motion planner is given each period.
+#[derive(Debug, Clone)]
+pub struct RobotProblem<'a> {
+    /// Pose now (x, y, yaw), map frame, m and rad.
+    pub pose: [f64; 3],
+    /// Targets x*_1 .. x*_M, m.
+    pub targets: &'a [[f64; 2]],
+    /// The command being executed now.
+    pub command_now: [f64; 3],
+    /// Nominal command per block.
+    pub nominal: &'a [[f64; 3]],
+    /// The RDM rollout under the nominal commands: body twists v̄_1 .. v̄_M, row-major [M, 3].
+    pub twists: &'a [f32],
+    /// Its sensitivity to each block's command: row-major [M × 3, B × 3].
+    pub jacobian: &'a [f32],
+    /// Step T, s.
+    pub step_s: f64,
+}
+
+/// The robot motion planner's solution.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RobotPlan {
+    /// Command per block.
+    pub commands: Vec<[f64; 3]>,
+    /// Predicted poses (x, y, yaw) at steps 1 .. M under the planned commands.
+    pub poses: Vec<[f64; 3]>,
+}
+
+/// Heading targets along `targets`: the direction of travel, the heading now where it barely moves;
+/// unwrapped so that consecutive targets differ by less than π.
+pub fn heading_targets(
+    pose: [f64; 3],
+    targets: &[[f64; 2]],
+    step_s: f64,
+    min_speed_mps: f64,
+) -> Vec<f64> {
+    let mut out = Vec::with_capacity(targets.len());
+    let mut prev_point = [pose[0], pose[1]];
+    let mut prev_yaw = pose[2];
+    for t in targets {
+        let (dx, dy) = (t[0] - prev_point[0], t[1] - prev_point[1]);
+        let yaw = if dx.hypot(dy) / step_s >= min_speed_mps {
+            let raw = dy.atan2(dx);
+            prev_yaw + wrap(raw - prev_yaw)
+        } else {
+            prev_yaw
+        };
+        out.push(yaw);
+        prev_yaw = yaw;
+        prev_point = *t;
+    }
+    out
+}
+
+/// The angle in (−π, π].
+pub fn wrap(a: f64) -> f64 {
+    let w = (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+    if w <= -std::f64::consts::PI {
+        w + std::f64::consts::TAU
+    } else {
+        w
+    }
+}
+
+struct Linearised {
+    /// Nominal poses at steps 1..M.
+    poses: Vec<[f64; 3]>,
+    /// ∂(x, y, ψ)_k / ∂u, each [3][cols].
+    grads: Vec<[Vec<f64>; 3]>,
+}
+
+fn linearise(problem: &RobotProblem<'_>) -> Linearised {
+    let m = problem.targets.len();
+    let cols = 3 * problem.nominal.len();
+    let t = problem.step_s;
+    let jac = |r: usize, c: usize| f64::from(problem.jacobian[r * cols + c]);
+    let [mut x, mut y, mut psi] = problem.pose;
+    let mut gx = vec![0.0; cols];
+    let mut gy = vec![0.0; cols];
+    let mut gpsi = vec![0.0; cols];
+    let mut poses = Vec::with_capacity(m);
+    let mut grads = Vec::with_capacity(m);
+    for k in 0..m {
+        let v = &problem.twists[3 * k..3 * k + 3];
+        let (vx, vy, wz) = (f64::from(v[0]), f64::from(v[1]), f64::from(v[2]));
+        let (s, c) = psi.sin_cos();
+        // Rotation by ψ of the body twist, and its derivative with respect to ψ.
+        let (wx, wy) = (c * vx - s * vy, s * vx + c * vy);
+        let (dwx, dwy) = (-s * vx - c * vy, c * vx - s * vy);
+        for i in 0..cols {
+            let (jx, jy, jw) = (jac(3 * k, i), jac(3 * k + 1, i), jac(3 * k + 2, i));
+            gx[i] += t * (c * jx - s * jy + dwx * gpsi[i]);
+            gy[i] += t * (s * jx + c * jy + dwy * gpsi[i]);
+            gpsi[i] += t * jw;
+        }
+        x += t * wx;
+        y += t * wy;
+        psi += t * wz;
+        poses.push([x, y, psi]);
+        grads.push([gx.clone(), gy.clone(), gpsi.clone()]);
+    }
+    Linearised { poses, grads }
+}
+
+/// Builds the robot subproblem on z = [u_0 .. u_{B−1}].
+pub fn build(problem: &RobotProblem<'_>, w: &RobotWeights) -> (Cost, Rows) {
+    let b = problem.nominal.len();
+    let n = 3 * b;
+    let mut cost = Cost::new(n);
+    let mut rows = Rows::new(n);
+    let lin = linearise(problem);
+    let yaw_targets = heading_targets(
+        problem.pose,
+        problem.targets,
+        problem.step_s,
+        w.heading_speed_min_mps,
+    );
+    let nominal = |i: usize| problem.nominal[i / 3][i % 3];
+    for (k, (pose, grad)) in lin.poses.iter().zip(&lin.grads).enumerate() {
+        let targets = [problem.targets[k][0], problem.targets[k][1], yaw_targets[k]];
+        for axis in 0..3 {
+            let g = &grad[axis];
+            let offset: f64 = (0..n).map(|i| g[i] * nominal(i)).sum();
+            let coeffs: Vec<(usize, f64)> = (0..n).map(|i| (i, g[i])).collect();
+            let weight = if axis < 2 { w.tracking } else { w.yaw_tracking };
+            cost.square(weight, pose[axis] - offset - targets[axis], &coeffs);
+        }
+    }
+    for blk in 0..b {
+        for j in 0..3 {
+            let i = 3 * blk + j;
+            cost.square(w.effort[j], 0.0, &[(i, 1.0)]);
+            if blk == 0 {
+                cost.square(w.command_change, -problem.command_now[j], &[(i, 1.0)]);
+            } else {
+                cost.square(w.command_change, 0.0, &[(i, 1.0), (i - 3, -1.0)]);
+            }
+            rows.at_least(&[(i, -1.0)], -w.command_max[j]);
+            rows.at_least(&[(i, 1.0)], -w.command_max[j]);
+        }
+    }
+    (cost, rows)
+}
+
+/// The plan from a solution z of [`build`]'s problem.
+pub fn plan_from(problem: &RobotProblem<'_>, z: &[f64]) -> RobotPlan {
+    let b = problem.nominal.len();
+    let commands: Vec<[f64; 3]> = (0..b)
+        .map(|k| [z[3 * k], z[3 * k + 1], z[3 * k + 2]])
+        .collect();
+    let lin = linearise(problem);
+    let poses = lin
+        .poses
+        .iter()
+        .zip(&lin.grads)
+        .map(|(pose, grad)| {
+            let mut p = *pose;
+            for (axis, g) in grad.iter().enumerate() {
+                p[axis] += (0..3 * b)
+                    .map(|i| g[i] * (z[i] - problem.nominal[i / 3][i % 3]))
+                    .sum::<f64>();
+            }
+            p
+        })
+        .collect();
+    RobotPlan { commands, poses }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::human::block_of;
+    use crate::qp::{SolveLimits, solve_in};
+
+    /// A toy RDM: the robot's twist equals the command of the previous row (one step of lag).
+    fn toy(m: usize, b: usize, nominal: &[[f64; 3]], now: [f64; 3]) -> (Vec<f32>, Vec<f32>) {
+        let cols = 3 * b;
+        let mut v = Vec::new();
+        let mut j = vec![0.0f32; 3 * m * cols];
+        for k in 0..m {
+            if k == 0 {
+                v.extend(now.map(|x| x as f32));
+                continue;
+            }
+            let blk = block_of(k - 1, m, b);
+            v.extend(nominal[blk].map(|x| x as f32));
+            for a in 0..3 {
+                j[(3 * k + a) * cols + 3 * blk + a] = 1.0;
+            }
+        }
+        (v, j)
+    }
+
+    fn solve(problem: &RobotProblem<'_>, w: &RobotWeights) -> RobotPlan {
+        let (cost, rows) = build(problem, w);
+        let limits = SolveLimits {
+            max_iter: 100,
+            time_limit_s: 1.0,
+        };
+        let s = solve_in(&mut None, &cost, &rows, limits).unwrap();
+        plan_from(problem, &s.x)
+    }
+
+    #[test]
+    fn drives_to_targets_ahead_and_to_the_side_within_the_bounds() {
+        let (m, b) = (25, 5);
+        let nominal = vec![[0.0; 3]; b];
+        let (v, j) = toy(m, b, &nominal, [0.0; 3]);
+        // Targets moving along +x at 1 m/s from the robot, which faces +y.
+        let targets: Vec<[f64; 2]> = (1..=m).map(|k| [0.02 * k as f64, 0.0]).collect();
+        let problem = RobotProblem {
+            pose: [0.0, 0.0, std::f64::consts::FRAC_PI_2],
+            targets: &targets,
+            command_now: [0.0; 3],
+            nominal: &nominal,
+            twists: &v,
+            jacobian: &j,
+            step_s: 0.02,
+        };
+        let w = RobotWeights::default();
+        let plan = solve(&problem, &w);
+        for u in &plan.commands {
+            for a in 0..3 {
+                assert!(u[a].abs() <= w.command_max[a] + 1e-6, "{u:?}");
+            }
+        }
+        // +x in the map is −y in the body of a robot facing +y: it steps right and turns right.
+        let u = plan.commands[0];
+        assert!(u[1] < -0.1 && u[2] < -0.1, "{u:?}");
+        let end = plan.poses.last().unwrap();
+        assert!(
+            end[0] > 0.15,
+            "the robot moves towards the targets: {end:?}"
+        );
+    }
+
+    #[test]
+    fn heading_targets_follow_travel_and_unwrap() {
+        let pose = [0.0, 0.0, 3.0];
+        // Travel towards −x (yaw π), just past the ±π cut from yaw 3.0.
+        let targets = [[-0.02, -0.0001], [-0.04, -0.0002]];
+        let yaws = heading_targets(pose, &targets, 0.02, 0.15);
+        assert!(
+            (yaws[0] - (std::f64::consts::PI + 0.005)).abs() < 0.01,
+            "{yaws:?}"
+        );
+        // Standing still keeps the heading.
+        let still = heading_targets(pose, &[[0.0, 0.0]], 0.02, 0.15);
+        assert_eq!(still, vec![3.0]);
+        assert!((wrap(3.5) - (3.5 - std::f64::consts::TAU)).abs() < 1e-12);
+    }
+}
