@@ -161,6 +161,8 @@ catalog! {
         ESTOP: msgs::EStop = Topic::new("cmd/estop");
         /// The gateway's status, at 10 Hz.
         GATEWAY_STATUS: msgs::GatewayStatus = Topic::new("status/gateway");
+        /// What the MPC did in each control period.
+        MPC_STATUS: msgs::MpcStatus = Topic::new("status/mpc");
         /// One heartbeat per service and second: `heartbeat/<service>`.
         HEARTBEAT: msgs::Heartbeat = Topic::new("heartbeat").per_instance();
         /// Simulator ground truth of the robot, for evaluation only (never an input of the loop).

@@ -150,6 +150,7 @@ async fn every_message_type_round_trips_field_for_field() {
     roundtrip(&a, &b, topics::LEASH_COMMAND).await;
     roundtrip(&a, &b, topics::ESTOP).await;
     roundtrip(&a, &b, topics::GATEWAY_STATUS).await;
+    roundtrip(&a, &b, topics::MPC_STATUS).await;
     roundtrip(&a, &b, topics::SIM_TRUTH_ROBOT).await;
     roundtrip(&a, &b, topics::SIM_TRUTH_HUMAN).await;
     service_roundtrip(&a, &b, topics::MAP_SERVICE).await;
@@ -186,7 +187,7 @@ async fn every_message_type_round_trips_field_for_field() {
     );
 
     // Every catalog topic and service was exercised above (the catalog cannot grow untested).
-    let exercised = 18 + 3 + 1;
+    let exercised = 19 + 3 + 1;
     assert_eq!(bvip_bus::catalog().len(), exercised);
 }
 

@@ -454,6 +454,7 @@ mod tests {
                 wz: 0.0,
             }),
             valid_for_s: 0.0,
+            ..Default::default()
         }
     }
 
@@ -463,6 +464,7 @@ mod tests {
             target_tension_n: tension,
             target_length_m: 1.5,
             valid_for_s: 0.0,
+            ..Default::default()
         }
     }
 

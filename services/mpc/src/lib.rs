@@ -1,22 +1,144 @@
 //! The mpc service's pure core: no Zenoh here, everything unit-testable; `main.rs` wires it to the bus.
 //!
-//! Role: Model predictive control: the human motion planner (tension, leash length and angle) and the robot motion planner (velocity commands).
-//! The algorithms (the human and robot motion planners) live in this crate as they land; the binary already runs as a real
-//! process: it loads its configuration, joins the bus, declares `bvip/<robot_id>/@alive/mpc` and publishes
-//! its heartbeat.
+//! The paper's Motion Planning System as model predictive control on the learned models, in the order
+//! data flows: [`human`] (the human motion planner: tension and robot offset so that the HMP-predicted
+//! person tracks the waypoints) → [`robot`] (the robot motion planner: velocity commands so that the
+//! RDM-predicted robot reaches the targets). Each is one convex subproblem per period, built with
+//! [`quad`] and solved by [`qp`] (Clarabel); [`clearance`] gives the map's obstacles; [`service`] runs
+//! both every period with the fallbacks, without a bus.
 
+pub mod clearance;
 pub mod human;
 pub mod qp;
 pub mod quad;
 pub mod robot;
+pub mod service;
 
+use std::path::PathBuf;
+
+use bvip_predictor::Architecture;
+use bvip_predictor::contract::Task;
 use serde::{Deserialize, Serialize};
+
+use human::HumanWeights;
+use robot::RobotWeights;
 
 /// Name of this service: its liveliness token, heartbeat instance and config table.
 pub const SERVICE: &str = "mpc";
 
-/// The `[mpc]` table of the service's configuration file (`BVIP_MPC__*` in the environment).
-/// Unknown keys are refused, so a misspelt setting is an error rather than silently ignored.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+/// The `[mpc]` table of the service's configuration file (`BVIP_MPC__*` in the environment), with
+/// `[mpc.human]` and `[mpc.robot]` for the planners' weights. Unknown keys are refused, so a misspelt
+/// setting is an error rather than silently ignored.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-pub struct Config {}
+pub struct Config {
+    /// Folder of the ONNX models and their sidecars.
+    pub models_dir: PathBuf,
+    /// HMP the planner linearises: a window model (`cnn`, `lstm`, `linear`, `geoc`), since its rollout
+    /// sensitivities run batched; the streamed TCN does not fit a period (see the mpc benchmark).
+    pub hmp_model: Architecture,
+    /// RDM the planner linearises (`cnn`, `lstm`, `vdcm`).
+    pub rdm_model: Architecture,
+    /// Horizon M_h = M_r, steps of T.
+    pub horizon_steps: usize,
+    /// Blocks of the human plan (its decision variables are constant over each).
+    pub human_blocks: usize,
+    /// Blocks of the robot plan.
+    pub robot_blocks: usize,
+    /// A state older than this is stale, s.
+    pub input_timeout_s: f64,
+    /// Waypoints older than this are stale: the robot then stops, s.
+    pub waypoints_timeout_s: f64,
+    /// Failed periods in a row served by the shifted previous plan before a controlled stop.
+    pub max_failures: u32,
+    /// How long the gateway may apply each command, s.
+    pub command_valid_for_s: f64,
+    /// Clarabel's iteration limit per subproblem.
+    pub max_iter: u32,
+    /// Clarabel's time limit per subproblem, s.
+    pub solve_time_limit_s: f64,
+    /// The human motion planner's weights and thresholds.
+    pub human: HumanWeights,
+    /// The robot motion planner's weights and bounds.
+    pub robot: RobotWeights,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Self {
+            models_dir: PathBuf::from("onnx/models"),
+            hmp_model: Architecture::Cnn,
+            rdm_model: Architecture::Cnn,
+            horizon_steps: bvip_msgs::defaults::HORIZON_STEPS,
+            human_blocks: 5,
+            robot_blocks: 5,
+            input_timeout_s: 0.2,
+            waypoints_timeout_s: 0.2,
+            max_failures: 5,
+            command_valid_for_s: 0.1,
+            max_iter: 50,
+            solve_time_limit_s: 0.008,
+            human: HumanWeights::default(),
+            robot: RobotWeights::default(),
+        }
+    }
+}
+
+impl Config {
+    /// Refuses settings no planner can use, naming the key.
+    pub fn validate(&self) -> Result<(), String> {
+        let positive = [
+            ("mpc.input_timeout_s", self.input_timeout_s),
+            ("mpc.waypoints_timeout_s", self.waypoints_timeout_s),
+            ("mpc.command_valid_for_s", self.command_valid_for_s),
+            ("mpc.solve_time_limit_s", self.solve_time_limit_s),
+            ("mpc.human.force_max_n", self.human.force_max_n),
+            ("mpc.human.length_max_m", self.human.length_max_m),
+        ];
+        for (key, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{key} = {v}: must be a positive number"));
+            }
+        }
+        if self.horizon_steps < 2 {
+            return Err("mpc.horizon_steps must be at least 2".into());
+        }
+        for (key, blocks) in [
+            ("mpc.human_blocks", self.human_blocks),
+            ("mpc.robot_blocks", self.robot_blocks),
+        ] {
+            if blocks == 0 || blocks >= self.horizon_steps {
+                return Err(format!(
+                    "{key} = {blocks}: must be between 1 and horizon_steps - 1 = {}",
+                    self.horizon_steps - 1
+                ));
+            }
+        }
+        if self.human.force_min_n < 0.0 || self.human.force_min_n >= self.human.force_max_n {
+            return Err("mpc.human.force_min_n must be in [0, force_max_n)".into());
+        }
+        if self.human.length_min_m <= 0.0 || self.human.length_min_m >= self.human.length_max_m {
+            return Err("mpc.human.length_min_m must be in (0, length_max_m)".into());
+        }
+        if self
+            .robot
+            .command_max
+            .iter()
+            .any(|v| !(v.is_finite() && *v > 0.0))
+        {
+            return Err("mpc.robot.command_max: each bound must be positive".into());
+        }
+        for (key, arch, task) in [
+            ("mpc.hmp_model", self.hmp_model, Task::Hmp),
+            ("mpc.rdm_model", self.rdm_model, Task::Rdm),
+        ] {
+            if !arch.serves(task) || arch.streams() {
+                return Err(format!(
+                    "{key} = {arch}: the MPC needs a window model of the {} (not tcn)",
+                    task.name()
+                ));
+            }
+        }
+        Ok(())
+    }
+}

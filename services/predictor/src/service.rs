@@ -43,6 +43,17 @@ pub struct Forecasts {
     pub source_stamp_ns: u64,
 }
 
+/// What one sampling step found.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Sampled {
+    /// The HMP got a row and has enough history to predict.
+    pub hmp: bool,
+    /// The RDM got a row and has enough history to predict.
+    pub rdm: bool,
+    /// Oldest sensor stamp behind the rows, ns (0 when none).
+    pub source_stamp_ns: u64,
+}
+
 /// Counters of what the service did, for its status and tests.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Counters {
@@ -183,27 +194,23 @@ impl PredictorCore {
             .unwrap_or_default()
     }
 
-    /// One model step: samples the inputs into a row per task and forecasts over the horizon.
-    pub fn tick(&mut self, now_s: f64) -> Result<Forecasts, PredictError> {
+    /// One model step: samples the latest inputs into a row per task (or clears a task's history when
+    /// an input is stale). Returns which models are ready to predict.
+    pub fn sample(&mut self, now_s: f64) -> Result<Sampled, PredictError> {
         self.counters.ticks += 1;
         let timeout = self.config.input_timeout_s;
         let robot = fresh(&self.robot, now_s, timeout).cloned();
         let human = fresh(&self.human, now_s, timeout).cloned();
         let leash = fresh(&self.leash, now_s, timeout).cloned();
         let command = self.executing(now_s);
-        let steps = self.config.horizon_steps;
-        let mut out = Forecasts::default();
+        let mut out = Sampled::default();
         let mut sources = Vec::new();
-
         match (&human, &robot, &leash) {
             (Some(h), Some(r), Some(l)) => {
                 self.hmp.push(&features::hmp_row(h, r, l))?;
                 self.counters.hmp_rows += 1;
-                if self.hmp.ready() {
-                    let v = self.hmp.rollout_held(steps)?;
-                    out.human = Some(human_forecast(&self.hmp, &v));
-                    sources.extend([h.header.as_ref(), r.header.as_ref(), l.header.as_ref()]);
-                }
+                out.hmp = self.hmp.ready();
+                sources.extend([h.header.as_ref(), r.header.as_ref(), l.header.as_ref()]);
             }
             _ => self.gap(Task::Hmp)?,
         }
@@ -211,11 +218,8 @@ impl PredictorCore {
             (Some(r), Some(l)) => {
                 self.rdm.push(&features::rdm_row(r, &command, l))?;
                 self.counters.rdm_rows += 1;
-                if self.rdm.ready() {
-                    let v = self.rdm.rollout_held(steps)?;
-                    out.robot = Some(robot_forecast(&self.rdm, &v));
-                    sources.extend([r.header.as_ref(), l.header.as_ref()]);
-                }
+                out.rdm = self.rdm.ready();
+                sources.extend([r.header.as_ref(), l.header.as_ref()]);
             }
             _ => self.gap(Task::Rdm)?,
         }
@@ -227,6 +231,44 @@ impl PredictorCore {
             .min()
             .unwrap_or(0);
         Ok(out)
+    }
+
+    /// One model step: [`PredictorCore::sample`], then the forecasts over the horizon with the tension
+    /// and the command held.
+    pub fn tick(&mut self, now_s: f64) -> Result<Forecasts, PredictError> {
+        let sampled = self.sample(now_s)?;
+        let steps = self.config.horizon_steps;
+        let mut out = Forecasts {
+            source_stamp_ns: sampled.source_stamp_ns,
+            ..Default::default()
+        };
+        if sampled.hmp {
+            out.human = Some(human_forecast(&self.hmp, &self.hmp.rollout_held(steps)?));
+        }
+        if sampled.rdm {
+            out.robot = Some(robot_forecast(&self.rdm, &self.rdm.rollout_held(steps)?));
+        }
+        Ok(out)
+    }
+
+    /// The latest robot state, when fresh at `now_s`.
+    pub fn robot(&self, now_s: f64) -> Option<&msgs::RobotState> {
+        fresh(&self.robot, now_s, self.config.input_timeout_s)
+    }
+
+    /// The latest person state, when fresh at `now_s`.
+    pub fn human(&self, now_s: f64) -> Option<&msgs::HumanState> {
+        fresh(&self.human, now_s, self.config.input_timeout_s)
+    }
+
+    /// The latest leash state, when fresh at `now_s`.
+    pub fn leash(&self, now_s: f64) -> Option<&msgs::LeashState> {
+        fresh(&self.leash, now_s, self.config.input_timeout_s)
+    }
+
+    /// The command being executed at `now_s` (zero when none is valid).
+    pub fn command(&self, now_s: f64) -> msgs::Twist2D {
+        self.executing(now_s)
     }
 
     fn gap(&mut self, task: Task) -> Result<(), PredictError> {

@@ -1,0 +1,486 @@
+//! The MPC service without a bus: the waypoints, the person, the robot, the leash and the map in; every
+//! control period the human then the robot motion planner, and the commands out, with the fallbacks.
+//!
+//! Each period is one real-time iteration: the models are linearised along the previous plan shifted
+//! by one step (rollout sensitivities to move-blocked inputs, batched), both convex subproblems are
+//! solved once, and the first step is commanded. A period that fails (a model error, an infeasible or
+//! timed-out solve, a non-finite value) never reaches the motors: the previous plan shifted by the
+//! periods since it was made is commanded instead, and after `max_failures` failures in a row, or with
+//! no plan left, a controlled stop (zero velocity, the leash held at F_min). Without fresh waypoints or
+//! while the models fill their history, the robot stands (outcome "idle").
+
+use std::ops::Range;
+use std::time::Instant;
+
+use bvip_msgs as msgs;
+use bvip_predictor::contract::STEP_S;
+use bvip_predictor::features;
+use bvip_predictor::service::PredictorCore;
+use bvip_predictor::sidecar::ModelError;
+
+use crate::Config;
+use crate::clearance::ClearanceField;
+use crate::human::{self, Clearance, HumanProblem, OpenSpace, block_ranges};
+use crate::qp::{ConicQp, SolveLimits, solve_in};
+use crate::robot::{self, RobotProblem};
+
+/// What a period commands.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Period {
+    /// For `cmd/velocity` (header left to the caller).
+    pub velocity: msgs::VelocityCommand,
+    /// For `cmd/leash`.
+    pub leash: msgs::LeashCommand,
+    /// For `status/mpc`.
+    pub status: msgs::MpcStatus,
+    /// Oldest sensor stamp behind the commands, ns (0 when none).
+    pub source_stamp_ns: u64,
+}
+
+/// A plan expanded to one value per step, as made.
+#[derive(Debug, Clone)]
+struct StepPlan {
+    forces: Vec<[f64; 2]>,
+    offsets: Vec<[f64; 2]>,
+    commands: Vec<[f64; 3]>,
+    person: Vec<[f64; 2]>,
+    poses: Vec<[f64; 3]>,
+    /// Periods since it was made.
+    age: usize,
+}
+
+enum Skip {
+    /// Nothing to do yet (stand still).
+    Idle(String),
+    /// Something went wrong (fall back).
+    Failed(String),
+}
+
+/// The MPC service's state.
+pub struct MpcCore {
+    config: Config,
+    models: PredictorCore,
+    waypoints: Option<(msgs::Waypoints, f64)>,
+    clearance: Option<ClearanceField>,
+    human_qp: Option<ConicQp>,
+    robot_qp: Option<ConicQp>,
+    previous: Option<StepPlan>,
+    failures_in_row: u32,
+    periods: u64,
+    fallbacks: u64,
+    stops: u64,
+    command_now: [f64; 3],
+}
+
+/// The value of each step 0..m from per-block values over `ranges` (of future rows; step 0 = row 0).
+fn per_step<T: Copy>(blocks: &[T], ranges: &[Range<usize>], m: usize) -> Vec<T> {
+    (0..m)
+        .map(|k| {
+            let b = ranges
+                .iter()
+                .position(|r| r.contains(&k))
+                .unwrap_or(blocks.len() - 1);
+            blocks[b]
+        })
+        .collect()
+}
+
+/// Per-block nominal values: the previous plan shifted by one step, else `now` everywhere.
+fn nominal<T: Copy>(previous: Option<&[T]>, now: T, ranges: &[Range<usize>]) -> Vec<T> {
+    ranges
+        .iter()
+        .map(|r| match previous {
+            Some(p) if !p.is_empty() => p[(r.start + 1).min(p.len() - 1)],
+            _ => now,
+        })
+        .collect()
+}
+
+fn finite(values: impl IntoIterator<Item = f64>) -> bool {
+    values.into_iter().all(f64::is_finite)
+}
+
+impl MpcCore {
+    /// Loads the models named by `config`.
+    pub fn new(config: Config) -> Result<Self, ModelError> {
+        let models = PredictorCore::new(bvip_predictor::Config {
+            models_dir: config.models_dir.clone(),
+            hmp_model: config.hmp_model,
+            rdm_model: config.rdm_model,
+            horizon_steps: config.horizon_steps,
+            input_timeout_s: config.input_timeout_s,
+        })?;
+        Ok(Self {
+            config,
+            models,
+            waypoints: None,
+            clearance: None,
+            human_qp: None,
+            robot_qp: None,
+            previous: None,
+            failures_in_row: 0,
+            periods: 0,
+            fallbacks: 0,
+            stops: 0,
+            command_now: [0.0; 3],
+        })
+    }
+
+    /// The person's waypoints (`plan/waypoints`); a message with a non-finite position is refused.
+    pub fn on_waypoints(&mut self, m: &msgs::Waypoints, now_s: f64) -> Result<(), String> {
+        for (i, w) in m.waypoints.iter().enumerate() {
+            let p = w.position.unwrap_or_default();
+            if !(p.x.is_finite() && p.y.is_finite()) {
+                return Err(format!("Waypoints.waypoints[{i}].position is not finite"));
+            }
+        }
+        self.waypoints = Some((m.clone(), now_s));
+        Ok(())
+    }
+
+    /// The map, for the clearance constraints.
+    pub fn on_map(&mut self, m: &msgs::OccupancyGrid) -> Result<(), String> {
+        let grid = bvip_grid::message::from_message(m).map_err(|e| format!("map: {e}"))?;
+        self.clearance = Some(ClearanceField::new(grid));
+        Ok(())
+    }
+
+    /// The located person.
+    pub fn on_human(&mut self, m: &msgs::HumanState, now_s: f64) -> Result<(), String> {
+        self.models.on_human(m, now_s).map_err(|e| e.to_string())
+    }
+
+    /// The localized robot.
+    pub fn on_robot(&mut self, m: &msgs::RobotState, now_s: f64) -> Result<(), String> {
+        self.models.on_robot(m, now_s).map_err(|e| e.to_string())
+    }
+
+    /// The leash.
+    pub fn on_leash(&mut self, m: &msgs::LeashState, now_s: f64) -> Result<(), String> {
+        self.models.on_leash(m, now_s).map_err(|e| e.to_string())
+    }
+
+    /// Changes the solver's iteration and time limits from the next period on.
+    pub fn set_solve_limits(&mut self, max_iter: u32, time_limit_s: f64) {
+        self.config.max_iter = max_iter;
+        self.config.solve_time_limit_s = time_limit_s;
+    }
+
+    fn limits(&self) -> SolveLimits {
+        SolveLimits {
+            max_iter: self.config.max_iter,
+            time_limit_s: self.config.solve_time_limit_s,
+        }
+    }
+
+    /// One control period at `now_s`.
+    pub fn step(&mut self, now_s: f64) -> Period {
+        let started = Instant::now();
+        self.periods += 1;
+        // The RDM's history holds the command being executed: the one this core sent last.
+        let executing = msgs::VelocityCommand {
+            twist: Some(msgs::Twist2D {
+                vx: self.command_now[0],
+                vy: self.command_now[1],
+                wz: self.command_now[2],
+            }),
+            valid_for_s: self.config.command_valid_for_s,
+            ..Default::default()
+        };
+        self.models
+            .on_command(&executing, now_s)
+            .expect("own commands are finite");
+        let mut status = msgs::MpcStatus::default();
+        let mut source_stamp_ns = 0;
+        let outcome = match self.models.sample(now_s) {
+            Ok(sampled) => {
+                source_stamp_ns = sampled.source_stamp_ns;
+                self.plan(now_s, sampled, &mut status)
+            }
+            Err(e) => Err(Skip::Failed(format!("models: {e}"))),
+        };
+        let (velocity, leash) = match outcome {
+            Ok(plan) => {
+                self.failures_in_row = 0;
+                status.outcome = "solved".into();
+                let commands = self.commands_from(&plan, 0);
+                self.previous = Some(plan);
+                commands
+            }
+            Err(Skip::Idle(why)) => {
+                self.failures_in_row = 0;
+                self.previous = None;
+                status.outcome = "idle".into();
+                status.detail = why;
+                self.stop_commands(now_s)
+            }
+            Err(Skip::Failed(why)) => {
+                self.failures_in_row += 1;
+                status.detail = why;
+                let shifted = self.previous.as_mut().and_then(|p| {
+                    p.age += 1;
+                    (p.age < p.commands.len()).then(|| p.clone())
+                });
+                match shifted {
+                    Some(plan) if self.failures_in_row <= self.config.max_failures => {
+                        self.fallbacks += 1;
+                        status.outcome = "fallback".into();
+                        let age = plan.age;
+                        self.commands_from(&plan, age)
+                    }
+                    _ => {
+                        self.stops += 1;
+                        self.previous = None;
+                        status.outcome = "stop".into();
+                        self.stop_commands(now_s)
+                    }
+                }
+            }
+        };
+        let twist = velocity.twist.unwrap_or_default();
+        self.command_now = [twist.vx, twist.vy, twist.wz];
+        status.period_time_s = started.elapsed().as_secs_f64();
+        status.periods = self.periods;
+        status.fallbacks = self.fallbacks;
+        status.stops = self.stops;
+        status.failures_in_row = self.failures_in_row;
+        Period {
+            velocity,
+            leash,
+            status,
+            source_stamp_ns,
+        }
+    }
+
+    /// The commands of `plan` from step `from` on (0 for a fresh plan, its age for a fallback).
+    fn commands_from(
+        &self,
+        plan: &StepPlan,
+        from: usize,
+    ) -> (msgs::VelocityCommand, msgs::LeashCommand) {
+        let valid = self.config.command_valid_for_s;
+        let twists: Vec<msgs::Twist2D> = plan.commands[from..]
+            .iter()
+            .map(|u| msgs::Twist2D {
+                vx: u[0],
+                vy: u[1],
+                wz: u[2],
+            })
+            .collect();
+        let velocity = msgs::VelocityCommand {
+            header: None,
+            twist: twists.first().copied(),
+            valid_for_s: valid,
+            planned: twists,
+            predicted_poses: plan.poses[from..]
+                .iter()
+                .map(|p| msgs::Pose2D {
+                    x: p[0],
+                    y: p[1],
+                    yaw: p[2],
+                })
+                .collect(),
+        };
+        let norm = |v: &[f64; 2]| v[0].hypot(v[1]);
+        let leash = msgs::LeashCommand {
+            header: None,
+            target_tension_n: norm(&plan.forces[from]),
+            target_length_m: norm(&plan.offsets[from]),
+            valid_for_s: valid,
+            planned_tension_n: plan.forces[from..].iter().map(norm).collect(),
+            planned_length_m: plan.offsets[from..].iter().map(norm).collect(),
+            predicted_person: plan.person[from..]
+                .iter()
+                .map(|p| msgs::Vec2 { x: p[0], y: p[1] })
+                .collect(),
+        };
+        (velocity, leash)
+    }
+
+    /// A controlled stop: zero velocity, the leash kept gently taut at its length now.
+    fn stop_commands(&self, now_s: f64) -> (msgs::VelocityCommand, msgs::LeashCommand) {
+        let h = &self.config.human;
+        let length = self
+            .models
+            .leash(now_s)
+            .map_or(h.length_min_m, |l| l.length_m)
+            .clamp(h.length_min_m, h.length_max_m);
+        (
+            msgs::VelocityCommand {
+                twist: Some(msgs::Twist2D::default()),
+                valid_for_s: self.config.command_valid_for_s,
+                ..Default::default()
+            },
+            msgs::LeashCommand {
+                target_tension_n: h.force_min_n,
+                target_length_m: length,
+                valid_for_s: self.config.command_valid_for_s,
+                ..Default::default()
+            },
+        )
+    }
+
+    fn plan(
+        &mut self,
+        now_s: f64,
+        sampled: bvip_predictor::service::Sampled,
+        status: &mut msgs::MpcStatus,
+    ) -> Result<StepPlan, Skip> {
+        let cfg = self.config.clone();
+        let limits = self.limits();
+        let m = cfg.horizon_steps;
+        let waypoints = match &self.waypoints {
+            Some((w, at)) if now_s - at <= cfg.waypoints_timeout_s && !w.waypoints.is_empty() => {
+                w.clone()
+            }
+            _ => return Err(Skip::Idle("no fresh waypoints".into())),
+        };
+        if !(sampled.hmp && sampled.rdm) {
+            let (h, r) = (self.models.hmp(), self.models.rdm());
+            return Err(Skip::Idle(format!(
+                "models filling their history: HMP {}/{}, RDM {}/{} steps",
+                h.rows().min(h.needed()),
+                h.needed(),
+                r.rows().min(r.needed()),
+                r.needed()
+            )));
+        }
+        let (Some(person), Some(robot_state), Some(leash)) = (
+            self.models.human(now_s).cloned(),
+            self.models.robot(now_s).cloned(),
+            self.models.leash(now_s).cloned(),
+        ) else {
+            return Err(Skip::Idle("a state is stale".into()));
+        };
+        let targets: Vec<[f64; 2]> = (0..m)
+            .map(|k| {
+                let w = &waypoints.waypoints[k.min(waypoints.waypoints.len() - 1)];
+                let p = w.position.unwrap_or_default();
+                [p.x, p.y]
+            })
+            .collect();
+        let x0 = person.position.unwrap_or_default();
+        let pose = robot_state.pose.unwrap_or_default();
+        let force_now = {
+            let (fx, fy) = features::force_on_human_map(&leash, pose.yaw);
+            [fx, fy]
+        };
+        let offset_now = [pose.x - x0.x, pose.y - x0.y];
+
+        // Human motion planner.
+        let ranges_h = block_ranges(m - 1, cfg.human_blocks);
+        let previous = self.previous.clone();
+        let mut nominal_force = nominal(
+            previous.as_ref().map(|p| &p.forces[..]),
+            force_now,
+            &ranges_h,
+        );
+        for f in &mut nominal_force {
+            // A slack leash has no direction: pull gently along the leash's current bearing.
+            if f[0].hypot(f[1]) < cfg.human.force_min_n {
+                let l = offset_now[0].hypot(offset_now[1]).max(1e-6);
+                *f = [
+                    cfg.human.force_min_n * offset_now[0] / l,
+                    cfg.human.force_min_n * offset_now[1] / l,
+                ];
+            }
+        }
+        let nominal_offset = nominal(
+            previous.as_ref().map(|p| &p.offsets[..]),
+            offset_now,
+            &ranges_h,
+        );
+        let force_rows = per_step(&nominal_force, &ranges_h, m - 1);
+        let exo_h: Vec<f32> = force_rows
+            .iter()
+            .flat_map(|f| [f[0] as f32, f[1] as f32])
+            .collect();
+        let sens_h = self
+            .models
+            .hmp()
+            .sensitivity(&exo_h, m, &[0, 1], &ranges_h)
+            .map_err(|e| Skip::Failed(format!("HMP: {e}")))?;
+        let problem = HumanProblem {
+            position: [x0.x, x0.y],
+            waypoints: &targets,
+            force_now,
+            offset_now,
+            nominal_force: &nominal_force,
+            nominal_offset: &nominal_offset,
+            velocities: &sens_h.nominal,
+            jacobian: &sens_h.jacobian,
+            step_s: STEP_S,
+        };
+        let clearance: &dyn Clearance = match &self.clearance {
+            Some(c) => c,
+            None => &OpenSpace,
+        };
+        let (cost, rows) = human::build(&problem, &cfg.human, clearance);
+        let solved = solve_in(&mut self.human_qp, &cost, &rows, limits)
+            .map_err(|e| Skip::Failed(format!("human planner: {e}")))?;
+        status.human_solve_s = solved.solve_time_s;
+        let hplan = human::plan_from(&problem, &solved.x);
+        status.clearance_slack_m = hplan.slack_m;
+
+        // Robot motion planner.
+        let ranges_r = block_ranges(m - 1, cfg.robot_blocks);
+        let nominal_cmd = nominal(
+            previous.as_ref().map(|p| &p.commands[..]),
+            self.command_now,
+            &ranges_r,
+        );
+        let (frx, fry) = features::force_on_robot_body(&leash);
+        let exo_r: Vec<f32> = per_step(&nominal_cmd, &ranges_r, m - 1)
+            .iter()
+            .flat_map(|u| {
+                [
+                    u[0] as f32,
+                    u[1] as f32,
+                    u[2] as f32,
+                    frx as f32,
+                    fry as f32,
+                ]
+            })
+            .collect();
+        let sens_r = self
+            .models
+            .rdm()
+            .sensitivity(&exo_r, m, &[0, 1, 2], &ranges_r)
+            .map_err(|e| Skip::Failed(format!("RDM: {e}")))?;
+        let rproblem = RobotProblem {
+            pose: [pose.x, pose.y, pose.yaw],
+            targets: &hplan.robot_targets,
+            command_now: self.command_now,
+            nominal: &nominal_cmd,
+            twists: &sens_r.nominal,
+            jacobian: &sens_r.jacobian,
+            step_s: STEP_S,
+        };
+        let (cost, rows) = robot::build(&rproblem, &cfg.robot);
+        let solved = solve_in(&mut self.robot_qp, &cost, &rows, limits)
+            .map_err(|e| Skip::Failed(format!("robot planner: {e}")))?;
+        status.robot_solve_s = solved.solve_time_s;
+        let rplan = robot::plan_from(&rproblem, &solved.x);
+
+        let plan = StepPlan {
+            forces: per_step(&hplan.forces, &ranges_h, m),
+            offsets: per_step(&hplan.offsets, &ranges_h, m),
+            commands: per_step(&rplan.commands, &ranges_r, m),
+            person: hplan.person,
+            poses: rplan.poses,
+            age: 0,
+        };
+        let values = plan
+            .forces
+            .iter()
+            .chain(&plan.offsets)
+            .chain(&plan.person)
+            .flatten()
+            .chain(plan.commands.iter().chain(&plan.poses).flatten())
+            .copied();
+        if !finite(values) {
+            return Err(Skip::Failed("non-finite plan".into()));
+        }
+        Ok(plan)
+    }
+}
