@@ -1,23 +1,110 @@
-//! `bvip-mpc`: Model predictive control: the human motion planner (tension, leash length and angle) and the robot motion planner (velocity commands).
+//! `bvip-mpc`: the human and robot motion planners every control period. Subscribes to the waypoints,
+//! the person, the robot, the leash and the map (fetched from `srv/map` at start); publishes
+//! `cmd/velocity` and `cmd/leash` with the planned horizons, and `status/mpc`. The planners live in the
+//! library; this file only wires them to the bus.
 
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use bvip_bus::topics;
+use bvip_mpc::service::MpcCore;
+use bvip_mpc::{Config, SERVICE};
+use bvip_msgs::HeaderStamper;
+use bvip_predictor::contract::STEP_S;
 use clap::Parser;
 
-/// Model predictive control: the human motion planner (tension, leash length and angle) and the robot motion planner (velocity commands).
+/// Model predictive control: the human motion planner (tension, leash length and angle) and the robot
+/// motion planner (velocity commands) on the learned HMP and RDM, solved with Clarabel.
 #[derive(Debug, Parser)]
 #[command(name = "bvip-mpc", version)]
 struct Cli {
     #[command(flatten)]
     node: bvip_node::NodeArgs,
+    /// Folder of the ONNX models and sidecars; overrides [mpc].models_dir.
+    #[arg(long, value_name = "DIR")]
+    models: Option<std::path::PathBuf>,
 }
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
-    let (node, _config) = bvip_node::start::<bvip_mpc::Config>(
-        bvip_mpc::SERVICE,
-        env!("CARGO_PKG_VERSION"),
-        &cli.node,
-    )
-    .await?;
-    node.run_until_shutdown().await
+    let (node, config) =
+        bvip_node::start::<Config>(SERVICE, env!("CARGO_PKG_VERSION"), &cli.node).await?;
+    let mut settings = config.service;
+    settings.models_dir = cli.models.unwrap_or(settings.models_dir);
+    settings
+        .validate()
+        .map_err(|e| anyhow::anyhow!("mpc: {e}"))?;
+    let core = MpcCore::new(settings).context("loading the models")?;
+    let result = tokio::select! {
+        r = run(node.bus().clone(), core) => r,
+        _ = bvip_node::shutdown_signal() => Ok(()),
+    };
+    node.stop().await?;
+    result
+}
+
+async fn run(bus: std::sync::Arc<bvip_bus::Bus>, mut core: MpcCore) -> anyhow::Result<()> {
+    let waypoints = bus.subscriber(topics::WAYPOINTS).await?;
+    let people = bus.subscriber(topics::HUMAN_STATE).await?;
+    let robots = bus.subscriber(topics::ROBOT_STATE).await?;
+    let leashes = bus.subscriber(topics::LEASH_STATE).await?;
+    let maps = bus.subscriber(topics::MAP).await?;
+    let velocity_out = bus.publisher(topics::VELOCITY_COMMAND).await?;
+    let leash_out = bus.publisher(topics::LEASH_COMMAND).await?;
+    let status_out = bus.publisher(topics::MPC_STATUS).await?;
+    let robot_id = bus.keys().robot_id().to_owned();
+    let mut velocity_stamper = HeaderStamper::new(robot_id.clone(), "base_link");
+    let mut leash_stamper = HeaderStamper::new(robot_id.clone(), "leash");
+    let mut status_stamper = HeaderStamper::new(robot_id, "");
+    let mut fetched = tokio::spawn(bvip_node::fetch_map(bus.clone()));
+    let mut map_pending = true;
+    let epoch = Instant::now();
+    let now_s = || epoch.elapsed().as_secs_f64();
+    let mut tick = tokio::time::interval(Duration::from_secs_f64(STEP_S));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut last_outcome = String::new();
+    loop {
+        let outcome: anyhow::Result<()> = tokio::select! {
+            r = &mut fetched, if map_pending => {
+                map_pending = false;
+                match r {
+                    Ok(Ok(map)) => core.on_map(&map).map_err(anyhow::Error::msg),
+                    Ok(Err(e)) => Err(e.context("fetching the map")),
+                    Err(e) => Err(anyhow::anyhow!("map fetch task: {e}")),
+                }
+            }
+            r = maps.recv() => core.on_map(&r?.message).map_err(anyhow::Error::msg),
+            r = waypoints.recv() => core.on_waypoints(&r?.message, now_s()).map_err(anyhow::Error::msg),
+            r = people.recv() => core.on_human(&r?.message, now_s()).map_err(anyhow::Error::msg),
+            r = robots.recv() => core.on_robot(&r?.message, now_s()).map_err(anyhow::Error::msg),
+            r = leashes.recv() => core.on_leash(&r?.message, now_s()).map_err(anyhow::Error::msg),
+            _ = tick.tick() => {
+                // Both planners take milliseconds: tell the runtime this worker is busy.
+                let mut period = tokio::task::block_in_place(|| core.step(now_s()));
+                if period.status.outcome != last_outcome {
+                    tracing::info!(
+                        outcome = %period.status.outcome,
+                        detail = %period.status.detail,
+                        "mpc outcome changed"
+                    );
+                    last_outcome = period.status.outcome.clone();
+                }
+                let mut header = velocity_stamper.stamp();
+                header.source_stamp_ns = period.source_stamp_ns;
+                period.velocity.header = Some(header);
+                let mut header = leash_stamper.stamp();
+                header.source_stamp_ns = period.source_stamp_ns;
+                period.leash.header = Some(header);
+                period.status.header = Some(status_stamper.stamp());
+                velocity_out.put(&period.velocity).await.context("publish the velocity command")?;
+                leash_out.put(&period.leash).await.context("publish the leash command")?;
+                status_out.put(&period.status).await.context("publish the mpc status")?;
+                Ok(())
+            }
+        };
+        if let Err(e) = outcome {
+            tracing::warn!(error = %e, "mpc");
+        }
+    }
 }

@@ -197,3 +197,28 @@ impl Node {
         Ok(())
     }
 }
+
+/// How long a map query may take before it is sent again.
+const MAP_QUERY_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(2);
+
+/// Asks the mapping service (`srv/map`) for the occupancy map until it answers: how a late joiner gets
+/// the map (updates then come on the `map` topic).
+pub async fn fetch_map(bus: Arc<Bus>) -> anyhow::Result<bvip_msgs::OccupancyGrid> {
+    let querier = bus
+        .querier(bvip_bus::topics::MAP_SERVICE, MAP_QUERY_TIMEOUT)
+        .await?;
+    loop {
+        if querier.wait_for_queryables(MAP_QUERY_TIMEOUT).await {
+            let request = bvip_msgs::MapRequest {
+                layer: "occupancy".into(),
+            };
+            match querier.get(&request).await {
+                Ok(map) => return Ok(map),
+                Err(e) => tracing::warn!(error = %e, "map query failed; asking again"),
+            }
+        } else {
+            tracing::info!("waiting for the mapping service's map");
+        }
+        tokio::time::sleep(std::time::Duration::from_secs(1)).await;
+    }
+}

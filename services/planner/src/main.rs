@@ -23,9 +23,6 @@ struct Cli {
     node: bvip_node::NodeArgs,
 }
 
-/// How long a map query may take before it is sent again.
-const MAP_QUERY_TIMEOUT: Duration = Duration::from_secs(2);
-
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
@@ -47,26 +44,11 @@ async fn main() -> anyhow::Result<()> {
     result
 }
 
-/// Asks the mapping service for the map until it answers (late joiners get it this way).
+/// Sends the map once the mapping service answers (late joiners get it this way).
 async fn fetch_map(bus: Arc<Bus>, out: mpsc::Sender<msgs::OccupancyGrid>) -> anyhow::Result<()> {
-    let querier = bus.querier(topics::MAP_SERVICE, MAP_QUERY_TIMEOUT).await?;
-    loop {
-        if querier.wait_for_queryables(MAP_QUERY_TIMEOUT).await {
-            let request = msgs::MapRequest {
-                layer: "occupancy".into(),
-            };
-            match querier.get(&request).await {
-                Ok(map) => {
-                    out.send(map).await.ok();
-                    return Ok(());
-                }
-                Err(e) => tracing::warn!(error = %e, "map query failed; asking again"),
-            }
-        } else {
-            tracing::info!("waiting for the mapping service's map");
-        }
-        tokio::time::sleep(Duration::from_secs(1)).await;
-    }
+    let map = bvip_node::fetch_map(bus).await?;
+    out.send(map).await.ok();
+    Ok(())
 }
 
 async fn run(

@@ -1,0 +1,85 @@
+//! The MPC service as a process: fed the person, robot, leash and waypoints over Zenoh, it publishes
+//! solved velocity and leash commands with their planned horizons, and its status every period.
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use bvip_system_tests::{Proc, echo_once, publish, router};
+
+#[test]
+fn plans_commands_from_states_and_waypoints_on_the_bus() {
+    let (_router, endpoint) = router();
+    let models = Path::new(env!("CARGO_MANIFEST_DIR")).join("onnx/models");
+    let _mpc = Proc::start(
+        "bvip-mpc",
+        &["--connect", &endpoint, "--models", models.to_str().unwrap()],
+    );
+    std::thread::sleep(Duration::from_millis(500));
+    let waypoints: Vec<String> = (1..=25)
+        .map(|i| {
+            format!(
+                r#"{{"position": {{"x": {:.3}, "y": 0.0}}, "t_s": {:.2}}}"#,
+                0.016 * i as f64,
+                0.02 * i as f64
+            )
+        })
+        .collect();
+    let waypoints = format!(
+        r#"{{"waypoints": [{}], "step_s": 0.02}}"#,
+        waypoints.join(", ")
+    );
+    let _inputs = [
+        publish(
+            &endpoint,
+            "state/robot",
+            r#"{"pose": {"x": 1.2, "y": 0.0, "yaw": 0.0}, "twist": {"vx": 0.8}}"#,
+            1500,
+            50,
+        ),
+        publish(
+            &endpoint,
+            "state/human",
+            r#"{"position": {"x": 0.0, "y": 0.0}, "velocity": {"x": 0.8, "y": 0.0}}"#,
+            1500,
+            50,
+        ),
+        publish(
+            &endpoint,
+            "state/leash",
+            r#"{"tension_n": 6.0, "length_m": 1.2, "yaw_rad": 3.14159}"#,
+            1500,
+            50,
+        ),
+        publish(&endpoint, "plan/waypoints", &waypoints, 1500, 50),
+    ];
+    // Idle while the models fill their history (1 s), then solved periods.
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let status = loop {
+        let line = echo_once(&endpoint, "status/mpc", 30)
+            .line(Duration::from_secs(30))
+            .expect("an MPC status");
+        let status: serde_json::Value = serde_json::from_str(&line).unwrap();
+        if status["outcome"] == "solved" || Instant::now() > deadline {
+            break status;
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    assert_eq!(status["outcome"], "solved", "{status}");
+    let line = echo_once(&endpoint, "cmd/velocity", 30)
+        .line(Duration::from_secs(30))
+        .expect("a velocity command");
+    let command: serde_json::Value = serde_json::from_str(&line).unwrap();
+    let vx = command["twist"]["vx"].as_f64().unwrap_or(0.0);
+    assert!(vx > 0.0 && vx <= 1.5, "{command}");
+    assert_eq!(
+        command["planned"].as_array().unwrap().len(),
+        25,
+        "{command}"
+    );
+    let line = echo_once(&endpoint, "cmd/leash", 30)
+        .line(Duration::from_secs(30))
+        .expect("a leash command");
+    let leash: serde_json::Value = serde_json::from_str(&line).unwrap();
+    let tension = leash["target_tension_n"].as_f64().unwrap();
+    assert!((2.0..=20.0).contains(&tension), "{leash}");
+}
