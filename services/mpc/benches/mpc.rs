@@ -1,6 +1,10 @@
 //! `cargo bench --bench mpc`: the cost of one human-motion-planner period — the HMP rollout
 //! sensitivity (CNN, batched in lockstep) and the convex subproblem solved by Clarabel — next to the
-//! full-horizon TCN stream forecast (the peer the choice of linearisation is made against), same run.
+//! full-horizon TCN stream forecast (the peer the choice of linearisation is made against), same run;
+//! then both planners per period over closed-loop runs with the simulator as the plant (simulated).
+
+#[path = "closed_loop/mod.rs"]
+mod closed_loop;
 
 use std::ops::Range;
 use std::path::Path;
@@ -122,5 +126,64 @@ fn main() {
         "one CNN human-planner period p50 {period:8.1} µs = {:.2}x one TCN forecast",
         period / tcn_forecast.p50
     );
+
+    // Closed loop: the slowest and the fastest volunteer on the straight and the turning track.
+    let mut people = bvip_sim::population::volunteers();
+    people.sort_by(|a, b| a.comfortable_speed_mps.total_cmp(&b.comfortable_speed_mps));
+    let chosen = [people[0].clone(), people[people.len() - 1].clone()];
+    let (mut periods, mut human, mut robot) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut fallbacks, mut stops, mut solved) = (0, 0, 0);
+    let tracks = [closed_loop::straight(), closed_loop::turning()];
+    for (track, person) in tracks
+        .iter()
+        .flat_map(|t| chosen.iter().map(move |p| (t, p)))
+    {
+        let o = closed_loop::run(track, person, bvip_mpc::Config::default(), 30.0);
+        let mut tracking = o.tracking_m.clone();
+        tracking.sort_by(f64::total_cmp);
+        let rms = (o.tracking_m.iter().map(|x| x * x).sum::<f64>()
+            / o.tracking_m.len().max(1) as f64)
+            .sqrt();
+        println!(
+            "[simulated] closed loop, {} track, {} (comfortable {:.2} m/s): {:.0} s, reached {}, ended at ({:.2}, {:.2}) m, waypoint tracking rms {rms:.3} m, {} solved / {} fallback / {} stop, {} collisions",
+            track.name,
+            person.id,
+            person.comfortable_speed_mps,
+            o.time_s,
+            o.reached,
+            o.final_person.0,
+            o.final_person.1,
+            o.solved,
+            o.fallbacks,
+            o.stops,
+            o.collisions
+        );
+        report.set(
+            &format!("closed_loop_{}_{}_tracking_rms_m", track.name, person.id),
+            rms,
+        );
+        periods.extend(o.period_us);
+        human.extend(o.human_solve_us);
+        robot.extend(o.robot_solve_us);
+        fallbacks += o.fallbacks;
+        stops += o.stops;
+        solved += o.solved;
+    }
+    for (name, samples) in [
+        ("closed_loop_period_us", &periods),
+        ("closed_loop_human_solve_us", &human),
+        ("closed_loop_robot_solve_us", &robot),
+    ] {
+        if let Some(s) = summarize(samples) {
+            report.set_summary(name, &s);
+            println!(
+                "{name}: p50 {:8.1} p99 {:8.1} max {:8.1} ({} periods)",
+                s.p50, s.p99, s.max, s.count
+            );
+        }
+    }
+    report.set("closed_loop_solved", solved);
+    report.set("closed_loop_fallbacks", fallbacks);
+    report.set("closed_loop_stops", stops);
     println!("wrote {}", report.write().expect("report").display());
 }
