@@ -139,13 +139,11 @@ fn main() {
         .flat_map(|t| chosen.iter().map(move |p| (t, p)))
     {
         let o = closed_loop::run(track, person, bvip_mpc::Config::default(), 30.0);
-        let mut tracking = o.tracking_m.clone();
-        tracking.sort_by(f64::total_cmp);
-        let rms = (o.tracking_m.iter().map(|x| x * x).sum::<f64>()
-            / o.tracking_m.len().max(1) as f64)
-            .sqrt();
+        // Progress along the path per second: the waypoints are re-anchored at the person every
+        // period, so the distance to the first one says little; progress says whether they are led.
+        let progress_mps = (o.remaining_m.0 - o.remaining_m.1) / o.time_s.max(1e-9);
         println!(
-            "[simulated] closed loop, {} track, {} (comfortable {:.2} m/s): {:.0} s, reached {}, ended at ({:.2}, {:.2}) m, waypoint tracking rms {rms:.3} m, {} solved / {} fallback / {} stop, {} collisions",
+            "[simulated] closed loop, {} track, {} (comfortable {:.2} m/s): {:.0} s, reached {}, ended at ({:.2}, {:.2}) m, progress {progress_mps:.2} m/s along the path, {} solved / {} fallback / {} stop, {} collisions",
             track.name,
             person.id,
             person.comfortable_speed_mps,
@@ -159,8 +157,8 @@ fn main() {
             o.collisions
         );
         report.set(
-            &format!("closed_loop_{}_{}_tracking_rms_m", track.name, person.id),
-            rms,
+            &format!("closed_loop_{}_{}_progress_mps", track.name, person.id),
+            progress_mps,
         );
         periods.extend(o.period_us);
         human.extend(o.human_solve_us);

@@ -97,6 +97,8 @@ pub struct Outcome {
     pub time_s: f64,
     /// Distance from the person to the first waypoint selected one period earlier, m, per period.
     pub tracking_m: Vec<f64>,
+    /// Path length left to the goal at the first and the last period with waypoints, m.
+    pub remaining_m: (f64, f64),
     /// The person's speed per period, m/s.
     pub speed_mps: Vec<f64>,
     /// Collisions of robot and person.
@@ -250,6 +252,10 @@ pub fn run(
             planner.on_forecast(&f).expect("forecast");
         }
         let waypoints = planner.waypoints().expect("a plan").expect("waypoints");
+        if out.remaining_m.0 == 0.0 {
+            out.remaining_m.0 = waypoints.remaining_m;
+        }
+        out.remaining_m.1 = waypoints.remaining_m;
         previous_target = waypoints
             .waypoints
             .first()
