@@ -154,12 +154,6 @@ fn unit(v: [f64; 2], fallback: [f64; 2]) -> [f64; 2] {
     }
 }
 
-/// Block of each step for `steps` steps in `blocks` equal blocks (the last one takes the rest).
-pub fn block_of(step: usize, steps: usize, blocks: usize) -> usize {
-    let per = steps.div_ceil(blocks).max(1);
-    (step / per).min(blocks - 1)
-}
-
 /// The ranges of future rows per block, as the predictor's sensitivity takes them: step k's force
 /// enters the model's row k (row 0 = the first future row).
 pub fn block_ranges(steps: usize, blocks: usize) -> Vec<std::ops::Range<usize>> {
@@ -173,6 +167,20 @@ pub fn block_ranges(steps: usize, blocks: usize) -> Vec<std::ops::Range<usize>> 
             }
         })
         .collect()
+}
+
+/// The block whose range of [`block_ranges`] holds `row`; rows beyond the last range (the horizon's
+/// last step, which feeds no future row) belong to the last block.
+pub fn block_of(row: usize, ranges: &[std::ops::Range<usize>]) -> usize {
+    ranges
+        .iter()
+        .position(|r| r.contains(&row))
+        .unwrap_or(ranges.len() - 1)
+}
+
+/// The value of each of `m` steps from per-block values over `ranges` (step k = row k).
+pub fn per_step<T: Copy>(blocks: &[T], ranges: &[std::ops::Range<usize>], m: usize) -> Vec<T> {
+    (0..m).map(|k| blocks[block_of(k, ranges)]).collect()
 }
 
 /// Builds the human subproblem: (cost, rows) on z = [f_0..f_{B−1}, d_0..d_{B−1}, σ].
@@ -272,15 +280,18 @@ pub fn build(
         cost.square(1e-6, 0.0, &[(i, 1.0)]);
     }
 
-    // Constraints.
+    // Constraints, per block as the sensitivity's blocks fall on the horizon's steps.
     rows.at_least(&[(sigma, 1.0)], 0.0);
-    let per = m.div_ceil(b).max(1);
+    let ranges = block_ranges(m - 1, b);
+    // The first and the last step of each block.
+    let first = |k: usize| ranges[k].start;
+    let last = |k: usize| ranges.get(k + 1).map_or(m, |r| r.start) - 1;
     for (k, &e) in e_nom.iter().enumerate() {
         let f = (fi(k), fi(k) + 1);
         let d = (di(k), di(k) + 1);
         rows.norm2_at_most(f, w.force_max_n, &[]);
         rows.at_least(&[(f.0, e[0]), (f.1, e[1])], w.force_min_n);
-        let turn = (w.force_turn_per_step_rad * ((k * per + 1) as f64)).min(1.5);
+        let turn = (w.force_turn_per_step_rad * ((first(k) + 1) as f64)).min(1.5);
         rows.norm2_at_most(
             f,
             0.0,
@@ -295,7 +306,7 @@ pub fn build(
     // Clearance half-planes: one for the person and one for the robot target at the end of each
     // block; a row with no obstacle near is kept (zero coefficients) so the problem's shape is fixed.
     for k in 0..b {
-        let step = ((k + 1) * per).min(m) - 1;
+        let step = last(k);
         let (x_bar, c_k, g_k) = &persons[step];
         let person_row = clearance
             .nearest(*x_bar)
@@ -345,6 +356,7 @@ pub fn plan_from(problem: &HumanProblem<'_>, z: &[f64]) -> HumanPlan {
     let mut x = problem.position;
     let mut person = Vec::with_capacity(m);
     let mut robot_targets = Vec::with_capacity(m);
+    let ranges = block_ranges(m - 1, b);
     for k in 0..m {
         let mut v = [
             f64::from(problem.velocities[2 * k]),
@@ -357,7 +369,7 @@ pub fn plan_from(problem: &HumanProblem<'_>, z: &[f64]) -> HumanPlan {
         }
         x = [x[0] + t * v[0], x[1] + t * v[1]];
         person.push(x);
-        let d = offsets[block_of(k, m, b)];
+        let d = offsets[block_of(k, &ranges)];
         robot_targets.push([
             problem.waypoints[k][0] + d[0],
             problem.waypoints[k][1] + d[1],
@@ -382,6 +394,7 @@ mod tests {
     /// A toy HMP: v_1 = v_now, v_k = β f_{block(k−1)} after.
     fn toy(m: usize, b: usize, forces: &[[f64; 2]], v_now: [f64; 2]) -> (Vec<f32>, Vec<f32>) {
         let cols = 2 * b;
+        let ranges = block_ranges(m - 1, b);
         let mut v = Vec::new();
         let mut j = vec![0.0f32; 2 * m * cols];
         for k in 0..m {
@@ -389,7 +402,7 @@ mod tests {
                 v.extend([v_now[0] as f32, v_now[1] as f32]);
                 continue;
             }
-            let blk = block_of(k - 1, m, b);
+            let blk = block_of(k - 1, &ranges);
             v.extend([
                 (BETA * forces[blk][0]) as f32,
                 (BETA * forces[blk][1]) as f32,

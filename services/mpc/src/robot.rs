@@ -216,12 +216,13 @@ pub fn plan_from(problem: &RobotProblem<'_>, z: &[f64]) -> RobotPlan {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::human::block_of;
+    use crate::human::{block_of, block_ranges};
     use crate::qp::{SolveLimits, solve_in};
 
     /// A toy RDM: the robot's twist equals the command of the previous row (one step of lag).
     fn toy(m: usize, b: usize, nominal: &[[f64; 3]], now: [f64; 3]) -> (Vec<f32>, Vec<f32>) {
         let cols = 3 * b;
+        let ranges = block_ranges(m - 1, b);
         let mut v = Vec::new();
         let mut j = vec![0.0f32; 3 * m * cols];
         for k in 0..m {
@@ -229,7 +230,7 @@ mod tests {
                 v.extend(now.map(|x| x as f32));
                 continue;
             }
-            let blk = block_of(k - 1, m, b);
+            let blk = block_of(k - 1, &ranges);
             v.extend(nominal[blk].map(|x| x as f32));
             for a in 0..3 {
                 j[(3 * k + a) * cols + 3 * blk + a] = 1.0;

@@ -20,7 +20,7 @@ use bvip_predictor::sidecar::ModelError;
 
 use crate::Config;
 use crate::clearance::ClearanceField;
-use crate::human::{self, Clearance, HumanProblem, OpenSpace, block_ranges};
+use crate::human::{self, Clearance, HumanProblem, OpenSpace, block_ranges, per_step};
 use crate::qp::{ConicQp, SolveLimits, solve_in};
 use crate::robot::{self, RobotProblem};
 
@@ -70,19 +70,6 @@ pub struct MpcCore {
     fallbacks: u64,
     stops: u64,
     command_now: [f64; 3],
-}
-
-/// The value of each step 0..m from per-block values over `ranges` (of future rows; step 0 = row 0).
-fn per_step<T: Copy>(blocks: &[T], ranges: &[Range<usize>], m: usize) -> Vec<T> {
-    (0..m)
-        .map(|k| {
-            let b = ranges
-                .iter()
-                .position(|r| r.contains(&k))
-                .unwrap_or(blocks.len() - 1);
-            blocks[b]
-        })
-        .collect()
 }
 
 /// Per-block nominal values: the previous plan shifted by one step, else `now` everywhere.
@@ -326,13 +313,11 @@ impl MpcCore {
         sampled: bvip_predictor::service::Sampled,
         status: &mut msgs::MpcStatus,
     ) -> Result<StepPlan, Skip> {
-        let cfg = self.config.clone();
         let limits = self.limits();
+        let cfg = &self.config;
         let m = cfg.horizon_steps;
         let waypoints = match &self.waypoints {
-            Some((w, at)) if now_s - at <= cfg.waypoints_timeout_s && !w.waypoints.is_empty() => {
-                w.clone()
-            }
+            Some((w, at)) if now_s - at <= cfg.waypoints_timeout_s && !w.waypoints.is_empty() => w,
             _ => return Err(Skip::Idle("no fresh waypoints".into())),
         };
         if !(sampled.hmp && sampled.rdm) {
@@ -346,9 +331,9 @@ impl MpcCore {
             )));
         }
         let (Some(person), Some(robot_state), Some(leash)) = (
-            self.models.human(now_s).cloned(),
-            self.models.robot(now_s).cloned(),
-            self.models.leash(now_s).cloned(),
+            self.models.human(now_s),
+            self.models.robot(now_s),
+            self.models.leash(now_s),
         ) else {
             return Err(Skip::Idle("a state is stale".into()));
         };
@@ -362,19 +347,15 @@ impl MpcCore {
         let x0 = person.position.unwrap_or_default();
         let pose = robot_state.pose.unwrap_or_default();
         let force_now = {
-            let (fx, fy) = features::force_on_human_map(&leash, pose.yaw);
+            let (fx, fy) = features::force_on_human_map(leash, pose.yaw);
             [fx, fy]
         };
         let offset_now = [pose.x - x0.x, pose.y - x0.y];
 
         // Human motion planner.
         let ranges_h = block_ranges(m - 1, cfg.human_blocks);
-        let previous = self.previous.clone();
-        let mut nominal_force = nominal(
-            previous.as_ref().map(|p| &p.forces[..]),
-            force_now,
-            &ranges_h,
-        );
+        let previous = self.previous.as_ref();
+        let mut nominal_force = nominal(previous.map(|p| &p.forces[..]), force_now, &ranges_h);
         for f in &mut nominal_force {
             // A slack leash has no direction: pull gently along the leash's current bearing.
             if f[0].hypot(f[1]) < cfg.human.force_min_n {
@@ -385,11 +366,7 @@ impl MpcCore {
                 ];
             }
         }
-        let nominal_offset = nominal(
-            previous.as_ref().map(|p| &p.offsets[..]),
-            offset_now,
-            &ranges_h,
-        );
+        let nominal_offset = nominal(previous.map(|p| &p.offsets[..]), offset_now, &ranges_h);
         let force_rows = per_step(&nominal_force, &ranges_h, m - 1);
         let exo_h: Vec<f32> = force_rows
             .iter()
@@ -425,11 +402,11 @@ impl MpcCore {
         // Robot motion planner.
         let ranges_r = block_ranges(m - 1, cfg.robot_blocks);
         let nominal_cmd = nominal(
-            previous.as_ref().map(|p| &p.commands[..]),
+            previous.map(|p| &p.commands[..]),
             self.command_now,
             &ranges_r,
         );
-        let (frx, fry) = features::force_on_robot_body(&leash);
+        let (frx, fry) = features::force_on_robot_body(leash);
         let exo_r: Vec<f32> = per_step(&nominal_cmd, &ranges_r, m - 1)
             .iter()
             .flat_map(|u| {
