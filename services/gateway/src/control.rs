@@ -215,6 +215,50 @@ impl<B: Backend> ControlLoop<B> {
     }
 }
 
+/// The simulator's ground truth of the robot as a `RobotState` (map frame).
+pub fn truth_robot_state(truth: &bvip_sim::Truth, header: msgs::Header) -> msgs::RobotState {
+    msgs::RobotState {
+        header: Some(header),
+        pose: Some(msgs::Pose2D {
+            x: truth.robot_pose.x,
+            y: truth.robot_pose.y,
+            yaw: truth.robot_pose.yaw,
+        }),
+        twist: Some(msgs::Twist2D {
+            vx: truth.robot_twist.vx,
+            vy: truth.robot_twist.vy,
+            wz: truth.robot_twist.wz,
+        }),
+        pose_covariance: None,
+        on_free_cell: true,
+    }
+}
+
+/// The simulator's ground truth of the person as a `HumanState` (map frame), when there is a person.
+pub fn truth_human_state(
+    truth: &bvip_sim::Truth,
+    header: msgs::Header,
+) -> Option<msgs::HumanState> {
+    truth
+        .person_position_m
+        .0
+        .is_finite()
+        .then(|| msgs::HumanState {
+            header: Some(header),
+            position: Some(msgs::Vec2 {
+                x: truth.person_position_m.0,
+                y: truth.person_position_m.1,
+            }),
+            velocity: Some(msgs::Vec2 {
+                x: truth.person_velocity_mps.0,
+                y: truth.person_velocity_mps.1,
+            }),
+            source: msgs::HumanSource::GroundTruth as i32,
+            quality: 1.0,
+            ..Default::default()
+        })
+}
+
 impl Backend for SimBackend {
     fn name(&self) -> &'static str {
         "sim"
@@ -234,36 +278,12 @@ impl Backend for SimBackend {
             frame_id: frame.to_owned(),
             ..Default::default()
         };
-        out.push(Outgoing::TruthRobot(msgs::RobotState {
-            header: Some(header("map")),
-            pose: Some(msgs::Pose2D {
-                x: truth.robot_pose.x,
-                y: truth.robot_pose.y,
-                yaw: truth.robot_pose.yaw,
-            }),
-            twist: Some(msgs::Twist2D {
-                vx: truth.robot_twist.vx,
-                vy: truth.robot_twist.vy,
-                wz: truth.robot_twist.wz,
-            }),
-            pose_covariance: None,
-            on_free_cell: true,
-        }));
-        if truth.person_position_m.0.is_finite() {
-            out.push(Outgoing::TruthHuman(msgs::HumanState {
-                header: Some(header("map")),
-                position: Some(msgs::Vec2 {
-                    x: truth.person_position_m.0,
-                    y: truth.person_position_m.1,
-                }),
-                velocity: Some(msgs::Vec2 {
-                    x: truth.person_velocity_mps.0,
-                    y: truth.person_velocity_mps.1,
-                }),
-                source: msgs::HumanSource::GroundTruth as i32,
-                quality: 1.0,
-                ..Default::default()
-            }));
+        out.push(Outgoing::TruthRobot(truth_robot_state(
+            &truth,
+            header("map"),
+        )));
+        if let Some(human) = truth_human_state(&truth, header("map")) {
+            out.push(Outgoing::TruthHuman(human));
         }
         if let Some((x, y)) = self.frame().and_then(|f| f.tag_body_m) {
             out.push(Outgoing::Torso(msgs::TorsoDetection {

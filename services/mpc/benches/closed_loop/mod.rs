@@ -7,6 +7,7 @@ use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
 
+use bvip_gateway::control::{truth_human_state, truth_robot_state};
 use bvip_grid::{Grid, Origin};
 use bvip_mpc::Config;
 use bvip_mpc::service::MpcCore;
@@ -95,8 +96,6 @@ pub struct Outcome {
     pub reached: bool,
     /// Simulated time, s.
     pub time_s: f64,
-    /// Distance from the person to the first waypoint selected one period earlier, m, per period.
-    pub tracking_m: Vec<f64>,
     /// Path length left to the goal at the first and the last period with waypoints, m.
     pub remaining_m: (f64, f64),
     /// The person's speed per period, m/s.
@@ -127,39 +126,18 @@ fn models() -> std::path::PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../onnx/models")
 }
 
-/// The bus messages of the simulator's ground truth (the leash direction as the IMU reports it: yaw in
-/// the body frame, pitch).
+/// The bus messages of the simulator's ground truth: robot and person as the gateway publishes them on
+/// `sim/truth/*`, the leash direction as the IMU reports it (yaw in the body frame, pitch).
 fn states(
     truth: &bvip_sim::world::Truth,
 ) -> (msgs::RobotState, msgs::HumanState, msgs::LeashState) {
-    let pose = truth.robot_pose;
-    let robot = msgs::RobotState {
-        pose: Some(msgs::Pose2D {
-            x: pose.x,
-            y: pose.y,
-            yaw: pose.yaw,
-        }),
-        twist: Some(msgs::Twist2D {
-            vx: truth.robot_twist.vx,
-            vy: truth.robot_twist.vy,
-            wz: truth.robot_twist.wz,
-        }),
-        on_free_cell: true,
-        ..Default::default()
-    };
-    let (px, py) = truth.person_position_m;
-    let (vx, vy) = truth.person_velocity_mps;
-    let human = msgs::HumanState {
-        position: Some(msgs::Vec2 { x: px, y: py }),
-        velocity: Some(msgs::Vec2 { x: vx, y: vy }),
-        quality: 1.0,
-        ..Default::default()
-    };
+    let robot = truth_robot_state(truth, msgs::Header::default());
+    let human = truth_human_state(truth, msgs::Header::default()).expect("the track has a person");
     let (dx, dy, dz) = truth.leash_direction;
     let leash = msgs::LeashState {
         tension_n: truth.tension_n,
         length_m: truth.leash_length_m,
-        yaw_rad: bvip_mpc::robot::wrap(dy.atan2(dx) - pose.yaw),
+        yaw_rad: bvip_mpc::robot::wrap(dy.atan2(dx) - truth.robot_pose.yaw),
         pitch_rad: dz.atan2(dx.hypot(dy)),
         slack: truth.slack,
         ..Default::default()
@@ -205,16 +183,12 @@ pub fn run(
         length_m: 0.0,
     };
     let mut goal_sent = false;
-    let mut previous_target: Option<(f64, f64)> = None;
     let steps = (max_time_s / T) as usize;
     for k in 0..steps {
         let truth = world.step(command, leash_target);
         let now = k as f64 * T;
         let (robot, human, leash) = states(&truth);
         let (px, py) = truth.person_position_m;
-        if let Some((tx, ty)) = previous_target {
-            out.tracking_m.push((px - tx).hypot(py - ty));
-        }
         out.final_person = (px, py);
         out.speed_mps.push(
             truth
@@ -256,11 +230,6 @@ pub fn run(
             out.remaining_m.0 = waypoints.remaining_m;
         }
         out.remaining_m.1 = waypoints.remaining_m;
-        previous_target = waypoints
-            .waypoints
-            .first()
-            .and_then(|w| w.position)
-            .map(|p| (p.x, p.y));
         mpc.on_waypoints(&waypoints, now).unwrap();
         let started = Instant::now();
         let period = mpc.step(now);
@@ -278,18 +247,18 @@ pub fn run(
         }
         let u = period.velocity.twist.unwrap_or_default();
         if k % 50 == 0 {
-            let last = waypoints
-                .waypoints
-                .last()
-                .and_then(|w| w.position)
-                .unwrap_or_default();
+            let at = |w: Option<&msgs::Waypoint>| w.and_then(|w| w.position).unwrap_or_default();
+            let (first, last) = (
+                at(waypoints.waypoints.first()),
+                at(waypoints.waypoints.last()),
+            );
             out.trace.push(format!(
                 "t {now:5.1} person ({px:5.2},{py:5.2}) v {:.2} robot ({:5.2},{:5.2},{:5.2}) F {:5.2}->{:5.2} l {:.2} u ({:.2},{:.2},{:.2}) wp1 ({:5.2},{:5.2}) wpM ({:5.2},{:5.2}) {}",
                 truth.person_velocity_mps.0.hypot(truth.person_velocity_mps.1),
                 truth.robot_pose.x, truth.robot_pose.y, truth.robot_pose.yaw,
                 truth.tension_n, period.leash.target_tension_n, period.leash.target_length_m,
                 u.vx, u.vy, u.wz,
-                previous_target.map_or(f64::NAN, |p| p.0), previous_target.map_or(f64::NAN, |p| p.1),
+                first.x, first.y,
                 last.x, last.y, period.status.outcome
             ));
         }
