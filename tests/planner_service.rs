@@ -108,8 +108,10 @@ fn plans_over_the_bus_and_publishes_path_and_waypoints() {
         .expect("waypoints within 30 s");
     let w: serde_json::Value = serde_json::from_str(&line).unwrap();
     let targets = w["waypoints"].as_array().unwrap();
-    // No forecast yet: the configured horizon at the lead speed, spaced along the path.
-    assert_eq!(targets.len(), 25, "{w}");
+    // No forecast yet: the configured horizon (the human motion planner's M_h) at the lead speed,
+    // spaced along the path.
+    let m = bvip_msgs::defaults::HUMAN_HORIZON_STEPS;
+    assert_eq!(targets.len(), m, "{w}");
     let s_last = targets.last().unwrap()["s_m"].as_f64().unwrap();
-    assert!((s_last - 25.0 * 0.02 * 0.3).abs() < 0.02, "{w}");
+    assert!((s_last - m as f64 * 0.02 * 0.3).abs() < 0.02, "{w}");
 }

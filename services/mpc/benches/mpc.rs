@@ -16,8 +16,10 @@ use bvip_mpc::qp::{SolveLimits, solve_in};
 use bvip_predictor::contract::Task;
 use bvip_predictor::{Architecture, OnlinePredictor};
 
-const M: usize = bvip_msgs::defaults::HORIZON_STEPS;
+const M: usize = bvip_msgs::defaults::HUMAN_HORIZON_STEPS;
 const BLOCKS: usize = 5;
+/// Longest closed-loop run, simulated s (the straight track is 17 m: the slowest volunteer needs more).
+const CLOSED_LOOP_S: f64 = 40.0;
 
 fn time_us(n: usize, mut f: impl FnMut()) -> Summary {
     for _ in 0..10 {
@@ -127,10 +129,15 @@ fn main() {
         period / tcn_forecast.p50
     );
 
-    // Closed loop: the slowest and the fastest volunteer on the straight and the turning track.
+    // Closed loop: the slowest, a middle and the fastest volunteer on the straight and the turning
+    // track, each for at most CLOSED_LOOP_S simulated seconds.
     let mut people = bvip_sim::population::volunteers();
     people.sort_by(|a, b| a.comfortable_speed_mps.total_cmp(&b.comfortable_speed_mps));
-    let chosen = [people[0].clone(), people[people.len() - 1].clone()];
+    let chosen = [
+        people[0].clone(),
+        people[people.len() / 2 - 1].clone(),
+        people[people.len() - 1].clone(),
+    ];
     let (mut periods, mut human, mut robot) = (Vec::new(), Vec::new(), Vec::new());
     let (mut fallbacks, mut stops, mut solved) = (0, 0, 0);
     let tracks = [closed_loop::straight(), closed_loop::turning()];
@@ -138,7 +145,7 @@ fn main() {
         .iter()
         .flat_map(|t| chosen.iter().map(move |p| (t, p)))
     {
-        let o = closed_loop::run(track, person, bvip_mpc::Config::default(), 30.0);
+        let o = closed_loop::run(track, person, bvip_mpc::Config::default(), CLOSED_LOOP_S);
         // Progress along the path per second: the waypoints are re-anchored at the person every
         // period, so the distance to the first one says little; progress says whether they are led.
         let progress_mps = (o.remaining_m.0 - o.remaining_m.1) / o.time_s.max(1e-9);
@@ -156,10 +163,11 @@ fn main() {
             o.stops,
             o.collisions
         );
-        report.set(
-            &format!("closed_loop_{}_{}_progress_mps", track.name, person.id),
-            progress_mps,
-        );
+        let run = format!("closed_loop_{}_{}", track.name, person.id);
+        report.set(&format!("{run}_progress_mps"), progress_mps);
+        report.set(&format!("{run}_reached"), u64::from(o.reached));
+        report.set(&format!("{run}_time_s"), o.time_s);
+        report.set(&format!("{run}_collisions"), o.collisions);
         periods.extend(o.period_us);
         human.extend(o.human_solve_us);
         robot.extend(o.robot_solve_us);

@@ -15,8 +15,9 @@
 //!   pull: ‖f_b‖ cos(k_b φ_F) ≤ ē_now·f_b (cone; the paper's ⟨F_k, F_{k+1}⟩ ≤ φ_F written as a bound
 //!   on the angle, which is what it means); the leash pulls along itself: f_b and d_b both within φ_θ
 //!   of the nominal direction ē_b (two cones: their angle is at most 2φ_θ); l_min ≤ ē_b·d_b and
-//!   ‖d_b‖ ≤ l_max; clearance r_obs of the person x_k and of the robot target x*_k + d_b from the
-//!   nearest obstacle, as half-planes through it at the nominal positions, softened by σ.
+//!   ‖d_b‖ ≤ l_max; clearance r_obs of the person x_k and of the robot target x_k + d_b from the
+//!   nearest obstacle, as half-planes through it at the nominal positions, softened by σ. The robot
+//!   target is x̃_k + d_b (the predicted person plus the offset), so both rows constrain f and d.
 
 use crate::quad::{Cost, Rows};
 
@@ -54,6 +55,8 @@ pub struct HumanWeights {
     pub force_min_n: f64,
     /// F_max, N.
     pub force_max_n: f64,
+    /// The HMP is linearised about at least this pull, N (the plan itself may go down to F_min).
+    pub linearisation_force_min_n: f64,
     /// l_min, m.
     pub length_min_m: f64,
     /// l_max, m.
@@ -74,12 +77,13 @@ impl Default for HumanWeights {
     fn default() -> Self {
         Self {
             tracking: 100.0,
-            force_change: 0.05,
-            force_magnitude_change: 0.05,
+            force_change: 0.5,
+            force_magnitude_change: 0.5,
             angle_change: 1.0,
             length_change: 1.0,
             force_min_n: 2.0,
             force_max_n: 20.0,
+            linearisation_force_min_n: 6.0,
             length_min_m: 0.8,
             length_max_m: 1.8,
             force_turn_per_step_rad: 0.05,
@@ -123,7 +127,9 @@ pub struct HumanPlan {
     pub offsets: Vec<[f64; 2]>,
     /// Predicted person positions x̃_1 .. x̃_M under the planned forces, m.
     pub person: Vec<[f64; 2]>,
-    /// Robot targets x*_k + d_b(k), m (the paper's x_r* = x_h* + l* e_θ*).
+    /// Robot targets x̃_k + d_b(k), m: the paper's x̃_r* = x̃_h + l e_θ, from the predicted person
+    /// (not the waypoints), so the robot keeps the leash's geometry to where the person will be even
+    /// when they lag behind their targets.
     pub robot_targets: Vec<[f64; 2]>,
     /// The obstacle slack used, m (0 when every clearance holds).
     pub slack_m: f64,
@@ -324,18 +330,23 @@ pub fn build(
             }
             None => rows.at_least(&[], -1.0),
         }
+        // The robot target x_k + d_b at the nominal person and offset: n·(c + G f + d) ≥ n·t̄ − dist + r_obs − σ.
         let target = [
-            problem.waypoints[step][0] + problem.nominal_offset[k][0],
-            problem.waypoints[step][1] + problem.nominal_offset[k][1],
+            x_bar[0] + problem.nominal_offset[k][0],
+            x_bar[1] + problem.nominal_offset[k][1],
         ];
         match clearance
             .nearest(target)
             .filter(|(dist, _)| *dist < w.obstacle_horizon_m)
         {
             Some((dist, nrm)) => {
+                let mut coeffs: Vec<(usize, f64)> = (0..cols)
+                    .map(|c| (c, nrm[0] * g_k[c][0] + nrm[1] * g_k[c][1]))
+                    .collect();
+                coeffs.extend([(di(k), nrm[0]), (di(k) + 1, nrm[1]), (sigma, 1.0)]);
                 let rhs = nrm[0] * target[0] + nrm[1] * target[1] - dist + w.obstacle_clearance_m
-                    - (nrm[0] * problem.waypoints[step][0] + nrm[1] * problem.waypoints[step][1]);
-                rows.at_least(&[(di(k), nrm[0]), (di(k) + 1, nrm[1]), (sigma, 1.0)], rhs);
+                    - (nrm[0] * c_k[0] + nrm[1] * c_k[1]);
+                rows.at_least(&coeffs, rhs);
             }
             None => rows.at_least(&[], -1.0),
         }
@@ -370,10 +381,7 @@ pub fn plan_from(problem: &HumanProblem<'_>, z: &[f64]) -> HumanPlan {
         x = [x[0] + t * v[0], x[1] + t * v[1]];
         person.push(x);
         let d = offsets[block_of(k, &ranges)];
-        robot_targets.push([
-            problem.waypoints[k][0] + d[0],
-            problem.waypoints[k][1] + d[1],
-        ]);
+        robot_targets.push([x[0] + d[0], x[1] + d[1]]);
     }
     HumanPlan {
         forces,

@@ -39,8 +39,10 @@ pub struct Config {
     pub hmp_model: Architecture,
     /// RDM the planner linearises (`cnn`, `lstm`, `vdcm`).
     pub rdm_model: Architecture,
-    /// Horizon M_h = M_r, steps of T.
+    /// Horizon M_h of the human motion planner, steps of T (the waypoints it tracks).
     pub horizon_steps: usize,
+    /// Horizon M_r of the robot motion planner, steps of T (at most M_h).
+    pub robot_horizon_steps: usize,
     /// Blocks of the human plan (its decision variables are constant over each).
     pub human_blocks: usize,
     /// Blocks of the robot plan.
@@ -69,7 +71,8 @@ impl Default for Config {
             models_dir: PathBuf::from("onnx/models"),
             hmp_model: Architecture::Cnn,
             rdm_model: Architecture::Cnn,
-            horizon_steps: bvip_msgs::defaults::HORIZON_STEPS,
+            horizon_steps: bvip_msgs::defaults::HUMAN_HORIZON_STEPS,
+            robot_horizon_steps: bvip_msgs::defaults::HORIZON_STEPS,
             human_blocks: 5,
             robot_blocks: 5,
             input_timeout_s: 0.2,
@@ -94,6 +97,14 @@ impl Config {
             ("mpc.solve_time_limit_s", self.solve_time_limit_s),
             ("mpc.human.force_max_n", self.human.force_max_n),
             ("mpc.human.length_max_m", self.human.length_max_m),
+            (
+                "mpc.human.linearisation_force_min_n",
+                self.human.linearisation_force_min_n,
+            ),
+            (
+                "mpc.robot.heading_lookahead_m",
+                self.robot.heading_lookahead_m,
+            ),
         ];
         for (key, v) in positive {
             if !(v.is_finite() && v > 0.0) {
@@ -103,14 +114,24 @@ impl Config {
         if self.horizon_steps < 2 {
             return Err("mpc.horizon_steps must be at least 2".into());
         }
-        for (key, blocks) in [
-            ("mpc.human_blocks", self.human_blocks),
-            ("mpc.robot_blocks", self.robot_blocks),
+        if !(2..=self.horizon_steps).contains(&self.robot_horizon_steps) {
+            return Err(format!(
+                "mpc.robot_horizon_steps = {}: must be between 2 and horizon_steps = {}",
+                self.robot_horizon_steps, self.horizon_steps
+            ));
+        }
+        for (key, blocks, horizon) in [
+            ("mpc.human_blocks", self.human_blocks, self.horizon_steps),
+            (
+                "mpc.robot_blocks",
+                self.robot_blocks,
+                self.robot_horizon_steps,
+            ),
         ] {
-            if blocks == 0 || blocks >= self.horizon_steps {
+            if blocks == 0 || blocks >= horizon {
                 return Err(format!(
-                    "{key} = {blocks}: must be between 1 and horizon_steps - 1 = {}",
-                    self.horizon_steps - 1
+                    "{key} = {blocks}: must be between 1 and its horizon - 1 = {}",
+                    horizon - 1
                 ));
             }
         }

@@ -6,10 +6,10 @@
 //! - Model: the RDM rollout of body twists under the nominal commands ū (the previous plan shifted)
 //!   and the measured leash force held, and its sensitivity J to each block's command. The pose is
 //!   integrated in the map frame, x_k = x_{k−1} + T R(ψ_{k−1}) v_k^{xy}, ψ_k = ψ_{k−1} + T v_k^{wz},
-//!   linearised about the nominal rollout (including the rotation's dependence on the heading).
-//! - Cost: ω6 Σ‖x_k − x*_k‖² + ω6_yaw Σ(ψ_k − ψ*_k)² + ω7 Σ‖u_b‖² (per component) + a smoothness term
-//!   on the command changes (from the command now), the paper's J_r plus what keeps the quadruped's
-//!   gait steady.
+//!   linearised about the nominal rollout with the rotation held at the nominal headings.
+//! - Cost: ω6 Σ‖x_k − x*_k‖² + ω6_yaw Σ(ψ_k − ψ*_k)² (ψ* along the person's path, [`path_headings`])
+//!   plus ω7 Σ‖u_b‖² (per component) and a smoothness term on the command changes (from the command
+//!   now): the paper's J_r plus what keeps the quadruped's gait steady.
 //! - Constraints: |u_x| ≤ u_xmax, |u_y| ≤ u_ymax, |u_ω| ≤ u_ωmax (the paper's infinity-norm bounds).
 
 use crate::quad::{Cost, Rows};
@@ -28,19 +28,19 @@ pub struct RobotWeights {
     pub command_change: f64,
     /// u_max: bounds on (vx, vy, wz), m/s and rad/s.
     pub command_max: [f64; 3],
-    /// Below this target speed the heading target is the heading now, m/s.
-    pub heading_speed_min_mps: f64,
+    /// The heading target looks this far along the waypoints, m ([`path_headings`]).
+    pub heading_lookahead_m: f64,
 }
 
 impl Default for RobotWeights {
     fn default() -> Self {
         Self {
-            tracking: 100.0,
-            yaw_tracking: 2.0,
+            tracking: 20.0,
+            yaw_tracking: 10.0,
             effort: [0.05, 0.2, 0.05],
             command_change: 0.5,
             command_max: [1.5, 0.5, 1.5],
-            heading_speed_min_mps: 0.15,
+            heading_lookahead_m: 0.1,
         }
     }
 }
@@ -52,6 +52,8 @@ pub struct RobotProblem<'a> {
     pub pose: [f64; 3],
     /// Targets x*_1 .. x*_M, m.
     pub targets: &'a [[f64; 2]],
+    /// Heading targets ψ*_1 .. ψ*_M, rad (any branch: each is taken nearest the heading before it).
+    pub headings: &'a [f64],
     /// The command being executed now.
     pub command_now: [f64; 3],
     /// Nominal command per block.
@@ -73,30 +75,37 @@ pub struct RobotPlan {
     pub poses: Vec<[f64; 3]>,
 }
 
-/// Heading targets along `targets`: the direction of travel, the heading now where it barely moves;
-/// unwrapped so that consecutive targets differ by less than π.
-pub fn heading_targets(
-    pose: [f64; 3],
-    targets: &[[f64; 2]],
-    step_s: f64,
-    min_speed_mps: f64,
-) -> Vec<f64> {
-    let mut out = Vec::with_capacity(targets.len());
-    let mut prev_point = [pose[0], pose[1]];
-    let mut prev_yaw = pose[2];
-    for t in targets {
-        let (dx, dy) = (t[0] - prev_point[0], t[1] - prev_point[1]);
-        let yaw = if dx.hypot(dy) / step_s >= min_speed_mps {
-            let raw = dy.atan2(dx);
-            prev_yaw + wrap(raw - prev_yaw)
-        } else {
-            prev_yaw
-        };
-        out.push(yaw);
-        prev_yaw = yaw;
-        prev_point = *t;
-    }
-    out
+/// Headings along the person's waypoints: at each, the direction to the first later waypoint at least
+/// `lookahead_m` away (the path's direction, steady however slowly the targets move), else the heading
+/// before it (from `yaw_now`: near the goal the robot keeps facing as it does). The robot faces along
+/// the path, as a guide dog does, rather than along the leash, which turns with every lag of the person.
+pub fn path_headings(yaw_now: f64, waypoints: &[[f64; 2]], lookahead_m: f64) -> Vec<f64> {
+    let mut prev = yaw_now;
+    (0..waypoints.len())
+        .map(|k| {
+            let p = waypoints[k];
+            if let Some(q) = waypoints[k + 1..]
+                .iter()
+                .find(|q| (q[0] - p[0]).hypot(q[1] - p[1]) >= lookahead_m)
+            {
+                prev = (q[1] - p[1]).atan2(q[0] - p[0]);
+            }
+            prev
+        })
+        .collect()
+}
+
+/// `headings` unwrapped from the heading now: each within π of the one before, so the tracking cost
+/// never asks for a turn the long way round.
+pub fn unwrap_from(yaw_now: f64, headings: &[f64]) -> Vec<f64> {
+    let mut prev = yaw_now;
+    headings
+        .iter()
+        .map(|&h| {
+            prev += wrap(h - prev);
+            prev
+        })
+        .collect()
 }
 
 /// The angle in (−π, π].
@@ -131,13 +140,15 @@ fn linearise(problem: &RobotProblem<'_>) -> Linearised {
         let v = &problem.twists[3 * k..3 * k + 3];
         let (vx, vy, wz) = (f64::from(v[0]), f64::from(v[1]), f64::from(v[2]));
         let (s, c) = psi.sin_cos();
-        // Rotation by ψ of the body twist, and its derivative with respect to ψ.
+        // The body twist rotated by the nominal heading, held there: the heading's effect on where
+        // the twist goes is left out of the gradient, so position errors are corrected by moving
+        // (the quadruped is holonomic), never by swinging the body round, which a linearisation
+        // about one heading cannot predict.
         let (wx, wy) = (c * vx - s * vy, s * vx + c * vy);
-        let (dwx, dwy) = (-s * vx - c * vy, c * vx - s * vy);
         for i in 0..cols {
             let (jx, jy, jw) = (jac(3 * k, i), jac(3 * k + 1, i), jac(3 * k + 2, i));
-            gx[i] += t * (c * jx - s * jy + dwx * gpsi[i]);
-            gy[i] += t * (s * jx + c * jy + dwy * gpsi[i]);
+            gx[i] += t * (c * jx - s * jy);
+            gy[i] += t * (s * jx + c * jy);
             gpsi[i] += t * jw;
         }
         x += t * wx;
@@ -156,12 +167,7 @@ pub fn build(problem: &RobotProblem<'_>, w: &RobotWeights) -> (Cost, Rows) {
     let mut cost = Cost::new(n);
     let mut rows = Rows::new(n);
     let lin = linearise(problem);
-    let yaw_targets = heading_targets(
-        problem.pose,
-        problem.targets,
-        problem.step_s,
-        w.heading_speed_min_mps,
-    );
+    let yaw_targets = unwrap_from(problem.pose[2], problem.headings);
     let nominal = |i: usize| problem.nominal[i / 3][i % 3];
     for (k, (pose, grad)) in lin.poses.iter().zip(&lin.grads).enumerate() {
         let targets = [problem.targets[k][0], problem.targets[k][1], yaw_targets[k]];
@@ -256,9 +262,11 @@ mod tests {
         let (v, j) = toy(m, b, &nominal, [0.0; 3]);
         // Targets moving along +x at 1 m/s from the robot, which faces +y.
         let targets: Vec<[f64; 2]> = (1..=m).map(|k| [0.02 * k as f64, 0.0]).collect();
+        let headings = vec![0.0; m];
         let problem = RobotProblem {
             pose: [0.0, 0.0, std::f64::consts::FRAC_PI_2],
             targets: &targets,
+            headings: &headings,
             command_now: [0.0; 3],
             nominal: &nominal,
             twists: &v,
@@ -283,18 +291,25 @@ mod tests {
     }
 
     #[test]
-    fn heading_targets_follow_travel_and_unwrap() {
-        let pose = [0.0, 0.0, 3.0];
-        // Travel towards −x (yaw π), just past the ±π cut from yaw 3.0.
-        let targets = [[-0.02, -0.0001], [-0.04, -0.0002]];
-        let yaws = heading_targets(pose, &targets, 0.02, 0.15);
-        assert!(
-            (yaws[0] - (std::f64::consts::PI + 0.005)).abs() < 0.01,
-            "{yaws:?}"
-        );
-        // Standing still keeps the heading.
-        let still = heading_targets(pose, &[[0.0, 0.0]], 0.02, 0.15);
-        assert_eq!(still, vec![3.0]);
-        assert!((wrap(3.5) - (3.5 - std::f64::consts::TAU)).abs() < 1e-12);
+    fn path_headings_look_ahead_and_hold_at_the_goal() {
+        // Slow targets along +y, then collapsed on the goal.
+        let wps: Vec<[f64; 2]> = (0..10).map(|k| [0.0, 0.05 * k.min(6) as f64]).collect();
+        let h = path_headings(1.0, &wps, 0.1);
+        let up = std::f64::consts::FRAC_PI_2;
+        assert!(h[..5].iter().all(|y| (y - up).abs() < 1e-12), "{h:?}");
+        // Past the last waypoint 0.1 m ahead the heading holds.
+        assert!(h[5..].iter().all(|y| (y - up).abs() < 1e-12), "{h:?}");
+        // All on one point: the heading now.
+        assert_eq!(path_headings(1.0, &[[2.0, 2.0]; 3], 0.1), vec![1.0; 3]);
+    }
+
+    #[test]
+    fn headings_unwrap_from_the_heading_now() {
+        // Just past the ±π cut from yaw 3.0: −3.1 is 3.18 on this branch, and the next stays near it.
+        let yaws = unwrap_from(3.0, &[-3.1, 3.1]);
+        let tau = std::f64::consts::TAU;
+        assert!((yaws[0] - (tau - 3.1)).abs() < 1e-12, "{yaws:?}");
+        assert!((yaws[1] - 3.1).abs() < 1e-12, "{yaws:?}");
+        assert!((wrap(3.5) - (3.5 - tau)).abs() < 1e-12);
     }
 }

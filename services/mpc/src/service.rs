@@ -356,14 +356,19 @@ impl MpcCore {
         let ranges_h = block_ranges(m - 1, cfg.human_blocks);
         let previous = self.previous.as_ref();
         let mut nominal_force = nominal(previous.map(|p| &p.forces[..]), force_now, &ranges_h);
+        let floor = cfg.human.linearisation_force_min_n;
         for f in &mut nominal_force {
-            // A slack leash has no direction: pull gently along the leash's current bearing.
-            if f[0].hypot(f[1]) < cfg.human.force_min_n {
-                let l = offset_now[0].hypot(offset_now[1]).max(1e-6);
-                *f = [
-                    cfg.human.force_min_n * offset_now[0] / l,
-                    cfg.human.force_min_n * offset_now[1] / l,
-                ];
+            // Linearise about a pull the person answers: at or below their threshold the HMP is
+            // flat, and a plan linearised there sees no use in pulling (it would stay at F_min for
+            // good). A slack leash has no direction: its current bearing is taken.
+            let n = f[0].hypot(f[1]);
+            if n < floor {
+                let (dir, len) = if n > 1e-6 {
+                    (*f, n)
+                } else {
+                    (offset_now, offset_now[0].hypot(offset_now[1]).max(1e-6))
+                };
+                *f = [floor * dir[0] / len, floor * dir[1] / len];
             }
         }
         let nominal_offset = nominal(previous.map(|p| &p.offsets[..]), offset_now, &ranges_h);
@@ -399,15 +404,16 @@ impl MpcCore {
         let hplan = human::plan_from(&problem, &solved.x);
         status.clearance_slack_m = hplan.slack_m;
 
-        // Robot motion planner.
-        let ranges_r = block_ranges(m - 1, cfg.robot_blocks);
+        // Robot motion planner, over the first M_r steps of the human plan's targets.
+        let m_r = cfg.robot_horizon_steps;
+        let ranges_r = block_ranges(m_r - 1, cfg.robot_blocks);
         let nominal_cmd = nominal(
             previous.map(|p| &p.commands[..]),
             self.command_now,
             &ranges_r,
         );
         let (frx, fry) = features::force_on_robot_body(leash);
-        let exo_r: Vec<f32> = per_step(&nominal_cmd, &ranges_r, m - 1)
+        let exo_r: Vec<f32> = per_step(&nominal_cmd, &ranges_r, m_r - 1)
             .iter()
             .flat_map(|u| {
                 [
@@ -422,11 +428,13 @@ impl MpcCore {
         let sens_r = self
             .models
             .rdm()
-            .sensitivity(&exo_r, m, &[0, 1, 2], &ranges_r)
+            .sensitivity(&exo_r, m_r, &[0, 1, 2], &ranges_r)
             .map_err(|e| Skip::Failed(format!("RDM: {e}")))?;
         let rproblem = RobotProblem {
             pose: [pose.x, pose.y, pose.yaw],
-            targets: &hplan.robot_targets,
+            targets: &hplan.robot_targets[..m_r],
+            headings: &robot::path_headings(pose.yaw, &targets, cfg.robot.heading_lookahead_m)
+                [..m_r],
             command_now: self.command_now,
             nominal: &nominal_cmd,
             twists: &sens_r.nominal,
@@ -442,7 +450,7 @@ impl MpcCore {
         let plan = StepPlan {
             forces: per_step(&hplan.forces, &ranges_h, m),
             offsets: per_step(&hplan.offsets, &ranges_h, m),
-            commands: per_step(&rplan.commands, &ranges_r, m),
+            commands: per_step(&rplan.commands, &ranges_r, m_r),
             person: hplan.person,
             poses: rplan.poses,
             age: 0,

@@ -51,7 +51,8 @@ fn every_plan_in_closed_loop_satisfies_the_constraints() {
             o.stops
         );
         assert!(
-            o.final_person.0 > track.person.0 + 2.0,
+            // The slowest volunteer (0.42 m/s comfortable) needs a few seconds to get going.
+            o.final_person.0 > track.person.0 + 1.0,
             "{}: the person was led forward",
             person.id
         );

@@ -2,6 +2,7 @@
 //! fresh, then solved periods whose commands lead the person along the waypoints; failed periods fall
 //! back to the shifted previous plan and, after `max_failures`, to a controlled stop.
 
+use bvip_msgs::defaults::{HORIZON_STEPS, HUMAN_HORIZON_STEPS};
 use std::path::Path;
 
 use bvip_mpc::Config;
@@ -60,7 +61,7 @@ fn feed(core: &mut MpcCore, k: usize) {
     )
     .unwrap();
     let waypoints = msgs::Waypoints {
-        waypoints: (1..=25)
+        waypoints: (1..=HUMAN_HORIZON_STEPS)
             .map(|i| msgs::Waypoint {
                 position: Some(msgs::Vec2 {
                     x: x + 0.016 * i as f64,
@@ -94,8 +95,9 @@ fn solves_each_period_and_falls_back_then_stops_on_failures() {
     assert!(u.vy.abs() <= 0.5 && u.wz.abs() <= 1.5, "{u:?}");
     assert!((2.0..=20.0).contains(&leash.target_tension_n), "{leash:?}");
     assert!((0.8..=1.8).contains(&leash.target_length_m), "{leash:?}");
-    assert_eq!(last.velocity.planned.len(), 25);
-    assert_eq!(leash.predicted_person.len(), 25);
+    // The robot plan spans M_r, the person's M_h.
+    assert_eq!(last.velocity.planned.len(), HORIZON_STEPS);
+    assert_eq!(leash.predicted_person.len(), HUMAN_HORIZON_STEPS);
     assert!(last.status.period_time_s > 0.0 && last.status.human_solve_s > 0.0);
 
     // Solves that cannot finish: the shifted plan serves max_failures periods, then a stop.

@@ -7,5 +7,10 @@ pub const ROBOT_RADIUS_M: f64 = 0.30;
 pub const PERSON_RADIUS_M: f64 = 0.25;
 /// The planners' step T, s (the paper's 50 Hz control rate).
 pub const PLANNING_STEP_S: f64 = 0.02;
-/// The planners' horizon and the forecasts' length, steps (0.5 s at T; the paper gives no M_h).
+/// The forecasts' length and the robot motion planner's horizon M_r, steps (0.5 s at T: the robot
+/// answers a command within a few tenths of a second; the paper gives no M_r).
 pub const HORIZON_STEPS: usize = 25;
+/// The human motion planner's horizon M_h and the number of waypoints, steps (1.5 s at T: a person
+/// answers a change of pull only after their reaction delay, memory and speed lag — about a second —
+/// so a shorter horizon sees almost no effect of the force it plans; the paper gives no M_h).
+pub const HUMAN_HORIZON_STEPS: usize = 75;

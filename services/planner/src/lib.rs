@@ -25,7 +25,8 @@ pub const SERVICE: &str = "planner";
 pub struct Config {
     /// Obstacles are inflated by this for planning, m (the robot's radius).
     pub robot_radius_m: f64,
-    /// Weight of the clearance cost per cell entered; 0 plans shortest paths.
+    /// Weight of the clearance cost per cell entered; 0 plans shortest paths. On by default: a path
+    /// hugging the inflated wall leaves the person, who walks it, less clearance than the MPC keeps.
     pub clearance_weight: f64,
     /// Clearance beyond which a cell costs nothing extra, m.
     pub clearance_cost_radius_m: f64,
@@ -37,7 +38,7 @@ pub struct Config {
     pub waypoint_rate_hz: f64,
     /// Step T between waypoints when no forecast is fresh, s.
     pub step_s: f64,
-    /// Waypoints when no forecast is fresh (the MPC's horizon).
+    /// Waypoints per message: the human motion planner's horizon M_h.
     pub horizon_steps: usize,
     /// A forecast older than this is stale, s.
     pub forecast_timeout_s: f64,
@@ -51,13 +52,13 @@ impl Default for Config {
     fn default() -> Self {
         Self {
             robot_radius_m: bvip_msgs::defaults::ROBOT_RADIUS_M,
-            clearance_weight: 0.0,
+            clearance_weight: 3.0,
             clearance_cost_radius_m: 1.0,
             knot_spacing_m: 0.5,
             path_step_m: 0.05,
             waypoint_rate_hz: 50.0,
             step_s: bvip_msgs::defaults::PLANNING_STEP_S,
-            horizon_steps: bvip_msgs::defaults::HORIZON_STEPS,
+            horizon_steps: bvip_msgs::defaults::HUMAN_HORIZON_STEPS,
             forecast_timeout_s: 0.5,
             min_speed_mps: 0.3,
             replan_off_path_m: 1.5,

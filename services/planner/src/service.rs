@@ -199,7 +199,8 @@ impl PlannerCore {
     }
 
     /// The person's next targets, or `None` without a plan or a person. Speeds come from a fresh HMP
-    /// forecast, else the person's current speed over the configured horizon; either is raised to
+    /// forecast (its last speed held to the end of the configured horizon), else the person's current
+    /// speed; either is raised to
     /// `min_speed_mps`, so that the targets always lead a person who stands still (before the robot's
     /// first pull, the HMP rightly predicts rest, and targets on the person would ask for no pull).
     /// A person who strayed beyond `replan_off_path_m` gets a new path first.
@@ -214,6 +215,10 @@ impl PlannerCore {
                 self.config.step_s,
             ),
         };
+        // The waypoints span the human motion planner's horizon; beyond a shorter forecast its
+        // last speed holds (the tension is assumed to stay, as the forecast itself assumes).
+        let last = speeds.last().copied().unwrap_or(person.speed_mps);
+        speeds.resize(self.config.horizon_steps, last);
         for v in &mut speeds {
             *v = v.max(self.config.min_speed_mps);
         }
