@@ -9,7 +9,9 @@
 //!   its sensitivity J to each block's force; v_k ≈ v̄_k + J_k (f − f̄), x_k = x_0 + T Σ_{i≤k} v_i.
 //! - Cost: ω1 Σ‖x_k − x*_k‖² + ω2 Σ‖f_{b+1} − f_b‖² + ω3 Σ(‖f_{b+1}‖ − ‖f_b‖)² with ‖f‖ ≈ ē·f (ē the
 //!   nominal direction) + ω4 Σ(1 − cos Δθ) ≈ ω4/2 Σ Δθ², Δθ ≈ n̄·Δd / l̄ + ω5 Σ(ē·Δd)² (length
-//!   change), the first differences taken from the force and leash now; + ρσ + ρσ².
+//!   change), the first differences taken from the force and leash now; + ω_l Σ(ē·d_b − l_ref)² (the
+//!   offset does not enter the tracking term, so without it the length drifts with the robot's lag);
+//!   + ρσ + ρσ².
 //! - Constraints: ‖f_b‖ ≤ F_max (cone); ē_b·f_b ≥ F_min (the lower bound, convexified on the nominal
 //!   direction: it implies ‖f_b‖ ≥ F_min); the direction turns at most φ_F per step from the current
 //!   pull: ‖f_b‖ cos(k_b φ_F) ≤ ē_now·f_b (cone; the paper's ⟨F_k, F_{k+1}⟩ ≤ φ_F written as a bound
@@ -51,6 +53,14 @@ pub struct HumanWeights {
     pub angle_change: f64,
     /// ω5: leash length change, per m².
     pub length_change: f64,
+    /// Preference for the leash length l_ref, per m² (not in the paper's J_h: see `build`).
+    pub length_preference: f64,
+    /// l_ref: the leash length the planner prefers, m.
+    pub length_ref_m: f64,
+    /// The commanded tension falls to F_min while the leash pulls more than this away from the
+    /// direction of the person's waypoints, rad: the person is never pulled hard off their way while
+    /// the robot is still moving round to where the plan wants it.
+    pub pull_off_way_max_rad: f64,
     /// F_min, N: the leash stays taut.
     pub force_min_n: f64,
     /// F_max, N.
@@ -81,6 +91,9 @@ impl Default for HumanWeights {
             force_magnitude_change: 0.5,
             angle_change: 1.0,
             length_change: 1.0,
+            length_preference: 1.0,
+            length_ref_m: 1.2,
+            pull_off_way_max_rad: 1.0,
             force_min_n: 2.0,
             force_max_n: 20.0,
             linearisation_force_min_n: 6.0,
@@ -278,6 +291,13 @@ pub fn build(
             }
             cost.square(weight, c0, &coeffs);
         }
+        // The leash's length does not change where the HMP sends the person: without a preference
+        // it would drift to wherever the robot happens to lag. Hold it near l_ref.
+        cost.square(
+            w.length_preference,
+            -w.length_ref_m,
+            &[(di(k), d_dir[0]), (di(k) + 1, d_dir[1])],
+        );
     }
     cost.linear(sigma, w.slack_penalty);
     cost.square(w.slack_penalty, 0.0, &[(sigma, 1.0)]);

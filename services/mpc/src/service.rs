@@ -45,6 +45,8 @@ struct StepPlan {
     commands: Vec<[f64; 3]>,
     person: Vec<[f64; 2]>,
     poses: Vec<[f64; 3]>,
+    /// The leash pulls off the person's way now: command F_min until the robot is round.
+    hold_pull: bool,
     /// Periods since it was made.
     age: usize,
 }
@@ -81,6 +83,33 @@ fn nominal<T: Copy>(previous: Option<&[T]>, now: T, ranges: &[Range<usize>]) -> 
             _ => now,
         })
         .collect()
+}
+
+/// Whether the leash now pulls the person more than `max_rad` away from the direction of their last
+/// waypoint in `targets` (no way to judge within 5 cm of it: at the goal the pull is free).
+fn pulls_off_way(
+    force_now: [f64; 2],
+    offset_now: [f64; 2],
+    person: [f64; 2],
+    targets: &[[f64; 2]],
+    max_rad: f64,
+) -> bool {
+    let Some(ahead) = targets.last() else {
+        return false;
+    };
+    let way = [ahead[0] - person[0], ahead[1] - person[1]];
+    // A slack leash pulls nowhere yet: its direction is where the robot is.
+    let pull = if force_now[0].hypot(force_now[1]) > 1e-3 {
+        force_now
+    } else {
+        offset_now
+    };
+    let (nw, np) = (way[0].hypot(way[1]), pull[0].hypot(pull[1]));
+    if nw < 0.05 || np < 1e-6 {
+        return false;
+    }
+    let cos = (way[0] * pull[0] + way[1] * pull[1]) / (nw * np);
+    cos < max_rad.cos()
 }
 
 fn finite(values: impl IntoIterator<Item = f64>) -> bool {
@@ -271,7 +300,11 @@ impl MpcCore {
         let norm = |v: &[f64; 2]| v[0].hypot(v[1]);
         let leash = msgs::LeashCommand {
             header: None,
-            target_tension_n: norm(&plan.forces[from]),
+            target_tension_n: if plan.hold_pull {
+                self.config.human.force_min_n
+            } else {
+                norm(&plan.forces[from])
+            },
             target_length_m: norm(&plan.offsets[from]),
             valid_for_s: valid,
             planned_tension_n: plan.forces[from..].iter().map(norm).collect(),
@@ -453,6 +486,13 @@ impl MpcCore {
             commands: per_step(&rplan.commands, &ranges_r, m_r),
             person: hplan.person,
             poses: rplan.poses,
+            hold_pull: pulls_off_way(
+                force_now,
+                offset_now,
+                [x0.x, x0.y],
+                &targets[..m_r],
+                cfg.human.pull_off_way_max_rad,
+            ),
             age: 0,
         };
         let values = plan
@@ -467,5 +507,23 @@ impl MpcCore {
             return Err(Skip::Failed("non-finite plan".into()));
         }
         Ok(plan)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::pulls_off_way;
+
+    #[test]
+    fn a_pull_far_off_the_persons_way_is_held() {
+        let ahead = [[1.0, 0.0]];
+        // Pulled along the way, and 45° off it: fine; 90° off, or backwards: held.
+        assert!(!pulls_off_way([5.0, 0.0], [1.2, 0.0], [0.0, 0.0], &ahead, 1.0));
+        assert!(!pulls_off_way([5.0, 5.0], [1.0, 1.0], [0.0, 0.0], &ahead, 1.0));
+        assert!(pulls_off_way([0.0, 5.0], [0.0, 1.2], [0.0, 0.0], &ahead, 1.0));
+        assert!(pulls_off_way([-5.0, 0.0], [-1.2, 0.0], [0.0, 0.0], &ahead, 1.0));
+        // A slack leash is judged by where the robot is; at the goal nothing is held.
+        assert!(pulls_off_way([0.0, 0.0], [-1.2, 0.0], [0.0, 0.0], &ahead, 1.0));
+        assert!(!pulls_off_way([-5.0, 0.0], [-1.2, 0.0], [0.99, 0.0], &ahead, 1.0));
     }
 }
