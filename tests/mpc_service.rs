@@ -4,18 +4,22 @@
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use bvip_system_tests::{Proc, echo_once, publish, router};
+use bvip_system_tests::{Proc, echo, echo_once, publish, router};
 
 #[test]
 fn plans_commands_from_states_and_waypoints_on_the_bus() {
     let (_router, endpoint) = router();
     let models = Path::new(env!("CARGO_MANIFEST_DIR")).join("onnx/models");
-    let _mpc = Proc::start(
+    // A generous solver time limit: this debug build on a shared machine must not turn timing into
+    // failures (the release timing is the mpc benchmark's business).
+    let _mpc = Proc::start_with_env(
         "bvip-mpc",
         &["--connect", &endpoint, "--models", models.to_str().unwrap()],
+        &[("BVIP_MPC__SOLVE_TIME_LIMIT_S", "0.1")],
     );
     std::thread::sleep(Duration::from_millis(500));
-    let waypoints: Vec<String> = (1..=25)
+    // Waypoints over the human motion planner's horizon, at the person's 0.8 m/s.
+    let waypoints: Vec<String> = (1..=bvip_msgs::defaults::HUMAN_HORIZON_STEPS)
         .map(|i| {
             format!(
                 r#"{{"position": {{"x": {:.3}, "y": 0.0}}, "t_s": {:.2}}}"#,
@@ -65,17 +69,25 @@ fn plans_commands_from_states_and_waypoints_on_the_bus() {
         std::thread::sleep(Duration::from_millis(200));
     };
     assert_eq!(status["outcome"], "solved", "{status}");
-    let line = echo_once(&endpoint, "cmd/velocity", 30)
-        .line(Duration::from_secs(30))
-        .expect("a velocity command");
-    let command: serde_json::Value = serde_json::from_str(&line).unwrap();
-    let vx = command["twist"]["vx"].as_f64().unwrap_or(0.0);
-    assert!(vx > 0.0 && vx <= 1.5, "{command}");
-    assert_eq!(
-        command["planned"].as_array().unwrap().len(),
-        25,
-        "{command}"
-    );
+    // Ten commands in a row: every one within the bounds and spanning M_r, and on average forward
+    // (one period may brake: these states are held still while the waypoints move on).
+    const COMMANDS: u32 = 10;
+    let commands = echo(&endpoint, "cmd/velocity", COMMANDS, 30);
+    let mut vx_sum = 0.0;
+    for _ in 0..COMMANDS {
+        let line = commands
+            .line(Duration::from_secs(30))
+            .expect("a velocity command");
+        let command: serde_json::Value = serde_json::from_str(&line).unwrap();
+        let vx = command["twist"]["vx"].as_f64().unwrap_or(0.0);
+        assert!(vx.abs() <= 1.5, "{command}");
+        vx_sum += vx;
+        // A fresh plan spans M_r; a fallback, the previous plan shifted by its age.
+        let planned = command["planned"].as_array().unwrap().len();
+        let m_r = bvip_msgs::defaults::HORIZON_STEPS;
+        assert!((m_r - 5..=m_r).contains(&planned), "{command}");
+    }
+    assert!(vx_sum > 0.0, "mean vx {}", vx_sum / f64::from(COMMANDS));
     let line = echo_once(&endpoint, "cmd/leash", 30)
         .line(Duration::from_secs(30))
         .expect("a leash command");

@@ -45,9 +45,15 @@ pub struct Proc {
 impl Proc {
     /// Starts binary `name` with `args`; stderr goes to the test's stderr.
     pub fn start(name: &str, args: &[&str]) -> Self {
+        Self::start_with_env(name, args, &[])
+    }
+
+    /// [`Proc::start`] with extra environment variables (e.g. `BVIP_*` config overrides).
+    pub fn start_with_env(name: &str, args: &[&str], env: &[(&str, &str)]) -> Self {
         let mut child = Command::new(bin(name))
             .args(args)
             .env("RUST_LOG", "warn")
+            .envs(env.iter().copied())
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())
@@ -152,14 +158,20 @@ pub fn json_output(command: &mut Command) -> serde_json::Value {
 /// `bvip echo TOPIC --count 1`: prints the first message on `topic` as one JSON line (read it with
 /// [`Proc::line`]); gives up after `duration_s`.
 pub fn echo_once(endpoint: &str, topic: &str, duration_s: u32) -> Proc {
-    let duration = duration_s.to_string();
+    echo(endpoint, topic, 1, duration_s)
+}
+
+/// `bvip echo TOPIC --count N`: prints the first `count` messages on `topic`, one JSON line each;
+/// gives up after `duration_s`.
+pub fn echo(endpoint: &str, topic: &str, count: u32, duration_s: u32) -> Proc {
+    let (count, duration) = (count.to_string(), duration_s.to_string());
     Proc::start(
         "bvip",
         &[
             "echo",
             topic,
             "--count",
-            "1",
+            &count,
             "--duration",
             &duration,
             "--connect",

@@ -518,12 +518,48 @@ mod tests {
     fn a_pull_far_off_the_persons_way_is_held() {
         let ahead = [[1.0, 0.0]];
         // Pulled along the way, and 45° off it: fine; 90° off, or backwards: held.
-        assert!(!pulls_off_way([5.0, 0.0], [1.2, 0.0], [0.0, 0.0], &ahead, 1.0));
-        assert!(!pulls_off_way([5.0, 5.0], [1.0, 1.0], [0.0, 0.0], &ahead, 1.0));
-        assert!(pulls_off_way([0.0, 5.0], [0.0, 1.2], [0.0, 0.0], &ahead, 1.0));
-        assert!(pulls_off_way([-5.0, 0.0], [-1.2, 0.0], [0.0, 0.0], &ahead, 1.0));
+        assert!(!pulls_off_way(
+            [5.0, 0.0],
+            [1.2, 0.0],
+            [0.0, 0.0],
+            &ahead,
+            1.0
+        ));
+        assert!(!pulls_off_way(
+            [5.0, 5.0],
+            [1.0, 1.0],
+            [0.0, 0.0],
+            &ahead,
+            1.0
+        ));
+        assert!(pulls_off_way(
+            [0.0, 5.0],
+            [0.0, 1.2],
+            [0.0, 0.0],
+            &ahead,
+            1.0
+        ));
+        assert!(pulls_off_way(
+            [-5.0, 0.0],
+            [-1.2, 0.0],
+            [0.0, 0.0],
+            &ahead,
+            1.0
+        ));
         // A slack leash is judged by where the robot is; at the goal nothing is held.
-        assert!(pulls_off_way([0.0, 0.0], [-1.2, 0.0], [0.0, 0.0], &ahead, 1.0));
-        assert!(!pulls_off_way([-5.0, 0.0], [-1.2, 0.0], [0.99, 0.0], &ahead, 1.0));
+        assert!(pulls_off_way(
+            [0.0, 0.0],
+            [-1.2, 0.0],
+            [0.0, 0.0],
+            &ahead,
+            1.0
+        ));
+        assert!(!pulls_off_way(
+            [-5.0, 0.0],
+            [-1.2, 0.0],
+            [0.99, 0.0],
+            &ahead,
+            1.0
+        ));
     }
 }

@@ -70,6 +70,8 @@ async fn run(
     let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / settings.waypoint_rate_hz));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let mut core = PlannerCore::new(settings);
+    let epoch = std::time::Instant::now();
+    let now_s = || epoch.elapsed().as_secs_f64();
     loop {
         let outcome = tokio::select! {
             Some(map) = fetched.recv() => core.on_map(&map).map(|()| tracing::info!(
@@ -81,7 +83,7 @@ async fn run(
                 core.on_goal(&goal)
             }
             r = people.recv() => core.on_person(&r?.message),
-            r = forecasts.recv() => core.on_forecast(&r?.message),
+            r = forecasts.recv() => core.on_forecast(&r?.message, now_s()),
             r = requests.recv() => {
                 let request = r?;
                 let mut answer = core.answer(&request.message);
@@ -91,7 +93,7 @@ async fn run(
                 }
                 Ok(())
             }
-            _ = tick.tick() => match core.waypoints() {
+            _ = tick.tick() => match core.waypoints(now_s()) {
                 Some(Ok(mut w)) => {
                     w.header = Some(waypoint_stamper.stamp());
                     waypoints_out.put(&w).await.context("publish waypoints")?;

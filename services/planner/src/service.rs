@@ -61,7 +61,8 @@ struct Person {
 struct Forecast {
     speeds_mps: Vec<f64>,
     step_s: f64,
-    received: Instant,
+    /// Arrival on the caller's clock, s.
+    received_s: f64,
 }
 
 /// The planner service's state.
@@ -145,8 +146,13 @@ impl PlannerCore {
         Ok(())
     }
 
-    /// The HMP's forecast of the person's velocity.
-    pub fn on_forecast(&mut self, forecast: &msgs::HumanForecast) -> Result<(), CoreError> {
+    /// The HMP's forecast of the person's velocity, arrived at `now_s` on the caller's clock (the
+    /// same clock [`Self::waypoints`] is given: a simulation passes its own time, so a run repeats).
+    pub fn on_forecast(
+        &mut self,
+        forecast: &msgs::HumanForecast,
+        now_s: f64,
+    ) -> Result<(), CoreError> {
         let speeds_mps: Vec<f64> = forecast.velocities.iter().map(|v| v.x.hypot(v.y)).collect();
         if let Some(i) = speeds_mps.iter().position(|v| !v.is_finite()) {
             return Err(CoreError::BadInput(format!(
@@ -162,7 +168,7 @@ impl PlannerCore {
         self.forecast = Some(Forecast {
             speeds_mps,
             step_s: forecast.step_s,
-            received: Instant::now(),
+            received_s: now_s,
         });
         Ok(())
     }
@@ -198,16 +204,16 @@ impl PlannerCore {
         Some(path_message(plan, self.config.path_step_m, goal_id))
     }
 
-    /// The person's next targets, or `None` without a plan or a person. Speeds come from a fresh HMP
+    /// The person's next targets at `now_s`, or `None` without a plan or a person. Speeds come from a fresh HMP
     /// forecast (its last speed held to the end of the configured horizon), else the person's current
     /// speed; either is raised to
     /// `min_speed_mps`, so that the targets always lead a person who stands still (before the robot's
     /// first pull, the HMP rightly predicts rest, and targets on the person would ask for no pull).
     /// A person who strayed beyond `replan_off_path_m` gets a new path first.
-    pub fn waypoints(&mut self) -> Option<Result<msgs::Waypoints, CoreError>> {
+    pub fn waypoints(&mut self, now_s: f64) -> Option<Result<msgs::Waypoints, CoreError>> {
         let person = self.person?;
         let (mut speeds, step_s) = match &self.forecast {
-            Some(f) if f.received.elapsed().as_secs_f64() <= self.config.forecast_timeout_s => {
+            Some(f) if now_s - f.received_s <= self.config.forecast_timeout_s => {
                 (f.speeds_mps.clone(), f.step_s)
             }
             _ => (

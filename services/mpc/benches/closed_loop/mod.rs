@@ -223,9 +223,9 @@ pub fn run(
         mpc.on_human(&human, now).unwrap();
         mpc.on_leash(&leash, now).unwrap();
         if let Some(f) = predictor.tick(now).expect("forecast").human {
-            planner.on_forecast(&f).expect("forecast");
+            planner.on_forecast(&f, now).expect("forecast");
         }
-        let waypoints = planner.waypoints().expect("a plan").expect("waypoints");
+        let waypoints = planner.waypoints(now).expect("a plan").expect("waypoints");
         if out.remaining_m.0 == 0.0 {
             out.remaining_m.0 = waypoints.remaining_m;
         }
