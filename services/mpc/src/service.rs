@@ -2,12 +2,15 @@
 //! control period the human then the robot motion planner, and the commands out, with the fallbacks.
 //!
 //! Each period is one real-time iteration: the models are linearised along the previous plan shifted
-//! by one step (rollout sensitivities to move-blocked inputs, batched), both convex subproblems are
-//! solved once, and the first step is commanded. A period that fails (a model error, an infeasible or
-//! timed-out solve, a non-finite value) never reaches the motors: the previous plan shifted by the
-//! periods since it was made is commanded instead, and after `max_failures` failures in a row, or with
-//! no plan left, a controlled stop (zero velocity, the leash held at F_min). Without fresh waypoints or
-//! while the models fill their history, the robot stands (outcome "idle").
+//! by one step (rollout sensitivities to move-blocked inputs, batched; the HMP about at least
+//! `linearisation_force_min_n`), the human subproblem over M_h and the robot's over the first M_r of
+//! its targets are solved once, and the first step is commanded, with the tension at F_min while the
+//! measured leash pulls more than `pull_off_way_max_rad` off the person's way. A period that fails (a
+//! model error, an infeasible or timed-out solve, a non-finite value) never reaches the motors: the
+//! previous plan shifted by the periods since it was made is commanded instead, and after
+//! `max_failures` failures in a row, or with no plan left, a controlled stop (zero velocity, the leash
+//! held at F_min). Without fresh waypoints or while the models fill their history, the robot stands
+//! (outcome "idle").
 
 use std::ops::Range;
 use std::time::Instant;
