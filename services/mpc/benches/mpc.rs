@@ -139,6 +139,7 @@ fn main() {
         people[people.len() - 1].clone(),
     ];
     let (mut periods, mut human, mut robot) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut human_iter, mut robot_iter) = (Vec::new(), Vec::new());
     let (mut fallbacks, mut stops, mut solved) = (0, 0, 0);
     let tracks = [closed_loop::straight(), closed_loop::turning()];
     for (track, person) in tracks
@@ -171,6 +172,8 @@ fn main() {
         periods.extend(o.period_us);
         human.extend(o.human_solve_us);
         robot.extend(o.robot_solve_us);
+        human_iter.extend(o.iterations.0);
+        robot_iter.extend(o.iterations.1);
         fallbacks += o.fallbacks;
         stops += o.stops;
         solved += o.solved;
@@ -179,6 +182,8 @@ fn main() {
         ("closed_loop_period_us", &periods),
         ("closed_loop_human_solve_us", &human),
         ("closed_loop_robot_solve_us", &robot),
+        ("closed_loop_human_iterations", &human_iter),
+        ("closed_loop_robot_iterations", &robot_iter),
     ] {
         if let Some(s) = summarize(samples) {
             report.set_summary(name, &s);

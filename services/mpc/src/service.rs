@@ -437,6 +437,7 @@ impl MpcCore {
         let solved = solve_in(&mut self.human_qp, &cost, &rows, limits)
             .map_err(|e| Skip::Failed(format!("human planner: {e}")))?;
         status.human_solve_s = solved.solve_time_s;
+        status.human_iterations = solved.iterations;
         let hplan = human::plan_from(&problem, &solved.x);
         status.clearance_slack_m = hplan.slack_m;
 
@@ -481,6 +482,7 @@ impl MpcCore {
         let solved = solve_in(&mut self.robot_qp, &cost, &rows, limits)
             .map_err(|e| Skip::Failed(format!("robot planner: {e}")))?;
         status.robot_solve_s = solved.solve_time_s;
+        status.robot_iterations = solved.iterations;
         let rplan = robot::plan_from(&rproblem, &solved.x);
 
         let plan = StepPlan {

@@ -99,6 +99,11 @@ fn solves_each_period_and_falls_back_then_stops_on_failures() {
     assert_eq!(last.velocity.planned.len(), HORIZON_STEPS);
     assert_eq!(leash.predicted_person.len(), HUMAN_HORIZON_STEPS);
     assert!(last.status.period_time_s > 0.0 && last.status.human_solve_s > 0.0);
+    // Iterations reported, within the configured limit.
+    let limit = config().max_iter;
+    for it in [last.status.human_iterations, last.status.robot_iterations] {
+        assert!((1..=limit).contains(&it), "{:?}", last.status);
+    }
 
     // Solves that cannot finish: the shifted plan serves max_failures periods, then a stop.
     core.set_solve_limits(1, 1e-9);

@@ -108,6 +108,8 @@ pub struct Outcome {
     pub human_solve_us: Vec<f64>,
     /// Robot solve times, µs.
     pub robot_solve_us: Vec<f64>,
+    /// Clarabel's iterations per solved period, human and robot subproblem.
+    pub iterations: (Vec<f64>, Vec<f64>),
     /// Periods by outcome.
     pub solved: u64,
     /// Fallback periods.
@@ -239,6 +241,12 @@ pub fn run(
                 out.solved += 1;
                 out.human_solve_us.push(period.status.human_solve_s * 1e6);
                 out.robot_solve_us.push(period.status.robot_solve_s * 1e6);
+                out.iterations
+                    .0
+                    .push(f64::from(period.status.human_iterations));
+                out.iterations
+                    .1
+                    .push(f64::from(period.status.robot_iterations));
                 check(&period, &weights, bounds, &mut out.violations);
             }
             "fallback" => out.fallbacks += 1,
