@@ -334,41 +334,31 @@ pub fn build(
     for k in 0..b {
         let step = last(k);
         let (x_bar, c_k, g_k) = &persons[step];
-        let person_row = clearance
-            .nearest(*x_bar)
-            .filter(|(dist, _)| *dist < w.obstacle_horizon_m);
-        match person_row {
-            Some((dist, nrm)) => {
-                // n·x ≥ n·x̄ − dist + r_obs − σ, with x = c + G f.
-                let mut coeffs: Vec<(usize, f64)> = (0..cols)
-                    .map(|c| (c, nrm[0] * g_k[c][0] + nrm[1] * g_k[c][1]))
-                    .collect();
-                coeffs.push((sigma, 1.0));
-                let rhs = nrm[0] * x_bar[0] + nrm[1] * x_bar[1] - dist + w.obstacle_clearance_m
-                    - (nrm[0] * c_k[0] + nrm[1] * c_k[1]);
-                rows.at_least(&coeffs, rhs);
-            }
-            None => rows.at_least(&[], -1.0),
-        }
-        // The robot target x_k + d_b at the nominal person and offset: n·(c + G f + d) ≥ n·t̄ − dist + r_obs − σ.
+        // The robot target x_k + d_b at the nominal person and offset.
         let target = [
             x_bar[0] + problem.nominal_offset[k][0],
             x_bar[1] + problem.nominal_offset[k][1],
         ];
-        match clearance
-            .nearest(target)
-            .filter(|(dist, _)| *dist < w.obstacle_horizon_m)
-        {
-            Some((dist, nrm)) => {
-                let mut coeffs: Vec<(usize, f64)> = (0..cols)
-                    .map(|c| (c, nrm[0] * g_k[c][0] + nrm[1] * g_k[c][1]))
-                    .collect();
-                coeffs.extend([(di(k), nrm[0]), (di(k) + 1, nrm[1]), (sigma, 1.0)]);
-                let rhs = nrm[0] * target[0] + nrm[1] * target[1] - dist + w.obstacle_clearance_m
-                    - (nrm[0] * c_k[0] + nrm[1] * c_k[1]);
-                rows.at_least(&coeffs, rhs);
+        for (point, with_offset) in [(*x_bar, false), (target, true)] {
+            match clearance
+                .nearest(point)
+                .filter(|(dist, _)| *dist < w.obstacle_horizon_m)
+            {
+                Some((dist, nrm)) => {
+                    // n·(c + G f [+ d]) ≥ n·p̄ − dist + r_obs − σ, with x = c + G f.
+                    let mut coeffs: Vec<(usize, f64)> = (0..cols)
+                        .map(|c| (c, nrm[0] * g_k[c][0] + nrm[1] * g_k[c][1]))
+                        .collect();
+                    if with_offset {
+                        coeffs.extend([(di(k), nrm[0]), (di(k) + 1, nrm[1])]);
+                    }
+                    coeffs.push((sigma, 1.0));
+                    let rhs = nrm[0] * point[0] + nrm[1] * point[1] - dist + w.obstacle_clearance_m
+                        - (nrm[0] * c_k[0] + nrm[1] * c_k[1]);
+                    rows.at_least(&coeffs, rhs);
+                }
+                None => rows.at_least(&[], -1.0),
             }
-            None => rows.at_least(&[], -1.0),
         }
     }
     (cost, rows)
