@@ -169,6 +169,8 @@ catalog! {
         SIM_TRUTH_ROBOT: msgs::RobotState = Topic::new("sim/truth/robot");
         /// Simulator ground truth of the person, for evaluation only (never an input of the loop).
         SIM_TRUTH_HUMAN: msgs::HumanState = Topic::new("sim/truth/human");
+        /// The simulation backend's account (person, collisions, simulated time), for evaluation only.
+        SIM_STATUS: msgs::SimStatus = Topic::new("sim/status");
     }
     services {
         /// The current map or one of its inflated layers.

@@ -153,6 +153,7 @@ async fn every_message_type_round_trips_field_for_field() {
     roundtrip(&a, &b, topics::MPC_STATUS).await;
     roundtrip(&a, &b, topics::SIM_TRUTH_ROBOT).await;
     roundtrip(&a, &b, topics::SIM_TRUTH_HUMAN).await;
+    roundtrip(&a, &b, topics::SIM_STATUS).await;
     service_roundtrip(&a, &b, topics::MAP_SERVICE).await;
     service_roundtrip(&a, &b, topics::PLAN_SERVICE).await;
     service_roundtrip(&a, &b, topics::RELOAD_MODELS_SERVICE).await;
@@ -187,7 +188,7 @@ async fn every_message_type_round_trips_field_for_field() {
     );
 
     // Every catalog topic and service was exercised above (the catalog cannot grow untested).
-    let exercised = 19 + 3 + 1;
+    let exercised = 20 + 3 + 1;
     assert_eq!(bvip_bus::catalog().len(), exercised);
 }
 

@@ -46,6 +46,8 @@ pub enum Outgoing {
     TruthRobot(msgs::RobotState),
     /// Simulator truth of the person (`sim/truth/human`).
     TruthHuman(msgs::HumanState),
+    /// The simulation backend's account (`sim/status`).
+    SimStatus(msgs::SimStatus),
 }
 
 /// Rates of the loop's outputs, as tick divisors.
@@ -83,6 +85,8 @@ pub struct ControlLoop<B: Backend> {
     leash_stamper: HeaderStamper,
     status_stamper: HeaderStamper,
     rejected: u64,
+    /// Control-loop latencies of the velocity commands accepted since the last status, ms.
+    control_latency_ms: Vec<f64>,
 }
 
 impl<B: Backend> ControlLoop<B> {
@@ -107,13 +111,24 @@ impl<B: Backend> ControlLoop<B> {
             leash_stamper: HeaderStamper::new(robot_id, "base_link"),
             status_stamper: HeaderStamper::new(robot_id, ""),
             rejected: 0,
+            control_latency_ms: Vec::new(),
         }
     }
 
     /// Takes a command received at `now_ns`; a rejected one is counted by the safety layer.
     pub fn command(&mut self, incoming: &Incoming, now_ns: u64) {
         let result = match incoming {
-            Incoming::Velocity(c) => self.safety.on_velocity(c, now_ns),
+            Incoming::Velocity(c) => {
+                let accepted = self.safety.on_velocity(c, now_ns);
+                // The sensor sample the command was planned on carries the gateway's own stamp, so
+                // the difference is on one clock even when the planning runs on another host.
+                let source_ns = c.header.as_ref().map_or(0, |h| h.source_stamp_ns);
+                if accepted.is_ok() && source_ns != 0 && source_ns <= now_ns {
+                    self.control_latency_ms
+                        .push((now_ns - source_ns) as f64 / 1e6);
+                }
+                accepted
+            }
             Incoming::Leash(c) => self.safety.on_leash(c, now_ns),
             Incoming::EStop(e) => {
                 self.safety.on_estop(e);
@@ -210,6 +225,7 @@ impl<B: Backend> ControlLoop<B> {
                 }),
                 applied_tension_n: output.tension_n,
                 measured_tension_n: self.measured_tension_n,
+                control_latency_ms: std::mem::take(&mut self.control_latency_ms),
             }));
         }
     }
@@ -285,6 +301,15 @@ impl Backend for SimBackend {
         if let Some(human) = truth_human_state(&truth, header("map")) {
             out.push(Outgoing::TruthHuman(human));
         }
+        let person = &self.world().params().person;
+        out.push(Outgoing::SimStatus(msgs::SimStatus {
+            header: Some(header("")),
+            person_id: person.id.clone(),
+            comfortable_speed_mps: person.comfortable_speed_mps,
+            robot_collisions: truth.collisions.robot,
+            person_collisions: truth.collisions.person,
+            sim_time_s: truth.t_s,
+        }));
         if let Some((x, y)) = self.frame().and_then(|f| f.tag_body_m) {
             out.push(Outgoing::Torso(msgs::TorsoDetection {
                 header: Some(header("base_link")),

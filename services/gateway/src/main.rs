@@ -153,6 +153,7 @@ async fn publish(
     let status = bus.publisher(topics::GATEWAY_STATUS).await?;
     let truth_robot = bus.publisher(topics::SIM_TRUTH_ROBOT).await?;
     let truth_human = bus.publisher(topics::SIM_TRUTH_HUMAN).await?;
+    let sim_status = bus.publisher(topics::SIM_STATUS).await?;
     while let Some(m) = rx.recv().await {
         match &m {
             Outgoing::Odometry(x) => odom.put(x).await?,
@@ -162,6 +163,7 @@ async fn publish(
             Outgoing::Status(x) => status.put(x).await?,
             Outgoing::TruthRobot(x) => truth_robot.put(x).await?,
             Outgoing::TruthHuman(x) => truth_human.put(x).await?,
+            Outgoing::SimStatus(x) => sim_status.put(x).await?,
         }
     }
     anyhow::bail!("the control thread stopped")

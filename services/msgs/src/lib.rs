@@ -100,6 +100,7 @@ mod tests {
             LeashCommand::full_name(),
             EStop::full_name(),
             GatewayStatus::full_name(),
+            SimStatus::full_name(),
             Heartbeat::full_name(),
         ] {
             message_descriptor(&pool, &name).unwrap();
