@@ -12,6 +12,7 @@ pub mod human;
 pub mod qp;
 pub mod quad;
 pub mod robot;
+pub mod schedule;
 pub mod service;
 
 use std::path::PathBuf;

@@ -1,12 +1,14 @@
 //! `bvip-mpc`: the human and robot motion planners every control period. Subscribes to the waypoints,
 //! the person, the robot, the leash and the map (fetched from `srv/map` at start); publishes
-//! `cmd/velocity` and `cmd/leash` with the planned horizons, and `status/mpc`. The planners live in the
-//! library; this file only wires them to the bus.
+//! `cmd/velocity` and `cmd/leash` with the planned horizons, and `status/mpc`. A period runs as soon as
+//! a fresh sensor sample has come in (`schedule::PeriodTrigger`). The planners live in the library;
+//! this file only wires them to the bus.
 
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use bvip_bus::topics;
+use bvip_mpc::schedule::PeriodTrigger;
 use bvip_mpc::service::MpcCore;
 use bvip_mpc::{Config, SERVICE};
 use bvip_msgs::HeaderStamper;
@@ -61,10 +63,11 @@ async fn run(bus: std::sync::Arc<bvip_bus::Bus>, mut core: MpcCore) -> anyhow::R
     let mut map_pending = true;
     let epoch = Instant::now();
     let now_s = || epoch.elapsed().as_secs_f64();
-    let mut tick = tokio::time::interval(Duration::from_secs_f64(STEP_S));
-    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut trigger = PeriodTrigger::new(STEP_S);
     let mut last_outcome = String::new();
     loop {
+        let deadline =
+            tokio::time::Instant::from_std(epoch) + Duration::from_secs_f64(trigger.deadline_s());
         let outcome: anyhow::Result<()> = tokio::select! {
             r = &mut fetched, if map_pending => {
                 map_pending = false;
@@ -76,10 +79,40 @@ async fn run(bus: std::sync::Arc<bvip_bus::Bus>, mut core: MpcCore) -> anyhow::R
             }
             r = maps.recv() => core.on_map(&r?.message).map_err(anyhow::Error::msg),
             r = waypoints.recv() => core.on_waypoints(&r?.message, now_s()).map_err(anyhow::Error::msg),
-            r = people.recv() => core.on_human(&r?.message, now_s()).map_err(anyhow::Error::msg),
-            r = robots.recv() => core.on_robot(&r?.message, now_s()).map_err(anyhow::Error::msg),
-            r = leashes.recv() => core.on_leash(&r?.message, now_s()).map_err(anyhow::Error::msg),
-            _ = tick.tick() => {
+            r = people.recv() => {
+                trigger.on_human();
+                core.on_human(&r?.message, now_s()).map_err(anyhow::Error::msg)
+            }
+            r = robots.recv() => {
+                trigger.on_robot();
+                core.on_robot(&r?.message, now_s()).map_err(anyhow::Error::msg)
+            }
+            r = leashes.recv() => {
+                trigger.on_leash();
+                core.on_leash(&r?.message, now_s()).map_err(anyhow::Error::msg)
+            }
+            _ = tokio::time::sleep_until(deadline), if trigger.deadline_s() > 0.0 => Ok(()),
+        };
+        if let Err(e) = outcome {
+            tracing::warn!(error = %e, "mpc");
+        }
+        // Everything already received goes in before a period: a period that takes longer than the
+        // samples' interval must not let a backlog build up (the states would go stale in the queue).
+        if let Err(e) = drain(
+            &mut core,
+            &mut trigger,
+            now_s(),
+            &waypoints,
+            &people,
+            &robots,
+            &leashes,
+        ) {
+            tracing::warn!(error = %e, "mpc");
+        }
+        let now = now_s();
+        if trigger.due(now) {
+            trigger.ran(now);
+            let outcome: anyhow::Result<()> = async {
                 // Both planners take milliseconds: tell the runtime this worker is busy.
                 let mut period = tokio::task::block_in_place(|| core.step(now_s()));
                 if period.status.outcome != last_outcome {
@@ -97,14 +130,56 @@ async fn run(bus: std::sync::Arc<bvip_bus::Bus>, mut core: MpcCore) -> anyhow::R
                 header.source_stamp_ns = period.source_stamp_ns;
                 period.leash.header = Some(header);
                 period.status.header = Some(status_stamper.stamp());
-                velocity_out.put(&period.velocity).await.context("publish the velocity command")?;
-                leash_out.put(&period.leash).await.context("publish the leash command")?;
-                status_out.put(&period.status).await.context("publish the mpc status")?;
+                velocity_out
+                    .put(&period.velocity)
+                    .await
+                    .context("publish the velocity command")?;
+                leash_out
+                    .put(&period.leash)
+                    .await
+                    .context("publish the leash command")?;
+                status_out
+                    .put(&period.status)
+                    .await
+                    .context("publish the mpc status")?;
                 Ok(())
             }
-        };
-        if let Err(e) = outcome {
-            tracing::warn!(error = %e, "mpc");
+            .await;
+            if let Err(e) = outcome {
+                tracing::warn!(error = %e, "mpc");
+            }
         }
+    }
+}
+
+/// Takes every message already waiting on the input topics, newest last.
+fn drain(
+    core: &mut MpcCore,
+    trigger: &mut PeriodTrigger,
+    now_s: f64,
+    waypoints: &bvip_bus::Subscriber<bvip_msgs::Waypoints>,
+    people: &bvip_bus::Subscriber<bvip_msgs::HumanState>,
+    robots: &bvip_bus::Subscriber<bvip_msgs::RobotState>,
+    leashes: &bvip_bus::Subscriber<bvip_msgs::LeashState>,
+) -> anyhow::Result<()> {
+    let mut errors = Vec::new();
+    while let Some(r) = waypoints.try_recv()? {
+        errors.extend(core.on_waypoints(&r.message, now_s).err());
+    }
+    while let Some(r) = people.try_recv()? {
+        trigger.on_human();
+        errors.extend(core.on_human(&r.message, now_s).err());
+    }
+    while let Some(r) = robots.try_recv()? {
+        trigger.on_robot();
+        errors.extend(core.on_robot(&r.message, now_s).err());
+    }
+    while let Some(r) = leashes.try_recv()? {
+        trigger.on_leash();
+        errors.extend(core.on_leash(&r.message, now_s).err());
+    }
+    match errors.pop() {
+        Some(e) => Err(anyhow::Error::msg(e)),
+        None => Ok(()),
     }
 }
