@@ -27,6 +27,23 @@ pub fn bin(name: &str) -> PathBuf {
     path
 }
 
+/// Path of the release build of the workspace binary `name` (`target/release/`), for the tests that run
+/// the whole loop in real time: an unoptimised MPC misses its 20 ms period. Panics with the command to
+/// build it when it is missing.
+pub fn release_bin(name: &str) -> PathBuf {
+    let path = bin_dir()
+        .parent()
+        .expect("target/<profile> has a parent")
+        .join("release")
+        .join(name);
+    assert!(
+        path.is_file(),
+        "{} is missing: build the release binaries first (`cargo build --release --workspace --bins`)",
+        path.display()
+    );
+    path
+}
+
 /// A free TCP port on loopback (bound, read, released).
 pub fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0")
@@ -50,7 +67,17 @@ impl Proc {
 
     /// [`Proc::start`] with extra environment variables (e.g. `BVIP_*` config overrides).
     pub fn start_with_env(name: &str, args: &[&str], env: &[(&str, &str)]) -> Self {
-        let mut child = Command::new(bin(name))
+        Self::start_program(name, &bin(name), args, env)
+    }
+
+    /// Starts the executable at `program` (named `name` in messages) with `args` and extra `env`.
+    pub fn start_program(
+        name: &str,
+        program: &std::path::Path,
+        args: &[&str],
+        env: &[(&str, &str)],
+    ) -> Self {
+        let mut child = Command::new(program)
             .args(args)
             .env("RUST_LOG", "warn")
             .envs(env.iter().copied())

@@ -1,5 +1,8 @@
-//! The pure parts of the `bvip` tools: turning any bvip payload into JSON and JSON into a payload, by the
-//! message's full name, with the contract's runtime descriptors. No Zenoh here.
+//! The pure parts of the `bvip` tools, no Zenoh here: turning any bvip payload into JSON and JSON into a
+//! payload, by the message's full name, with the contract's runtime descriptors (this file), and the
+//! metrics of a guided run ([`run_metrics`]).
+
+pub mod run_metrics;
 
 use bvip_bus::CatalogEntry;
 use bvip_msgs::{ContractError, Header};

@@ -7,14 +7,17 @@
 //! - `bvip call <service> [json]`: a query service asked, its reply printed as JSON.
 //! - `bvip sim people` / `bvip sim dataset`: the simulated volunteers and the paper's data protocols.
 //! - `bvip plan scen`: Dijkstra on a MovingAI benchmark, checked against its optimal lengths.
+//! - `bvip up`: the whole guiding loop, every service as its own process, with a simulated person.
 
 mod call;
 mod echo;
+mod fleet;
 mod plan;
 mod publish;
 mod router;
 mod sim;
 mod topics;
+mod up;
 
 use clap::{Parser, Subcommand};
 
@@ -45,6 +48,9 @@ enum Command {
     /// The simulation: simulated people and the paper's data-collection protocols.
     #[command(subcommand)]
     Sim(sim::SimCommand),
+    /// The whole guiding loop: a router and the five services as processes guide a simulated person
+    /// to a goal, live progress, a summary at the end.
+    Up(up::UpArgs),
 }
 
 /// Settings of the tools: only `[bus]` and `[node]` apply, so the tools' own table is empty.
@@ -66,6 +72,7 @@ async fn main() -> anyhow::Result<()> {
         Command::Echo(args) => echo::run(args, &config.bus).await,
         Command::Pub(args) => publish::run(args, &config.bus).await,
         Command::Call(args) => call::run(args, &config.bus).await,
+        Command::Up(args) => up::run(args, &cli.node, &config.bus).await,
         // Offline: the simulation and the planner's tools need no bus.
         Command::Sim(command) => sim::run(command),
         Command::Plan(args) => {

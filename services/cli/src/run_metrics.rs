@@ -1,0 +1,583 @@
+//! The metrics of one guided run (`bvip up`), computed from what the bus carries: the simulator's ground
+//! truth of person and robot, the leash, the planner's path and the gateway's, the MPC's and the
+//! simulation's status. Pure: `bvip up` feeds it messages as they arrive and asks for the [`Summary`].
+//!
+//! Every number obtained from a simulated run is simulated.
+
+use std::collections::BTreeMap;
+
+use bvip_msgs as msgs;
+
+/// Heading change, rad, beyond which a stretch of the path no longer counts as straight (5°).
+pub const STRAIGHT_HEADING_TOL_RAD: f64 = 0.087;
+/// Shortest stretch of the path that counts as straight, m (the 2 m).
+pub const STRAIGHT_MIN_LENGTH_M: f64 = 2.0;
+/// A person sample counts on a straight stretch only within this distance of the path, m.
+pub const ON_PATH_MAX_M: f64 = 0.5;
+
+/// What a run gave, as printed and written by `bvip up --summary` (JSON keys as named here).
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Summary {
+    /// The person came within the goal's tolerance.
+    pub reached_goal: bool,
+    /// From the goal sent to the goal reached (or the run's end), s.
+    pub time_s: f64,
+    /// Robot and person contacts with obstacles during the run (simulator count).
+    pub collisions: u64,
+    /// Robot contacts.
+    pub robot_collisions: u64,
+    /// Person contacts.
+    pub person_collisions: u64,
+    /// The simulated person.
+    pub person_id: String,
+    /// Their comfortable walking speed, m/s (a simulation parameter the loop does not know).
+    pub comfortable_speed_mps: f64,
+    /// Median speed of the person on stretches where the path runs straight for at least 2 m, m/s.
+    pub speed_straight_median_mps: Option<f64>,
+    /// That median over the comfortable speed.
+    pub speed_ratio_straight: Option<f64>,
+    /// Person samples on straight stretches.
+    pub straight_samples: usize,
+    /// The person's mean speed over the run, m/s.
+    pub person_speed_mean_mps: f64,
+    /// Path length the person walked, m.
+    pub person_path_m: f64,
+    /// Person's distance to the goal at the end, m.
+    pub final_distance_to_goal_m: f64,
+    /// Robot-to-person distance (centres), mean, m.
+    pub distance_mean_m: f64,
+    /// Its standard deviation, m.
+    pub distance_std_m: f64,
+    /// Mean of |robot speed − person speed|, m/s.
+    pub speed_difference_mean_mps: f64,
+    /// Measured leash tension, mean, N.
+    pub tension_mean_n: f64,
+    /// Its maximum, N.
+    pub tension_max_n: f64,
+    /// Mean of |dF/dt| of the measured tension, N/s.
+    pub tension_rate_mean_nps: f64,
+    /// 99th percentile of |dF/dt|, N/s.
+    pub tension_rate_p99_nps: f64,
+    /// Gateway sensor sample → velocity command back at the gateway, p50, ms.
+    pub control_latency_p50_ms: Option<f64>,
+    /// Its 99th percentile, ms.
+    pub control_latency_p99_ms: Option<f64>,
+    /// Commands the latency was measured on.
+    pub control_latency_samples: usize,
+    /// Wall time of the MPC's solved periods (both planners), p50, ms.
+    pub mpc_solve_p50_ms: Option<f64>,
+    /// Its 99th percentile, ms.
+    pub mpc_solve_p99_ms: Option<f64>,
+    /// MPC periods solved.
+    pub mpc_solved: u64,
+    /// MPC periods that fell back to the previous plan.
+    pub fallbacks: u64,
+    /// MPC periods that commanded a controlled stop.
+    pub mpc_stops: u64,
+    /// Safety-layer interventions of the gateway during the run that overrode or refused the planner:
+    /// deadman and e-stop stops, rejected commands (clamps are counted apart, in `clamped_ticks`).
+    pub interventions: u64,
+    /// Gateway ticks (500 Hz) where a velocity, acceleration, tension or tension-rate limit clamped a
+    /// command.
+    pub clamped_ticks: u64,
+    /// Every intervention and clamp by reason (the contract's enum names), during the run.
+    pub interventions_by_reason: BTreeMap<String, u64>,
+    /// Gateway status periods spent in its deadman stop (10 Hz), i.e. tenths of a second stopped.
+    pub deadman_status_count: u64,
+    /// Services restarted by `bvip up` after they exited, by name.
+    pub service_restarts: BTreeMap<String, u64>,
+}
+
+/// A straight stretch of a path, as arc-length bounds, m.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Stretch {
+    /// Start, m along the path.
+    pub from_s_m: f64,
+    /// End, m along the path.
+    pub to_s_m: f64,
+}
+
+/// The stretches of `path` that run straight (heading within [`STRAIGHT_HEADING_TOL_RAD`] of the
+/// stretch's first sample) for at least `min_length_m`.
+pub fn straight_stretches(path: &[msgs::PathSample], min_length_m: f64) -> Vec<Stretch> {
+    let mut out = Vec::new();
+    let mut start = 0;
+    for i in 1..=path.len() {
+        let ends = i == path.len()
+            || wrap(path[i].heading_rad - path[start].heading_rad).abs() > STRAIGHT_HEADING_TOL_RAD;
+        if ends {
+            let (from, to) = (path[start].s_m, path[i - 1].s_m);
+            if to - from >= min_length_m {
+                out.push(Stretch {
+                    from_s_m: from,
+                    to_s_m: to,
+                });
+            }
+            start = i;
+        }
+    }
+    out
+}
+
+fn wrap(a: f64) -> f64 {
+    (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
+}
+
+fn xy(v: Option<msgs::Vec2>) -> Option<(f64, f64)> {
+    v.filter(|v| v.x.is_finite() && v.y.is_finite())
+        .map(|v| (v.x, v.y))
+}
+
+fn stamp_s(header: Option<&msgs::Header>) -> Option<f64> {
+    header
+        .map(|h| h.stamp_ns as f64 * 1e-9)
+        .filter(|t| *t > 0.0)
+}
+
+/// Mean and population standard deviation; (0, 0) when empty.
+fn mean_std(x: &[f64]) -> (f64, f64) {
+    if x.is_empty() {
+        return (0.0, 0.0);
+    }
+    let n = x.len() as f64;
+    let mean = x.iter().sum::<f64>() / n;
+    let var = x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
+    (mean, var.sqrt())
+}
+
+fn quantile(samples: &[f64], q: f64) -> Option<f64> {
+    let mut sorted: Vec<f64> = samples.iter().copied().filter(|x| x.is_finite()).collect();
+    sorted.sort_by(f64::total_cmp);
+    bvip_bench::quantile(&sorted, q)
+}
+
+/// The accumulators of one run.
+#[derive(Debug, Default)]
+pub struct RunMetrics {
+    goal_m: (f64, f64),
+    tolerance_m: f64,
+    started_s: Option<f64>,
+    reached_s: Option<f64>,
+    person: Option<(f64, f64, f64)>,
+    robot: Option<(f64, f64, f64)>,
+    person_path_m: f64,
+    person_speeds: Vec<f64>,
+    straight_speeds: Vec<f64>,
+    distances: Vec<f64>,
+    speed_differences: Vec<f64>,
+    path: Vec<msgs::PathSample>,
+    stretches: Vec<Stretch>,
+    tensions: Vec<f64>,
+    tension_rates: Vec<f64>,
+    last_tension: Option<(f64, f64)>,
+    latencies_ms: Vec<f64>,
+    mpc_period_ms: Vec<f64>,
+    mpc_solved: u64,
+    fallbacks: u64,
+    mpc_stops: u64,
+    interventions_first: BTreeMap<String, u64>,
+    interventions_last: BTreeMap<String, u64>,
+    deadman_status_count: u64,
+    sim: Option<msgs::SimStatus>,
+    collisions_at_start: Option<(u64, u64)>,
+}
+
+impl RunMetrics {
+    /// Metrics of a run towards `goal_m`, reached within `tolerance_m`.
+    pub fn new(goal_m: (f64, f64), tolerance_m: f64) -> Self {
+        Self {
+            goal_m,
+            tolerance_m,
+            ..Self::default()
+        }
+    }
+
+    /// The person's distance to the goal now, m (None before the first truth sample).
+    pub fn distance_to_goal_m(&self) -> Option<f64> {
+        self.person
+            .map(|(_, x, y)| (x - self.goal_m.0).hypot(y - self.goal_m.1))
+    }
+
+    /// The person reached the goal.
+    pub fn reached(&self) -> bool {
+        self.reached_s.is_some()
+    }
+
+    /// The simulator's truth of the person (`sim/truth/human`).
+    pub fn on_person(&mut self, state: &msgs::HumanState) {
+        let (Some(t), Some((x, y)), Some((vx, vy))) = (
+            stamp_s(state.header.as_ref()),
+            xy(state.position),
+            xy(state.velocity),
+        ) else {
+            return;
+        };
+        if self.reached() {
+            return;
+        }
+        self.started_s.get_or_insert(t);
+        if let Some((_, px, py)) = self.person {
+            self.person_path_m += (x - px).hypot(y - py);
+        }
+        self.person = Some((t, x, y));
+        let speed = vx.hypot(vy);
+        self.person_speeds.push(speed);
+        if self.on_straight_stretch((x, y)) {
+            self.straight_speeds.push(speed);
+        }
+        if let Some((rs, rx, ry)) = self.robot {
+            self.distances.push((rx - x).hypot(ry - y));
+            self.speed_differences.push((rs - speed).abs());
+        }
+        if self
+            .distance_to_goal_m()
+            .is_some_and(|d| d <= self.tolerance_m)
+        {
+            self.reached_s = Some(t);
+        }
+    }
+
+    /// The simulator's truth of the robot (`sim/truth/robot`).
+    pub fn on_robot(&mut self, state: &msgs::RobotState) {
+        let (Some(p), Some(v)) = (state.pose, state.twist) else {
+            return;
+        };
+        if [p.x, p.y, v.vx, v.vy].iter().all(|x| x.is_finite()) {
+            self.robot = Some((v.vx.hypot(v.vy), p.x, p.y));
+        }
+    }
+
+    /// The measured leash (`state/leash`).
+    pub fn on_leash(&mut self, leash: &msgs::LeashState) {
+        let Some(t) = stamp_s(leash.header.as_ref()) else {
+            return;
+        };
+        if !leash.tension_n.is_finite() || self.started_s.is_none() || self.reached() {
+            return;
+        }
+        self.tensions.push(leash.tension_n);
+        if let Some((t0, f0)) = self.last_tension
+            && t > t0
+        {
+            self.tension_rates
+                .push((leash.tension_n - f0).abs() / (t - t0));
+        }
+        self.last_tension = Some((t, leash.tension_n));
+    }
+
+    /// A new global path (`plan/path`): its straight stretches classify the person's samples.
+    pub fn on_path(&mut self, path: &msgs::Path) {
+        self.stretches = straight_stretches(&path.samples, STRAIGHT_MIN_LENGTH_M);
+        self.path = path.samples.clone();
+    }
+
+    fn on_straight_stretch(&self, at: (f64, f64)) -> bool {
+        let nearest = self
+            .path
+            .iter()
+            .filter_map(|s| xy(s.position).map(|p| ((p.0 - at.0).hypot(p.1 - at.1), s.s_m)))
+            .min_by(|a, b| a.0.total_cmp(&b.0));
+        nearest.is_some_and(|(d, s)| {
+            d <= ON_PATH_MAX_M
+                && self
+                    .stretches
+                    .iter()
+                    .any(|r| (r.from_s_m..=r.to_s_m).contains(&s))
+        })
+    }
+
+    /// The gateway's status (`status/gateway`).
+    pub fn on_gateway_status(&mut self, status: &msgs::GatewayStatus) {
+        if self.started_s.is_none() || self.reached() {
+            return;
+        }
+        self.latencies_ms
+            .extend(status.control_latency_ms.iter().filter(|x| x.is_finite()));
+        if status.mode == msgs::GatewayMode::DeadmanStop as i32 {
+            self.deadman_status_count += 1;
+        }
+        for c in &status.interventions {
+            let name = msgs::InterventionReason::try_from(c.reason)
+                .map(|r| r.as_str_name().to_owned())
+                .unwrap_or_else(|_| format!("REASON_{}", c.reason));
+            self.interventions_first
+                .entry(name.clone())
+                .or_insert(c.count);
+            self.interventions_last.insert(name, c.count);
+        }
+    }
+
+    /// The MPC's status of one period (`status/mpc`).
+    pub fn on_mpc_status(&mut self, status: &msgs::MpcStatus) {
+        if self.started_s.is_none() || self.reached() {
+            return;
+        }
+        match status.outcome.as_str() {
+            "solved" => {
+                self.mpc_solved += 1;
+                self.mpc_period_ms.push(status.period_time_s * 1e3);
+            }
+            "fallback" => self.fallbacks += 1,
+            "stop" => self.mpc_stops += 1,
+            _ => {}
+        }
+    }
+
+    /// The simulation backend's account (`sim/status`).
+    pub fn on_sim_status(&mut self, status: &msgs::SimStatus) {
+        // The run's collisions count from the last account before it started (or its first).
+        if self.started_s.is_none() || self.collisions_at_start.is_none() {
+            self.collisions_at_start = Some((status.robot_collisions, status.person_collisions));
+        }
+        if !self.reached() {
+            self.sim = Some(status.clone());
+        }
+    }
+
+    /// The run so far, summarised; `restarts` are the services `bvip up` restarted.
+    pub fn summary(&self, restarts: &BTreeMap<String, u64>) -> Summary {
+        let (distance_mean_m, distance_std_m) = mean_std(&self.distances);
+        let end_s = self.reached_s.or(self.person.map(|p| p.0));
+        let sim = self.sim.clone().unwrap_or_default();
+        let (r0, p0) = self.collisions_at_start.unwrap_or_default();
+        let robot_collisions = sim.robot_collisions.saturating_sub(r0);
+        let person_collisions = sim.person_collisions.saturating_sub(p0);
+        let straight = quantile(&self.straight_speeds, 0.5);
+        let interventions_by_reason: BTreeMap<String, u64> = self
+            .interventions_last
+            .iter()
+            .map(|(k, last)| {
+                let first = self.interventions_first.get(k).copied().unwrap_or(0);
+                (k.clone(), last.saturating_sub(first))
+            })
+            .filter(|(_, n)| *n > 0)
+            .collect();
+        Summary {
+            reached_goal: self.reached(),
+            time_s: match (self.started_s, end_s) {
+                (Some(a), Some(b)) => b - a,
+                _ => 0.0,
+            },
+            collisions: robot_collisions + person_collisions,
+            robot_collisions,
+            person_collisions,
+            person_id: sim.person_id.clone(),
+            comfortable_speed_mps: sim.comfortable_speed_mps,
+            speed_straight_median_mps: straight,
+            speed_ratio_straight: straight
+                .filter(|_| sim.comfortable_speed_mps > 0.0)
+                .map(|v| v / sim.comfortable_speed_mps),
+            straight_samples: self.straight_speeds.len(),
+            person_speed_mean_mps: mean_std(&self.person_speeds).0,
+            person_path_m: self.person_path_m,
+            final_distance_to_goal_m: self.distance_to_goal_m().unwrap_or(f64::NAN),
+            distance_mean_m,
+            distance_std_m,
+            speed_difference_mean_mps: mean_std(&self.speed_differences).0,
+            tension_mean_n: mean_std(&self.tensions).0,
+            tension_max_n: self.tensions.iter().copied().fold(0.0, f64::max),
+            tension_rate_mean_nps: mean_std(&self.tension_rates).0,
+            tension_rate_p99_nps: quantile(&self.tension_rates, 0.99).unwrap_or(0.0),
+            control_latency_p50_ms: quantile(&self.latencies_ms, 0.5),
+            control_latency_p99_ms: quantile(&self.latencies_ms, 0.99),
+            control_latency_samples: self.latencies_ms.len(),
+            mpc_solve_p50_ms: quantile(&self.mpc_period_ms, 0.5),
+            mpc_solve_p99_ms: quantile(&self.mpc_period_ms, 0.99),
+            mpc_solved: self.mpc_solved,
+            fallbacks: self.fallbacks,
+            mpc_stops: self.mpc_stops,
+            interventions: interventions_by_reason
+                .iter()
+                .filter(|(k, _)| !k.ends_with("_CLAMPED"))
+                .map(|(_, n)| n)
+                .sum(),
+            clamped_ticks: interventions_by_reason
+                .iter()
+                .filter(|(k, _)| k.ends_with("_CLAMPED"))
+                .map(|(_, n)| n)
+                .sum(),
+            interventions_by_reason,
+            deadman_status_count: self.deadman_status_count,
+            service_restarts: restarts.clone(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn header(t_s: f64) -> Option<msgs::Header> {
+        Some(msgs::Header {
+            stamp_ns: (t_s * 1e9) as u64,
+            ..Default::default()
+        })
+    }
+
+    fn person(t_s: f64, x: f64, vx: f64) -> msgs::HumanState {
+        msgs::HumanState {
+            header: header(t_s),
+            position: Some(msgs::Vec2 { x, y: 0.0 }),
+            velocity: Some(msgs::Vec2 { x: vx, y: 0.0 }),
+            ..Default::default()
+        }
+    }
+
+    fn robot(x: f64, vx: f64) -> msgs::RobotState {
+        msgs::RobotState {
+            pose: Some(msgs::Pose2D {
+                x,
+                y: 0.0,
+                yaw: 0.0,
+            }),
+            twist: Some(msgs::Twist2D {
+                vx,
+                ..Default::default()
+            }),
+            ..Default::default()
+        }
+    }
+
+    /// A path along x to 10 m then a quarter circle of radius 1 m, sampled every 5 cm.
+    fn l_path() -> msgs::Path {
+        let mut samples = Vec::new();
+        let mut s = 0.0;
+        while s <= 10.0 {
+            samples.push(msgs::PathSample {
+                position: Some(msgs::Vec2 { x: s, y: 0.0 }),
+                s_m: s,
+                heading_rad: 0.0,
+                curvature_per_m: 0.0,
+            });
+            s += 0.05;
+        }
+        for i in 1..=31 {
+            let a = i as f64 * 0.05;
+            samples.push(msgs::PathSample {
+                position: Some(msgs::Vec2 {
+                    x: 10.0 + a.sin(),
+                    y: 1.0 - a.cos(),
+                }),
+                s_m: 10.0 + a,
+                heading_rad: a,
+                curvature_per_m: 1.0,
+            });
+        }
+        msgs::Path {
+            samples,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn straight_stretches_keep_the_long_straight_and_drop_the_arc() {
+        let stretches = straight_stretches(&l_path().samples, 2.0);
+        assert_eq!(stretches.len(), 1, "{stretches:?}");
+        assert!(stretches[0].from_s_m.abs() < 1e-9);
+        assert!(stretches[0].to_s_m > 10.0 - 1e-9 && stretches[0].to_s_m < 10.2);
+        // Nothing is straight enough when the minimum exceeds the straight part.
+        assert!(straight_stretches(&l_path().samples, 11.0).is_empty());
+    }
+
+    #[test]
+    fn a_walk_along_the_path_gives_its_speed_distance_and_goal() {
+        let mut m = RunMetrics::new((10.0, 0.0), 0.3);
+        m.on_path(&l_path());
+        m.on_sim_status(&msgs::SimStatus {
+            comfortable_speed_mps: 0.8,
+            person_id: "v05".into(),
+            robot_collisions: 2,
+            ..Default::default()
+        });
+        // 0.5 m/s for 20 s at 50 Hz, the robot 1.2 m ahead at 0.6 m/s.
+        for k in 0..=1000 {
+            let t = 1.0 + k as f64 * 0.02;
+            let x = 0.5 * (t - 1.0);
+            m.on_robot(&robot(x + 1.2, 0.6));
+            m.on_person(&person(t, x, 0.5));
+            m.on_leash(&msgs::LeashState {
+                header: header(t),
+                tension_n: if k % 2 == 0 { 5.0 } else { 6.0 },
+                ..Default::default()
+            });
+            if k == 500 {
+                m.on_sim_status(&msgs::SimStatus {
+                    comfortable_speed_mps: 0.8,
+                    person_id: "v05".into(),
+                    robot_collisions: 3,
+                    ..Default::default()
+                });
+            }
+        }
+        // After the goal, a contact no longer counts.
+        m.on_sim_status(&msgs::SimStatus {
+            comfortable_speed_mps: 0.8,
+            person_id: "v05".into(),
+            robot_collisions: 9,
+            ..Default::default()
+        });
+        let s = m.summary(&BTreeMap::new());
+        assert!(s.reached_goal);
+        // Reached at x = 9.7 m, i.e. 19.4 s after the first sample.
+        assert!((s.time_s - 19.4).abs() < 0.03, "{}", s.time_s);
+        assert!((s.person_path_m - 9.7).abs() < 0.02, "{}", s.person_path_m);
+        assert_eq!(s.speed_straight_median_mps, Some(0.5));
+        assert!((s.speed_ratio_straight.unwrap() - 0.625).abs() < 1e-12);
+        assert!((s.distance_mean_m - 1.2).abs() < 1e-9 && s.distance_std_m < 1e-9);
+        assert!((s.speed_difference_mean_mps - 0.1).abs() < 1e-9);
+        assert!((s.tension_mean_n - 5.5).abs() < 0.01 && s.tension_max_n == 6.0);
+        // |ΔF| = 1 N every 20 ms.
+        assert!((s.tension_rate_mean_nps - 50.0).abs() < 1e-6);
+        // Collisions count from the run's start: one more than before it.
+        assert_eq!((s.collisions, s.robot_collisions), (1, 1));
+        assert_eq!(s.person_id, "v05");
+    }
+
+    #[test]
+    fn status_messages_give_latency_solve_times_fallbacks_and_interventions() {
+        let mut m = RunMetrics::new((100.0, 0.0), 0.3);
+        let count = |n| msgs::InterventionCount {
+            reason: msgs::InterventionReason::Deadman as i32,
+            count: n,
+        };
+        let clamped = |n| msgs::InterventionCount {
+            reason: msgs::InterventionReason::VelocityClamped as i32,
+            count: n,
+        };
+        // Before the run starts nothing counts.
+        m.on_gateway_status(&msgs::GatewayStatus {
+            control_latency_ms: vec![100.0],
+            ..Default::default()
+        });
+        m.on_person(&person(1.0, 0.0, 0.0));
+        for (i, latency) in [[4.0, 6.0], [5.0, 30.0]].into_iter().enumerate() {
+            m.on_gateway_status(&msgs::GatewayStatus {
+                control_latency_ms: latency.to_vec(),
+                interventions: vec![count(3 + 2 * i as u64), clamped(10 + 7 * i as u64)],
+                mode: msgs::GatewayMode::DeadmanStop as i32,
+                ..Default::default()
+            });
+        }
+        for (outcome, period_s) in [("solved", 0.008), ("solved", 0.012), ("fallback", 0.0)] {
+            m.on_mpc_status(&msgs::MpcStatus {
+                outcome: outcome.into(),
+                period_time_s: period_s,
+                ..Default::default()
+            });
+        }
+        let s = m.summary(&BTreeMap::from([("mpc".to_owned(), 1)]));
+        assert!(!s.reached_goal);
+        assert_eq!(s.control_latency_samples, 4);
+        assert_eq!(s.control_latency_p50_ms, Some(5.0));
+        assert_eq!(s.control_latency_p99_ms, Some(30.0));
+        assert_eq!((s.mpc_solved, s.fallbacks), (2, 1));
+        assert_eq!(s.mpc_solve_p99_ms, Some(12.0));
+        assert_eq!((s.interventions, s.clamped_ticks), (2, 7));
+        assert_eq!(
+            s.interventions_by_reason.get("INTERVENTION_REASON_DEADMAN"),
+            Some(&2)
+        );
+        assert_eq!(s.deadman_status_count, 2);
+        assert_eq!(s.service_restarts.get("mpc"), Some(&1));
+    }
+}

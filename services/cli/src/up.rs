@@ -1,0 +1,735 @@
+//! `bvip up`: the whole guiding loop in one command. Starts a Zenoh router and the five services as their
+//! own OS processes (the gateway on its simulation backend), sends the goal, shows the run live, stops
+//! everything at the goal, at the time limit or on Ctrl-C, and prints the run's summary.
+//!
+//! Every number it reports comes from the simulation and is simulated.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use bvip_bus::{Bus, BusConfig, Mode, topics};
+use bvip_cli::run_metrics::{RunMetrics, Summary};
+use bvip_msgs as msgs;
+use indicatif::{ProgressBar, ProgressStyle};
+
+use crate::fleet::{Fleet, Spec};
+
+/// The default map, relative to the project: a hall made for the project (`deploy/maps/make_hall.py`).
+pub const DEFAULT_MAP: &str = "deploy/maps/hall.yaml";
+/// Where the robot starts on the default map, m.
+pub const DEFAULT_START: (f64, f64) = (3.2, 3.0);
+/// The goal on the default map, m: across the hall, past its cabinet, table and pillar.
+pub const DEFAULT_GOAL: (f64, f64) = (17.5, 5.0);
+/// The ONNX models, relative to the project.
+pub const DEFAULT_MODELS: &str = "onnx/models";
+/// How long the services have to come up and report their liveliness.
+const STARTUP_TIMEOUT: Duration = Duration::from_secs(60);
+/// How often the goal is re-sent until the planner has a path (a late planner still gets it).
+const GOAL_RESEND: Duration = Duration::from_secs(2);
+/// How often exited services are looked for and the headless progress line is logged.
+const SUPERVISE_EVERY: Duration = Duration::from_millis(250);
+const HEADLESS_PROGRESS_EVERY: Duration = Duration::from_secs(5);
+/// The services, in start order: the gateway first so the states flow when the others come up.
+const SERVICES: [&str; 5] = ["gateway", "mapping", "planner", "predictor", "mpc"];
+
+/// The HMP the forecasts (and the MPC) use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Model {
+    /// Temporal convolutional network (the paper's best; the predictor streams it, the MPC then
+    /// linearises the CNN, since the streamed TCN does not fit its period).
+    Tcn,
+    /// Long short-term memory network.
+    Lstm,
+    /// Convolutional network.
+    Cnn,
+    /// Affine baseline.
+    Linear,
+}
+
+impl Model {
+    fn name(self) -> &'static str {
+        match self {
+            Model::Tcn => "tcn",
+            Model::Lstm => "lstm",
+            Model::Cnn => "cnn",
+            Model::Linear => "linear",
+        }
+    }
+
+    /// The HMP the MPC linearises: window models only.
+    fn mpc_name(self) -> &'static str {
+        match self {
+            Model::Tcn => "cnn",
+            other => other.name(),
+        }
+    }
+}
+
+/// Flags of `bvip up`.
+#[derive(Debug, clap::Args)]
+pub struct UpArgs {
+    /// Map (ROS .yaml or MovingAI .map) [default: the project's deploy/maps/hall.yaml]. With another
+    /// map, give --start and --goal too.
+    #[arg(long, value_name = "FILE")]
+    pub map: Option<PathBuf>,
+    /// The simulated person (`bvip sim people` lists them): v01..v10, h01..h10.
+    #[arg(long, default_value = "v05")]
+    pub person: String,
+    /// Where the robot starts, m; the person starts 1.5 m behind its leash attachment [default on the
+    /// default map: 3.2,3.0].
+    #[arg(long, value_name = "X,Y", value_parser = parse_xy)]
+    pub start: Option<(f64, f64)>,
+    /// The robot's heading at the start, degrees [default: towards the goal].
+    #[arg(long, value_name = "DEG", allow_negative_numbers = true)]
+    pub start_yaw_deg: Option<f64>,
+    /// Where to guide the person, m [default on the default map: 17.5,5.0].
+    #[arg(long, value_name = "X,Y", value_parser = parse_xy)]
+    pub goal: Option<(f64, f64)>,
+    /// The goal counts as reached when the person is this close, m.
+    #[arg(long, default_value_t = 0.5, value_name = "M")]
+    pub tolerance: f64,
+    /// HMP of the forecasts and the MPC.
+    #[arg(long, value_enum, default_value = "cnn")]
+    pub model: Model,
+    /// Give up after this many seconds of guiding.
+    #[arg(long, default_value_t = 180.0, value_name = "SECONDS")]
+    pub timeout: f64,
+    /// Write the summary as JSON to this file.
+    #[arg(long, value_name = "FILE.json")]
+    pub summary: Option<PathBuf>,
+    /// Record the run (ground truth, leash, commands, statuses) as JSON lines to this file.
+    #[arg(long, value_name = "FILE")]
+    pub record: Option<PathBuf>,
+    /// Folder for the services' logs and `pids.json` [default: a new folder under the system temp dir].
+    #[arg(long, value_name = "DIR")]
+    pub log_dir: Option<PathBuf>,
+    /// Folder of the service binaries [default: the folder of this `bvip`].
+    #[arg(long, value_name = "DIR")]
+    pub bin_dir: Option<PathBuf>,
+    /// Folder of the ONNX models and their sidecars [default: the project's onnx/models].
+    #[arg(long, value_name = "DIR")]
+    pub models: Option<PathBuf>,
+    /// TCP port of the router on 127.0.0.1 [default: a free one].
+    #[arg(long)]
+    pub port: Option<u16>,
+    /// Seed of the simulation.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Stop the run when a service exits instead of restarting it.
+    #[arg(long)]
+    pub no_restart: bool,
+}
+
+fn parse_xy(s: &str) -> Result<(f64, f64), String> {
+    let (x, y) = s
+        .split_once(',')
+        .ok_or_else(|| format!("`{s}`: expected X,Y in metres, e.g. 3.2,3.0"))?;
+    let parse = |v: &str| {
+        v.trim()
+            .parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite())
+            .ok_or_else(|| format!("`{v}` in `{s}` is not a finite number of metres"))
+    };
+    Ok((parse(x)?, parse(y)?))
+}
+
+/// A project file: `rel` under the working directory when it is there (a checkout), else under the
+/// project this binary was built from.
+fn project_path(rel: &str) -> PathBuf {
+    let here = PathBuf::from(rel);
+    if here.exists() {
+        return here;
+    }
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../..")
+        .join(rel)
+}
+
+fn absolute(p: &Path) -> anyhow::Result<PathBuf> {
+    std::fs::canonicalize(p).with_context(|| format!("{} not found", p.display()))
+}
+
+/// The run's geometry, checked against the map.
+#[derive(Debug)]
+struct Scenario {
+    map: PathBuf,
+    robot: (f64, f64, f64),
+    person: (f64, f64),
+    goal: (f64, f64),
+}
+
+fn scenario(args: &UpArgs) -> anyhow::Result<Scenario> {
+    let (map, start, goal) = match &args.map {
+        None => (
+            project_path(DEFAULT_MAP),
+            args.start.unwrap_or(DEFAULT_START),
+            args.goal.unwrap_or(DEFAULT_GOAL),
+        ),
+        Some(m) => (
+            m.clone(),
+            args.start.context(
+                "--start X,Y is needed with --map (the default start is for the default map)",
+            )?,
+            args.goal.context(
+                "--goal X,Y is needed with --map (the default goal is for the default map)",
+            )?,
+        ),
+    };
+    let map = absolute(&map).context("the map")?;
+    let grid = bvip_grid::load(&map).with_context(|| format!("cannot load {}", map.display()))?;
+    let yaw = match args.start_yaw_deg {
+        Some(d) => d.to_radians(),
+        None => (goal.1 - start.1).atan2(goal.0 - start.0),
+    };
+    // Where the gateway's simulation puts the person: 1.5 m behind the leash attachment.
+    let back = bvip_sim::SimParams::default().leash.attach_x_m - 1.5;
+    let person = (start.0 + yaw.cos() * back, start.1 + yaw.sin() * back);
+    for (what, (x, y), r) in [
+        (
+            "the robot's start (--start)",
+            start,
+            msgs::defaults::ROBOT_RADIUS_M,
+        ),
+        (
+            "the person's start (1.5 m behind the robot; turn it with --start-yaw-deg)",
+            person,
+            msgs::defaults::PERSON_RADIUS_M,
+        ),
+        ("the goal (--goal)", goal, msgs::defaults::PERSON_RADIUS_M),
+    ] {
+        anyhow::ensure!(
+            grid.disc_is_free(x, y, r),
+            "{what} ({x:.2}, {y:.2}) is not free on {} (within {r} m of an obstacle, unknown or \
+             outside the map)",
+            map.display()
+        );
+    }
+    Ok(Scenario {
+        map,
+        robot: (start.0, start.1, yaw),
+        person,
+        goal,
+    })
+}
+
+fn free_port() -> anyhow::Result<u16> {
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").context("cannot find a free port")?;
+    Ok(listener.local_addr()?.port())
+}
+
+/// Runs the whole loop; `node` are the tool's own flags, passed on to every service.
+pub async fn run(
+    args: UpArgs,
+    node: &bvip_node::NodeArgs,
+    bus_config: &BusConfig,
+) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        args.tolerance.is_finite() && args.tolerance > 0.0,
+        "--tolerance must be a positive number of metres"
+    );
+    anyhow::ensure!(
+        args.timeout.is_finite() && args.timeout > 0.0,
+        "--timeout must be a positive number of seconds"
+    );
+    let scenario = scenario(&args)?;
+    let bin_dir = match &args.bin_dir {
+        Some(d) => d.clone(),
+        None => std::env::current_exe()
+            .context("cannot find this executable")?
+            .parent()
+            .context("this executable has no folder")?
+            .to_owned(),
+    };
+    let models = absolute(
+        &args
+            .models
+            .clone()
+            .unwrap_or_else(|| project_path(DEFAULT_MODELS)),
+    )
+    .context("the models folder (--models)")?;
+    let log_dir = args
+        .log_dir
+        .clone()
+        .unwrap_or_else(|| std::env::temp_dir().join(format!("bvip-up-{}", std::process::id())));
+    let port = match args.port {
+        Some(p) => p,
+        None => free_port()?,
+    };
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let programs: Vec<(String, PathBuf)> = SERVICES
+        .iter()
+        .map(|s| {
+            Ok((
+                s.to_string(),
+                Fleet::binary(&bin_dir, &format!("bvip-{s}"))?,
+            ))
+        })
+        .collect::<anyhow::Result<_>>()?;
+
+    let mut fleet = Fleet::new(&log_dir)?;
+    eprintln!(
+        "bvip up: {} on {}: robot at ({:.2}, {:.2}), person {} at ({:.2}, {:.2}), goal ({:.2}, {:.2}), HMP {}; logs in {}",
+        endpoint,
+        scenario.map.display(),
+        scenario.robot.0,
+        scenario.robot.1,
+        args.person,
+        scenario.person.0,
+        scenario.person.1,
+        scenario.goal.0,
+        scenario.goal.1,
+        args.model.name(),
+        log_dir.display()
+    );
+    let mut common = vec!["--connect".to_owned(), endpoint.clone()];
+    if let Some(c) = &node.config {
+        common.extend(["--config".to_owned(), c.display().to_string()]);
+    }
+    if let Some(id) = &node.robot_id {
+        common.extend(["--robot-id".to_owned(), id.clone()]);
+    }
+    let this = std::env::current_exe().context("cannot find this executable")?;
+    let mut router_args = vec!["router".to_owned(), "--listen".to_owned(), endpoint.clone()];
+    router_args.extend(common[2..].iter().cloned());
+    fleet.start(Spec {
+        name: "router".into(),
+        program: this,
+        args: router_args,
+        env: Vec::new(),
+    })?;
+    let result = guide(
+        &args, &scenario, &models, &endpoint, &common, &programs, bus_config, &mut fleet,
+    )
+    .await;
+    let killed = fleet.stop().await;
+    if !killed.is_empty() {
+        eprintln!(
+            "bvip up: killed after {:?} without stopping: {killed:?}",
+            crate::fleet::STOP_GRACE
+        );
+    }
+    let summary = result?;
+    print_summary(&summary);
+    if let Some(path) = &args.summary {
+        std::fs::write(path, serde_json::to_string_pretty(&summary)? + "\n")
+            .with_context(|| format!("cannot write the summary to {}", path.display()))?;
+    }
+    anyhow::ensure!(
+        summary.reached_goal,
+        "the person did not reach the goal within {} s (simulated run; logs in {})",
+        args.timeout,
+        log_dir.display()
+    );
+    Ok(())
+}
+
+/// The environment that sets each service up for this run.
+fn service_env(service: &str, args: &UpArgs, s: &Scenario, models: &Path) -> Vec<(String, String)> {
+    let kv = |k: &str, v: String| (k.to_owned(), v);
+    match service {
+        "gateway" => vec![
+            kv("BVIP_GATEWAY__SIM__MAP", s.map.display().to_string()),
+            kv("BVIP_GATEWAY__SIM__PERSON", args.person.clone()),
+            kv("BVIP_GATEWAY__SIM__ROBOT_X_M", s.robot.0.to_string()),
+            kv("BVIP_GATEWAY__SIM__ROBOT_Y_M", s.robot.1.to_string()),
+            kv("BVIP_GATEWAY__SIM__ROBOT_YAW_RAD", s.robot.2.to_string()),
+            kv("BVIP_GATEWAY__SIM__SEED", args.seed.to_string()),
+        ],
+        "mapping" => vec![kv("BVIP_MAPPING__MAP", s.map.display().to_string())],
+        "predictor" => vec![
+            kv("BVIP_PREDICTOR__MODELS_DIR", models.display().to_string()),
+            kv("BVIP_PREDICTOR__HMP_MODEL", args.model.name().to_owned()),
+        ],
+        "mpc" => vec![
+            kv("BVIP_MPC__MODELS_DIR", models.display().to_string()),
+            kv("BVIP_MPC__HMP_MODEL", args.model.mpc_name().to_owned()),
+        ],
+        _ => Vec::new(),
+    }
+}
+
+/// Opens the tool's own session on the router, retrying while the router comes up.
+async fn open_bus(config: &BusConfig, endpoint: &str) -> anyhow::Result<Bus> {
+    let mut config = config.clone();
+    config.mode = Some(Mode::Client);
+    config.connect = Some(vec![endpoint.to_owned()]);
+    let deadline = Instant::now() + Duration::from_secs(15);
+    loop {
+        match Bus::open(&config).await {
+            Ok(bus) => return Ok(bus),
+            Err(e) if Instant::now() > deadline => {
+                return Err(e).context(format!("cannot reach the router at {endpoint}"));
+            }
+            Err(_) => tokio::time::sleep(Duration::from_millis(200)).await,
+        }
+    }
+}
+
+fn exited_error(fleet: &Fleet, name: &str, status: &str) -> anyhow::Error {
+    let log = fleet.log_path(name);
+    let tail = std::fs::read_to_string(&log)
+        .map(|s| {
+            let lines: Vec<&str> = s.lines().collect();
+            lines[lines.len().saturating_sub(15)..].join("\n")
+        })
+        .unwrap_or_default();
+    anyhow::anyhow!(
+        "{name} exited ({status}); its log {}:\n{tail}",
+        log.display()
+    )
+}
+
+#[allow(clippy::too_many_arguments)]
+async fn guide(
+    args: &UpArgs,
+    scenario: &Scenario,
+    models: &Path,
+    endpoint: &str,
+    common: &[String],
+    programs: &[(String, PathBuf)],
+    bus_config: &BusConfig,
+    fleet: &mut Fleet,
+) -> anyhow::Result<Summary> {
+    let bus = open_bus(bus_config, endpoint).await?;
+    for (name, program) in programs {
+        fleet.start(Spec {
+            name: name.clone(),
+            program: program.clone(),
+            args: common.to_vec(),
+            env: service_env(name, args, scenario, models),
+        })?;
+    }
+    // Every service alive (liveliness), or the first to die explains why.
+    let deadline = Instant::now() + STARTUP_TIMEOUT;
+    loop {
+        if let Some((name, status)) = fleet.first_exited()? {
+            return Err(exited_error(fleet, &name, &status));
+        }
+        let alive = bus.alive_services(Duration::from_millis(500)).await?;
+        let missing: Vec<&str> = SERVICES
+            .iter()
+            .copied()
+            .filter(|s| !alive.iter().any(|a| a == s))
+            .collect();
+        if missing.is_empty() {
+            break;
+        }
+        anyhow::ensure!(
+            Instant::now() < deadline,
+            "{missing:?} not up within {STARTUP_TIMEOUT:?}; see their logs in {}",
+            fleet
+                .log_path("")
+                .parent()
+                .unwrap_or(Path::new("."))
+                .display()
+        );
+        tokio::time::sleep(Duration::from_millis(250)).await;
+    }
+    eprintln!("bvip up: all five services are up; sending the goal");
+    let truth_human = bus.subscriber(topics::SIM_TRUTH_HUMAN).await?;
+    let truth_robot = bus.subscriber(topics::SIM_TRUTH_ROBOT).await?;
+    let leash = bus.subscriber(topics::LEASH_STATE).await?;
+    let path = bus.subscriber(topics::PATH).await?;
+    let gateway = bus.subscriber(topics::GATEWAY_STATUS).await?;
+    let mpc = bus.subscriber(topics::MPC_STATUS).await?;
+    let sim = bus.subscriber(topics::SIM_STATUS).await?;
+    let leash_cmd = bus.subscriber(topics::LEASH_COMMAND).await?;
+    let goal_pub = bus.publisher(topics::GOAL).await?;
+    let goal = msgs::Goal {
+        position: Some(msgs::Vec2 {
+            x: scenario.goal.0,
+            y: scenario.goal.1,
+        }),
+        tolerance_m: args.tolerance,
+        goal_id: "bvip-up".into(),
+        ..Default::default()
+    };
+    let mut recorder = match &args.record {
+        Some(p) => Some(Recorder {
+            out: std::io::BufWriter::new(
+                std::fs::File::create(p)
+                    .with_context(|| format!("cannot create {}", p.display()))?,
+            ),
+            codec: bvip_cli::JsonCodec::new()?,
+            started: Instant::now(),
+        }),
+        None => None,
+    };
+    let mut metrics = RunMetrics::new(scenario.goal, args.tolerance);
+    let progress = ProgressBar::new_spinner();
+    progress.set_style(ProgressStyle::with_template(
+        "{spinner} {elapsed:>4} {msg}",
+    )?);
+    let mut live = Live::default();
+    let started = Instant::now();
+    let run_until = started + Duration::from_secs_f64(args.timeout);
+    let mut have_path = false;
+    let mut last_goal: Option<Instant> = None;
+    let mut last_supervise = Instant::now();
+    let mut last_headless = Instant::now();
+    let mut tick = tokio::time::interval(SUPERVISE_EVERY);
+    let shutdown = bvip_node::shutdown_signal();
+    tokio::pin!(shutdown);
+    loop {
+        if !have_path && last_goal.is_none_or(|t| t.elapsed() >= GOAL_RESEND) {
+            goal_pub.put(&goal).await?;
+            last_goal = Some(Instant::now());
+        }
+        tokio::select! {
+            r = truth_human.recv() => {
+                let m = r?.message;
+                record(&mut recorder, topics::SIM_TRUTH_HUMAN.name, &m)?;
+                if have_path { metrics.on_person(&m); }
+                live.person_speed_mps = m.velocity.map_or(0.0, |v| v.x.hypot(v.y));
+            }
+            r = truth_robot.recv() => {
+                let m = r?.message;
+                record(&mut recorder, topics::SIM_TRUTH_ROBOT.name, &m)?;
+                metrics.on_robot(&m);
+                live.robot_speed_mps = m.twist.map_or(0.0, |v| v.vx.hypot(v.vy));
+            }
+            r = leash.recv() => {
+                let m = r?.message;
+                record(&mut recorder, topics::LEASH_STATE.name, &m)?;
+                metrics.on_leash(&m);
+                live.leash = (m.length_m, m.tension_n);
+            }
+            r = path.recv() => {
+                let m = r?.message;
+                record(&mut recorder, topics::PATH.name, &m)?;
+                metrics.on_path(&m);
+                have_path = true;
+            }
+            r = gateway.recv() => {
+                let m = r?.message;
+                record(&mut recorder, topics::GATEWAY_STATUS.name, &m)?;
+                metrics.on_gateway_status(&m);
+                live.gateway_mode = msgs::GatewayMode::try_from(m.mode)
+                    .map(|g| g.as_str_name().trim_start_matches("GATEWAY_MODE_").to_lowercase())
+                    .unwrap_or_default();
+            }
+            r = mpc.recv() => {
+                let m = r?.message;
+                record(&mut recorder, topics::MPC_STATUS.name, &m)?;
+                metrics.on_mpc_status(&m);
+                live.mpc_ms = m.period_time_s * 1e3;
+                live.mpc_outcome = m.outcome.clone();
+            }
+            r = sim.recv() => {
+                let m = r?.message;
+                record(&mut recorder, topics::SIM_STATUS.name, &m)?;
+                metrics.on_sim_status(&m);
+                live.comfortable_mps = m.comfortable_speed_mps;
+            }
+            r = leash_cmd.recv() => {
+                let m = r?.message;
+                record(&mut recorder, topics::LEASH_COMMAND.name, &m)?;
+            }
+            _ = tick.tick() => {}
+            _ = &mut shutdown => {
+                eprintln!("bvip up: interrupted; stopping the services");
+                break;
+            }
+        }
+        if metrics.reached() || Instant::now() > run_until {
+            break;
+        }
+        if last_supervise.elapsed() >= SUPERVISE_EVERY {
+            last_supervise = Instant::now();
+            if args.no_restart {
+                if let Some((name, status)) = fleet.first_exited()? {
+                    return Err(exited_error(fleet, &name, &status));
+                }
+            } else {
+                for (name, status) in fleet.restart_exited()? {
+                    progress
+                        .suspend(|| eprintln!("bvip up: {name} exited ({status}); restarted it"));
+                }
+            }
+            live.distance_to_goal_m = metrics.distance_to_goal_m();
+            progress.set_message(live.line());
+            progress.tick();
+            if progress.is_hidden() && last_headless.elapsed() >= HEADLESS_PROGRESS_EVERY {
+                last_headless = Instant::now();
+                eprintln!(
+                    "bvip up: t {:5.1} s {}",
+                    started.elapsed().as_secs_f64(),
+                    live.line()
+                );
+            }
+        }
+    }
+    progress.finish_and_clear();
+    if let Some(r) = recorder.as_mut() {
+        std::io::Write::flush(&mut r.out).context("cannot write the record")?;
+    }
+    let summary = metrics.summary(fleet.restarts());
+    drop((
+        truth_human,
+        truth_robot,
+        leash,
+        path,
+        gateway,
+        mpc,
+        sim,
+        leash_cmd,
+        goal_pub,
+    ));
+    bus.close().await?;
+    Ok(summary)
+}
+
+/// What the progress line shows.
+#[derive(Debug, Default)]
+struct Live {
+    distance_to_goal_m: Option<f64>,
+    person_speed_mps: f64,
+    comfortable_mps: f64,
+    robot_speed_mps: f64,
+    leash: (f64, f64),
+    mpc_ms: f64,
+    mpc_outcome: String,
+    gateway_mode: String,
+}
+
+impl Live {
+    fn line(&self) -> String {
+        format!(
+            "goal {} | person {:.2} m/s (comfortable {:.2}) | robot {:.2} m/s | leash {:.2} m {:4.1} N | mpc {:4.1} ms {} | gateway {} [simulated]",
+            self.distance_to_goal_m
+                .map_or("  ?  ".to_owned(), |d| format!("{d:5.1} m")),
+            self.person_speed_mps,
+            self.comfortable_mps,
+            self.robot_speed_mps,
+            self.leash.0,
+            self.leash.1,
+            self.mpc_ms,
+            self.mpc_outcome,
+            self.gateway_mode
+        )
+    }
+}
+
+/// The `--record` file: one `{"t_s", "topic", "message"}` JSON object per message received.
+struct Recorder {
+    out: std::io::BufWriter<std::fs::File>,
+    codec: bvip_cli::JsonCodec,
+    started: Instant,
+}
+
+fn record<M: prost::Message + prost::Name>(
+    out: &mut Option<Recorder>,
+    topic: &str,
+    message: &M,
+) -> anyhow::Result<()> {
+    if let Some(Recorder {
+        out: w,
+        codec,
+        started,
+    }) = out
+    {
+        let json = codec
+            .to_json(&M::full_name(), &message.encode_to_vec())
+            .context("cannot record a message")?;
+        let t_s = (started.elapsed().as_secs_f64() * 1e3).round() / 1e3;
+        let line = serde_json::json!({"t_s": t_s, "topic": topic, "message": json});
+        std::io::Write::write_all(w, format!("{line}\n").as_bytes())
+            .context("cannot write the record")?;
+    }
+    Ok(())
+}
+
+fn opt(v: Option<f64>, unit: &str) -> String {
+    v.map_or("n/a".to_owned(), |v| format!("{v:.2} {unit}"))
+}
+
+fn print_summary(s: &Summary) {
+    let restarts: u64 = s.service_restarts.values().sum();
+    println!("summary (simulated run, person {}):", s.person_id);
+    println!(
+        "  reached goal        {}  in {:.1} s, walked {:.1} m, {:.2} m from the goal at the end",
+        s.reached_goal, s.time_s, s.person_path_m, s.final_distance_to_goal_m
+    );
+    println!(
+        "  collisions          {} (robot {}, person {})",
+        s.collisions, s.robot_collisions, s.person_collisions
+    );
+    println!(
+        "  person speed        mean {:.2} m/s, straight median {} = {} of comfortable {:.2} m/s",
+        s.person_speed_mean_mps,
+        opt(s.speed_straight_median_mps, "m/s"),
+        s.speed_ratio_straight
+            .map_or("n/a".to_owned(), |r| format!("{:.0}%", r * 100.0)),
+        s.comfortable_speed_mps
+    );
+    println!(
+        "  robot-person        distance {:.2} ± {:.2} m, speed difference {:.2} m/s",
+        s.distance_mean_m, s.distance_std_m, s.speed_difference_mean_mps
+    );
+    println!(
+        "  tension             mean {:.1} N, max {:.1} N, |dF/dt| mean {:.1} N/s, p99 {:.1} N/s",
+        s.tension_mean_n, s.tension_max_n, s.tension_rate_mean_nps, s.tension_rate_p99_nps
+    );
+    println!(
+        "  control latency     p50 {}, p99 {} ({} commands)",
+        opt(s.control_latency_p50_ms, "ms"),
+        opt(s.control_latency_p99_ms, "ms"),
+        s.control_latency_samples
+    );
+    println!(
+        "  mpc period          p50 {}, p99 {} ({} solved, {} fallbacks, {} stops)",
+        opt(s.mpc_solve_p50_ms, "ms"),
+        opt(s.mpc_solve_p99_ms, "ms"),
+        s.mpc_solved,
+        s.fallbacks,
+        s.mpc_stops
+    );
+    println!(
+        "  safety              {} interventions, {} clamped ticks {:?}, {} restarts {:?}",
+        s.interventions, s.clamped_ticks, s.interventions_by_reason, restarts, s.service_restarts
+    );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn xy_parses_and_names_what_is_wrong() {
+        assert_eq!(parse_xy("3.2, -1").unwrap(), (3.2, -1.0));
+        assert!(parse_xy("3.2").unwrap_err().contains("expected X,Y"));
+        assert!(parse_xy("3.2,nan").unwrap_err().contains("not a finite"));
+    }
+
+    #[test]
+    fn the_default_scenario_is_free_and_a_start_in_the_cabinet_is_refused() {
+        let args = |start: Option<(f64, f64)>| UpArgs {
+            map: None,
+            person: "v05".into(),
+            start,
+            start_yaw_deg: None,
+            goal: None,
+            tolerance: 0.5,
+            model: Model::Cnn,
+            timeout: 1.0,
+            summary: None,
+            record: None,
+            log_dir: None,
+            bin_dir: None,
+            models: None,
+            port: None,
+            seed: 1,
+            no_restart: false,
+        };
+        let s = scenario(&args(None)).unwrap();
+        assert_eq!(s.goal, DEFAULT_GOAL);
+        assert!(s.person.0 < s.robot.0, "the person starts behind the robot");
+        let err = scenario(&args(Some((6.7, 0.7)))).unwrap_err().to_string();
+        assert!(
+            err.contains("robot's start") && err.contains("not free"),
+            "{err}"
+        );
+    }
+}

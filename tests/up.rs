@@ -1,0 +1,254 @@
+//! `bvip up` headless, as a user runs it: a router and the five services as separate processes guide
+//! a simulated person to the goal. Slow, medium and fast walkers on the project's default map, a medium
+//! walker down a corridor of the Willow Garage map from the shared data; and the MPC killed mid-run: the
+//! gateway stops the robot, `bvip up` restarts the MPC, and the run still reaches the goal. Every figure
+//! here is simulated.
+//!
+//! These tests run the release binaries (an unoptimised MPC misses its 20 ms period: measured in a debug
+//! build, p50 21 ms, and the Willow corridor then saw collisions), and they run alone (see
+//! `.config/nextest.toml`): the loop needs the machine's cores in real time.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use bvip_system_tests::{Proc, release_bin};
+
+/// Slow, medium and fast walkers among the ten simulated volunteers (`bvip sim people`): the slowest
+/// (0.42 m/s), the middle (0.83 m/s) and v07 (1.06 m/s). The three fastest (1.18-1.35 m/s) are not
+/// guided reliably yet: they outwalk the robot and the MPC loses them (see the MPC issue).
+const WALKERS: [&str; 3] = ["v01", "v05", "v07"];
+
+/// Willow Garage: 10 m down the corridor at x = 18.4 m (the robot starts heading north, +90°).
+const WILLOW: &str = "maps/ros/willow_garage/willow-2010-02-18-0.10.yaml";
+const WILLOW_START: &str = "18.4,17.6";
+const WILLOW_GOAL: &str = "18.4,26.0";
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("bvip-up-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn models() -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("onnx/models")
+        .display()
+        .to_string()
+}
+
+/// `bvip up` with `extra` flags to completion; its summary.
+fn up(name: &str, extra: &[&str]) -> serde_json::Value {
+    let dir = scratch(name);
+    let summary = dir.join("summary.json");
+    let mut args = vec![
+        "up".to_owned(),
+        "--summary".into(),
+        summary.display().to_string(),
+        "--log-dir".into(),
+        dir.display().to_string(),
+        "--models".into(),
+        models(),
+        "--timeout".into(),
+        "150".into(),
+    ];
+    args.extend(extra.iter().map(|s| s.to_string()));
+    let started = Instant::now();
+    let out = Command::new(release_bin("bvip"))
+        .args(&args)
+        .output()
+        .expect("bvip up runs");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    eprintln!(
+        "bvip {} ({:.0} s):\n{stdout}{stderr}",
+        args.join(" "),
+        started.elapsed().as_secs_f64()
+    );
+    let text = std::fs::read_to_string(&summary)
+        .unwrap_or_else(|e| panic!("bvip up wrote no summary ({e}); exit {:?}", out.status));
+    let s: serde_json::Value = serde_json::from_str(&text).expect("summary is JSON");
+    assert_eq!(
+        out.status.success(),
+        s["reached_goal"] == true,
+        "the exit status says whether the goal was reached"
+    );
+    s
+}
+
+fn assert_guided(s: &serde_json::Value, person: &str) {
+    assert_eq!(s["person_id"], person, "{s:#}");
+    assert_eq!(s["reached_goal"], true, "{s:#}");
+    assert_eq!(s["collisions"], 0, "{s:#}");
+    // Every key the issue names is there.
+    for key in [
+        "time_s",
+        "speed_ratio_straight",
+        "distance_mean_m",
+        "distance_std_m",
+        "control_latency_p99_ms",
+        "mpc_solve_p99_ms",
+        "fallbacks",
+        "interventions",
+    ] {
+        assert!(s.get(key).is_some(), "summary has {key}: {s:#}");
+    }
+    assert!(
+        s["control_latency_samples"].as_u64().unwrap() > 100,
+        "{s:#}"
+    );
+}
+
+fn willow() -> Option<String> {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/data")
+        .join(WILLOW);
+    if path.is_file() {
+        Some(path.display().to_string())
+    } else {
+        eprintln!(
+            "SKIPPED: {} is missing (the shared data lives in ../shared/data)",
+            path.display()
+        );
+        None
+    }
+}
+
+#[test]
+fn a_slow_walker_is_guided_to_the_goal_on_the_default_map() {
+    assert_guided(&up("default-slow", &["--person", WALKERS[0]]), WALKERS[0]);
+}
+
+#[test]
+fn a_medium_walker_is_guided_to_the_goal_on_the_default_map() {
+    assert_guided(&up("default-medium", &["--person", WALKERS[1]]), WALKERS[1]);
+}
+
+#[test]
+fn a_fast_walker_is_guided_to_the_goal_on_the_default_map() {
+    assert_guided(&up("default-fast", &["--person", WALKERS[2]]), WALKERS[2]);
+}
+
+fn willow_run(name: &str, person: &str) {
+    let Some(map) = willow() else { return };
+    let s = up(
+        name,
+        &[
+            "--person",
+            person,
+            "--map",
+            &map,
+            "--start",
+            WILLOW_START,
+            "--goal",
+            WILLOW_GOAL,
+            "--start-yaw-deg",
+            "90",
+        ],
+    );
+    assert_guided(&s, person);
+}
+
+// Only the medium walker on Willow Garage: in this 1.3 m wide corridor the slow walker (v01) reached
+// the goal with collisions and v07 did not reach it within 150 s (measured with these tests' release
+// binaries; the MPC issue's known weakness in tight spaces). They join this file when they pass.
+#[test]
+fn a_medium_walker_is_guided_down_a_willow_garage_corridor() {
+    willow_run("willow-medium", WALKERS[1]);
+}
+
+/// The robot's speed in a `sim/truth/robot` record line.
+fn robot_speed(m: &serde_json::Value) -> f64 {
+    let t = &m["twist"];
+    let v = |k: &str| t[k].as_f64().unwrap_or(0.0);
+    v("vx").hypot(v("vy"))
+}
+
+#[test]
+fn killing_the_mpc_mid_run_stops_the_robot_and_its_restart_resumes_the_run() {
+    let dir = scratch("mpc-kill");
+    let summary = dir.join("summary.json");
+    let record = dir.join("record.jsonl");
+    let (s, r, d, m) = (
+        summary.display().to_string(),
+        record.display().to_string(),
+        dir.display().to_string(),
+        models(),
+    );
+    let mut run = Proc::start_program(
+        "bvip",
+        &release_bin("bvip"),
+        &[
+            "up",
+            "--summary",
+            &s,
+            "--record",
+            &r,
+            "--log-dir",
+            &d,
+            "--models",
+            &m,
+            "--timeout",
+            "150",
+        ],
+        &[],
+    );
+    // Once the robot is under way (its speed in the record above 0.3 m/s), kill the MPC outright.
+    let deadline = Instant::now() + Duration::from_secs(90);
+    let moving = loop {
+        assert!(Instant::now() < deadline, "the robot never got under way");
+        let text = std::fs::read_to_string(&record).unwrap_or_default();
+        if text
+            .lines()
+            .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+            .any(|l| l["topic"] == "sim/truth/robot" && robot_speed(&l["message"]) > 0.3)
+        {
+            break text.lines().count();
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    let pids: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("pids.json")).unwrap()).unwrap();
+    let mpc = pids["mpc"].as_i64().expect("the MPC's pid") as i32;
+    let pid = rustix::process::Pid::from_raw(mpc).unwrap();
+    rustix::process::kill_process(pid, rustix::process::Signal::KILL).unwrap();
+    assert_eq!(
+        run.wait(Duration::from_secs(170)),
+        Some(true),
+        "bvip up reached the goal after the MPC's restart"
+    );
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    assert_eq!(s["service_restarts"]["mpc"], 1, "{s:#}");
+    assert_eq!(s["collisions"], 0, "{s:#}");
+    assert!(
+        s["interventions_by_reason"]["INTERVENTION_REASON_DEADMAN"]
+            .as_u64()
+            .unwrap_or(0)
+            >= 1,
+        "the gateway's deadman stopped the robot: {s:#}"
+    );
+    // After the kill, the first deadman status; within 1.5 s of it the robot is (almost) still.
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(&record)
+        .unwrap()
+        .lines()
+        .skip(moving)
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect();
+    let stop = lines
+        .iter()
+        .find(|l| {
+            l["topic"] == "status/gateway" && l["message"]["mode"] == "GATEWAY_MODE_DEADMAN_STOP"
+        })
+        .expect("a deadman stop after the kill");
+    let t_stop = stop["t_s"].as_f64().unwrap();
+    let still = lines
+        .iter()
+        .filter(|l| l["topic"] == "sim/truth/robot")
+        .find(|l| l["t_s"].as_f64().unwrap() >= t_stop && robot_speed(&l["message"]) < 0.05)
+        .expect("the robot came to a stop");
+    let t_still = still["t_s"].as_f64().unwrap() - t_stop;
+    eprintln!("robot still {t_still:.2} s after the gateway's deadman stop began (simulated)");
+    assert!(t_still <= 1.5, "{t_still} s");
+}
