@@ -83,6 +83,21 @@ async fn main() -> anyhow::Result<()> {
     }
 }
 
+/// A point given as `X,Y` in metres (`--from`, `--start`, `--goal`), with an error naming what is wrong.
+fn parse_xy(s: &str) -> Result<(f64, f64), String> {
+    let (x, y) = s
+        .split_once(',')
+        .ok_or_else(|| format!("`{s}`: expected X,Y in metres, e.g. 3.2,3.0"))?;
+    let parse = |v: &str| {
+        v.trim()
+            .parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite())
+            .ok_or_else(|| format!("`{v}` in `{s}` is not a finite number of metres"))
+    };
+    Ok((parse(x)?, parse(y)?))
+}
+
 /// The key expression a topic argument names: a full key (`bvip/...`) as is, else relative to the robot.
 fn resolve_key(keys: &bvip_bus::Keys, topic: &str) -> String {
     if topic.starts_with(&format!("{}/", bvip_bus::keys::ROOT)) {

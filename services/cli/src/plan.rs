@@ -6,6 +6,8 @@ use anyhow::Context;
 use bvip_planner::plan::GlobalPlanner;
 use bvip_planner::{run_scenarios, scen};
 
+use crate::parse_xy;
+
 /// `bvip plan`: plan one path on a map file, or run a benchmark subcommand.
 #[derive(Debug, clap::Args)]
 #[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
@@ -29,20 +31,6 @@ pub struct PlanArgs {
     /// Spacing of the printed path's samples, m (cells for `.map`).
     #[arg(long, default_value_t = 0.05)]
     pub step: f64,
-}
-
-fn parse_xy(text: &str) -> Result<(f64, f64), String> {
-    let (x, y) = text
-        .split_once(',')
-        .ok_or_else(|| format!("`{text}` is not X,Y"))?;
-    let parse = |v: &str| {
-        v.trim()
-            .parse::<f64>()
-            .ok()
-            .filter(|v| v.is_finite())
-            .ok_or_else(|| format!("`{v}` is not a finite number"))
-    };
-    Ok((parse(x)?, parse(y)?))
 }
 
 /// `bvip plan` subcommands.

@@ -14,6 +14,7 @@ use bvip_msgs as msgs;
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::fleet::{Fleet, Spec};
+use crate::parse_xy;
 
 /// The default map, relative to the project: a hall made for the project (`deploy/maps/make_hall.py`).
 pub const DEFAULT_MAP: &str = "deploy/maps/hall.yaml";
@@ -78,13 +79,13 @@ pub struct UpArgs {
     pub person: String,
     /// Where the robot starts, m; the person starts 1.5 m behind its leash attachment [default on the
     /// default map: 3.2,3.0].
-    #[arg(long, value_name = "X,Y", value_parser = parse_xy)]
+    #[arg(long, value_name = "X,Y", value_parser = parse_xy, allow_hyphen_values = true)]
     pub start: Option<(f64, f64)>,
     /// The robot's heading at the start, degrees [default: towards the goal].
     #[arg(long, value_name = "DEG", allow_negative_numbers = true)]
     pub start_yaw_deg: Option<f64>,
     /// Where to guide the person, m [default on the default map: 17.5,5.0].
-    #[arg(long, value_name = "X,Y", value_parser = parse_xy)]
+    #[arg(long, value_name = "X,Y", value_parser = parse_xy, allow_hyphen_values = true)]
     pub goal: Option<(f64, f64)>,
     /// The goal counts as reached when the person is this close, m.
     #[arg(long, default_value_t = 0.5, value_name = "M")]
@@ -119,20 +120,6 @@ pub struct UpArgs {
     /// Stop the run when a service exits instead of restarting it.
     #[arg(long)]
     pub no_restart: bool,
-}
-
-fn parse_xy(s: &str) -> Result<(f64, f64), String> {
-    let (x, y) = s
-        .split_once(',')
-        .ok_or_else(|| format!("`{s}`: expected X,Y in metres, e.g. 3.2,3.0"))?;
-    let parse = |v: &str| {
-        v.trim()
-            .parse::<f64>()
-            .ok()
-            .filter(|v| v.is_finite())
-            .ok_or_else(|| format!("`{v}` in `{s}` is not a finite number of metres"))
-    };
-    Ok((parse(x)?, parse(y)?))
 }
 
 /// A project file: `rel` under the working directory when it is there (a checkout), else under the
