@@ -14,6 +14,12 @@ use bvip_sim::{LeashTarget, SimParams, Twist, World};
 struct Errors {
     position_m: f64,
     velocity_mps: f64,
+    /// Velocity RMS over the frames whose leash read taut (velocity measured from its rates), m/s.
+    taut_velocity_mps: f64,
+    /// Velocity RMS over the frames whose leash read slack (no leash measurement at all), m/s.
+    slack_velocity_mps: f64,
+    /// Share of the frames with a slack leash.
+    slack_share: f64,
 }
 
 /// Guides a volunteer around a large open floor for `seconds` and runs the locator on the sensor frames.
@@ -34,6 +40,7 @@ fn run(person_index: usize, seconds: f64, use_tag: bool) -> Errors {
     let mut world = World::new(params.clone(), floor, start, Some((28.3, 30.0))).unwrap();
     let mut filter = PersonFilter::new(config.person_accel_psd);
     let (mut sq_p, mut sq_v, mut n) = (0.0, 0.0, 0usize);
+    let (mut sq_slack, mut n_slack) = (0.0, 0usize);
     let steps = (seconds / params.step_s) as usize;
     for k in 0..steps {
         // A gentle S-curve, the robot keeping about 1.6 m of leash out as a guide would (it waits for the
@@ -88,14 +95,22 @@ fn run(person_index: usize, seconds: f64, use_tag: bool) -> Errors {
             let (p, v) = (filter.position(), filter.velocity());
             sq_p += (p.x - truth.person_position_m.0).powi(2)
                 + (p.y - truth.person_position_m.1).powi(2);
-            sq_v += (v.x - truth.person_velocity_mps.0).powi(2)
+            let sq = (v.x - truth.person_velocity_mps.0).powi(2)
                 + (v.y - truth.person_velocity_mps.1).powi(2);
+            sq_v += sq;
             n += 1;
+            if leash.slack {
+                sq_slack += sq;
+                n_slack += 1;
+            }
         }
     }
     Errors {
         position_m: (sq_p / n as f64).sqrt(),
         velocity_mps: (sq_v / n as f64).sqrt(),
+        taut_velocity_mps: ((sq_v - sq_slack) / (n - n_slack) as f64).sqrt(),
+        slack_velocity_mps: (sq_slack / n_slack.max(1) as f64).sqrt(),
+        slack_share: n_slack as f64 / n as f64,
     }
 }
 
@@ -105,14 +120,21 @@ fn position_and_velocity_track_the_simulated_person() {
     for (i, use_tag) in [(0, true), (5, true), (9, true), (5, false)] {
         let e = run(i, 120.0, use_tag);
         eprintln!(
-            "v{:02} tag {use_tag}: position RMS {:.3} m, velocity RMS {:.3} m/s (simulated, 50 Hz)",
+            "v{:02} tag {use_tag}: position RMS {:.3} m, velocity RMS {:.3} m/s; taut leash {:.3} m/s, \
+             slack leash ({:.1} % of frames) {:.3} m/s (simulated, 50 Hz)",
             i + 1,
             e.position_m,
-            e.velocity_mps
+            e.velocity_mps,
+            e.taut_velocity_mps,
+            100.0 * e.slack_share,
+            e.slack_velocity_mps
         );
-        // Bounds a little above what this filter achieves (see the mapping issue's note); the issue's
-        // target of 0.05 m/s is met for slow and medium walkers with the tag, not yet for the fastest.
-        assert!(e.position_m < 0.02, "{}", e.position_m);
-        assert!(e.velocity_mps < 0.075, "{}", e.velocity_mps);
+        // Bounds a little above what this filter achieves (see the mapping issue's note). The issue's
+        // 0.05 m/s holds on a taut leash for everyone; the frames with a slack leash (the person caught
+        // up, nothing measures their velocity but the tag's positions) carry most of the rest. The
+        // simulator reads the leash before the step's motion, one step older than the robot's pose.
+        assert!(e.position_m < 0.015, "{}", e.position_m);
+        assert!(e.taut_velocity_mps < 0.055, "{}", e.taut_velocity_mps);
+        assert!(e.velocity_mps < 0.07, "{}", e.velocity_mps);
     }
 }
