@@ -29,9 +29,16 @@ impl Cone {
 /// Why a subproblem gave no usable solution.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SolveError {
-    /// Clarabel stopped without a solution.
-    #[error("solver status {0}")]
-    Status(String),
+    /// Clarabel stopped without a solution: its status, after how many iterations and how long (s).
+    #[error("solver status {status} after {iterations} iterations, {:.1} ms", .solve_time_s * 1e3)]
+    Status {
+        /// Clarabel's status.
+        status: String,
+        /// Interior-point iterations run.
+        iterations: u32,
+        /// Clarabel's own solve time, s.
+        solve_time_s: f64,
+    },
     /// The solution has a non-finite value.
     #[error("non-finite solution")]
     NotFinite,
@@ -185,11 +192,22 @@ impl ConicQp {
             }
         }
         let solver = self.solver.as_mut().expect("built above");
+        // Clarabel 0.11 checks its time limit against the sum of all its root timers, and only
+        // "solve" is reset per call: "setup" and every earlier call's "post-process" stay in it. A
+        // solver updated in place thousands of times (50 Hz) then times out before its first
+        // iteration, every period, for good. Fresh timers make each call's limit its own.
+        solver.timers = Some(clarabel::timers::Timers::default());
         solver.solve();
         let sol = &solver.solution;
         match sol.status {
             SolverStatus::Solved | SolverStatus::AlmostSolved => {}
-            other => return Err(SolveError::Status(format!("{other:?}"))),
+            other => {
+                return Err(SolveError::Status {
+                    status: format!("{other:?}"),
+                    iterations: sol.iterations,
+                    solve_time_s: sol.solve_time,
+                });
+            }
         }
         if sol.x.iter().any(|v| !v.is_finite()) {
             return Err(SolveError::NotFinite);
@@ -230,6 +248,39 @@ mod tests {
     };
 
     #[test]
+    fn the_time_limit_is_per_solve_however_often_the_problem_is_updated() {
+        // Solved thousands of times in place, as the MPC does at 50 Hz: each call's reported time is
+        // its own (at most the wall time of the call), so the time limit never trips on old calls.
+        let mut qp = ConicQp::new(
+            2,
+            vec![Cone::SecondOrder(3)],
+            SolveLimits {
+                max_iter: 50,
+                time_limit_s: 0.005,
+            },
+        );
+        let (p, a) = ([2.0, 0.0, 0.0, 2.0], [0.0, 0.0, -1.0, 0.0, 0.0, -1.0]);
+        for k in 0..3000 {
+            let target = [3.0 + (k % 7) as f64, 4.0];
+            let started = std::time::Instant::now();
+            let s = qp
+                .solve(
+                    &p,
+                    &[-2.0 * target[0], -2.0 * target[1]],
+                    &a,
+                    &[1.0, 0.0, 0.0],
+                )
+                .unwrap_or_else(|e| panic!("solve {k}: {e}"));
+            let wall_s = started.elapsed().as_secs_f64();
+            assert!(
+                s.solve_time_s <= wall_s,
+                "solve {k}: Clarabel reports {} s for a call of {wall_s} s",
+                s.solve_time_s
+            );
+        }
+    }
+
+    #[test]
     fn solves_a_socp_and_then_updated_data_in_place() {
         // min (x0-3)² + (x1-4)² s.t. ‖x‖ ≤ 1 → x = (0.6, 0.8).
         let mut qp = ConicQp::new(2, vec![Cone::SecondOrder(3)], LIMITS);
@@ -259,7 +310,7 @@ mod tests {
             .solve(&[1.0], &[0.0], &[-1.0, 1.0], &[-1.0, 0.0])
             .unwrap_err();
         assert!(
-            matches!(e, SolveError::Status(ref s) if s.contains("Infeasible")),
+            matches!(e, SolveError::Status { ref status, .. } if status.contains("Infeasible")),
             "{e}"
         );
         let e = qp
