@@ -12,12 +12,14 @@
 mod call;
 mod echo;
 mod fleet;
+mod guide;
 mod plan;
 mod publish;
 mod router;
 mod sim;
 mod topics;
 mod up;
+mod watch;
 
 use clap::{Parser, Subcommand};
 
@@ -51,6 +53,11 @@ enum Command {
     /// The whole guiding loop: a router and the five services as processes guide a simulated person
     /// to a goal, live progress, a summary at the end.
     Up(up::UpArgs),
+    /// Guide the simulated person to a goal through services already running (docker compose, a robot
+    /// and a laptop): live progress and the same summary as `up`.
+    Guide(guide::GuideArgs),
+    /// Print the live services; fail when a named one is not alive (a container healthcheck).
+    Alive(guide::AliveArgs),
 }
 
 /// Settings of the tools: only `[bus]` and `[node]` apply, so the tools' own table is empty.
@@ -73,6 +80,8 @@ async fn main() -> anyhow::Result<()> {
         Command::Pub(args) => publish::run(args, &config.bus).await,
         Command::Call(args) => call::run(args, &config.bus).await,
         Command::Up(args) => up::run(args, &cli.node, &config.bus).await,
+        Command::Guide(args) => guide::run(args, &config.bus).await,
+        Command::Alive(args) => guide::alive(args, &config.bus).await,
         // Offline: the simulation and the planner's tools need no bus.
         Command::Sim(command) => sim::run(command),
         Command::Plan(args) => {

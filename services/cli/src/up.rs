@@ -5,16 +5,18 @@
 //! Every number it reports comes from the simulation and is simulated.
 
 use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use anyhow::Context;
-use bvip_bus::{Bus, BusConfig, Mode, topics};
-use bvip_cli::run_metrics::{RunMetrics, Summary};
+use bvip_bus::{Bus, BusConfig, Mode};
+use bvip_cli::run_metrics::Summary;
 use bvip_msgs as msgs;
-use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::fleet::{Fleet, Spec};
 use crate::parse_xy;
+use crate::watch::{
+    Run, SERVICES, Supervised, open_bus_retrying, report, wait_for_services, watch,
+};
 
 /// The default map, relative to the project: a hall made for the project (`deploy/maps/make_hall.py`).
 pub const DEFAULT_MAP: &str = "deploy/maps/hall.yaml";
@@ -26,13 +28,6 @@ pub const DEFAULT_GOAL: (f64, f64) = (17.5, 5.0);
 pub const DEFAULT_MODELS: &str = "onnx/models";
 /// How long the services have to come up and report their liveliness.
 const STARTUP_TIMEOUT: Duration = Duration::from_secs(60);
-/// How often the goal is re-sent until the planner has a path (a late planner still gets it).
-const GOAL_RESEND: Duration = Duration::from_secs(2);
-/// How often exited services are looked for and the headless progress line is logged.
-const SUPERVISE_EVERY: Duration = Duration::from_millis(250);
-const HEADLESS_PROGRESS_EVERY: Duration = Duration::from_secs(5);
-/// The services, in start order: the gateway first so the states flow when the others come up.
-const SERVICES: [&str; 5] = ["gateway", "mapping", "planner", "predictor", "mpc"];
 
 /// The HMP the forecasts (and the MPC) use.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -286,7 +281,7 @@ pub async fn run(
         args: router_args,
         env: Vec::new(),
     })?;
-    let result = guide(
+    let result = start_and_watch(
         &args, &scenario, &models, &endpoint, &common, &programs, bus_config, &mut fleet,
     )
     .await;
@@ -298,18 +293,12 @@ pub async fn run(
         );
     }
     let summary = result?;
-    print_summary(&summary);
-    if let Some(path) = &args.summary {
-        std::fs::write(path, serde_json::to_string_pretty(&summary)? + "\n")
-            .with_context(|| format!("cannot write the summary to {}", path.display()))?;
-    }
-    anyhow::ensure!(
-        summary.reached_goal,
-        "the person did not reach the goal within {} s (simulated run; logs in {})",
-        args.timeout,
-        log_dir.display()
-    );
-    Ok(())
+    report(
+        &summary,
+        args.summary.as_deref(),
+        &run_of(&args, &scenario),
+        &format!("logs in {}", log_dir.display()),
+    )
 }
 
 /// The environment that sets each service up for this run.
@@ -342,34 +331,12 @@ async fn open_bus(config: &BusConfig, endpoint: &str) -> anyhow::Result<Bus> {
     let mut config = config.clone();
     config.mode = Some(Mode::Client);
     config.connect = Some(vec![endpoint.to_owned()]);
-    let deadline = Instant::now() + Duration::from_secs(15);
-    loop {
-        match Bus::open(&config).await {
-            Ok(bus) => return Ok(bus),
-            Err(e) if Instant::now() > deadline => {
-                return Err(e).context(format!("cannot reach the router at {endpoint}"));
-            }
-            Err(_) => tokio::time::sleep(Duration::from_millis(200)).await,
-        }
-    }
+    open_bus_retrying(&config, Duration::from_secs(15)).await
 }
 
-fn exited_error(fleet: &Fleet, name: &str, status: &str) -> anyhow::Error {
-    let log = fleet.log_path(name);
-    let tail = std::fs::read_to_string(&log)
-        .map(|s| {
-            let lines: Vec<&str> = s.lines().collect();
-            lines[lines.len().saturating_sub(15)..].join("\n")
-        })
-        .unwrap_or_default();
-    anyhow::anyhow!(
-        "{name} exited ({status}); its log {}:\n{tail}",
-        log.display()
-    )
-}
-
+/// Starts the five services on the router at `endpoint`, waits for them and watches the run.
 #[allow(clippy::too_many_arguments)]
-async fn guide(
+async fn start_and_watch(
     args: &UpArgs,
     scenario: &Scenario,
     models: &Path,
@@ -388,295 +355,29 @@ async fn guide(
             env: service_env(name, args, scenario, models),
         })?;
     }
-    // Every service alive (liveliness), or the first to die explains why.
-    let deadline = Instant::now() + STARTUP_TIMEOUT;
-    loop {
-        if let Some((name, status)) = fleet.first_exited()? {
-            return Err(exited_error(fleet, &name, &status));
-        }
-        let alive = bus.alive_services(Duration::from_millis(500)).await?;
-        let missing: Vec<&str> = SERVICES
-            .iter()
-            .copied()
-            .filter(|s| !alive.iter().any(|a| a == s))
-            .collect();
-        if missing.is_empty() {
-            break;
-        }
-        anyhow::ensure!(
-            Instant::now() < deadline,
-            "{missing:?} not up within {STARTUP_TIMEOUT:?}; see their logs in {}",
-            fleet
-                .log_path("")
-                .parent()
-                .unwrap_or(Path::new("."))
-                .display()
-        );
-        tokio::time::sleep(Duration::from_millis(250)).await;
-    }
+    wait_for_services(&bus, STARTUP_TIMEOUT, Some(fleet)).await?;
     eprintln!("bvip up: all five services are up; sending the goal");
-    let truth_human = bus.subscriber(topics::SIM_TRUTH_HUMAN).await?;
-    let truth_robot = bus.subscriber(topics::SIM_TRUTH_ROBOT).await?;
-    let leash = bus.subscriber(topics::LEASH_STATE).await?;
-    let path = bus.subscriber(topics::PATH).await?;
-    let gateway = bus.subscriber(topics::GATEWAY_STATUS).await?;
-    let mpc = bus.subscriber(topics::MPC_STATUS).await?;
-    let sim = bus.subscriber(topics::SIM_STATUS).await?;
-    let leash_cmd = bus.subscriber(topics::LEASH_COMMAND).await?;
-    let goal_pub = bus.publisher(topics::GOAL).await?;
-    let goal = msgs::Goal {
-        position: Some(msgs::Vec2 {
-            x: scenario.goal.0,
-            y: scenario.goal.1,
+    let summary = watch(
+        &bus,
+        &run_of(args, scenario),
+        Some(Supervised {
+            fleet,
+            no_restart: args.no_restart,
         }),
-        tolerance_m: args.tolerance,
-        goal_id: "bvip-up".into(),
-        ..Default::default()
-    };
-    let mut recorder = match &args.record {
-        Some(p) => Some(Recorder {
-            out: std::io::BufWriter::new(
-                std::fs::File::create(p)
-                    .with_context(|| format!("cannot create {}", p.display()))?,
-            ),
-            codec: bvip_cli::JsonCodec::new()?,
-            started: Instant::now(),
-        }),
-        None => None,
-    };
-    let mut metrics = RunMetrics::new(scenario.goal, args.tolerance);
-    let progress = ProgressBar::new_spinner();
-    progress.set_style(ProgressStyle::with_template(
-        "{spinner} {elapsed:>4} {msg}",
-    )?);
-    let mut live = Live::default();
-    let started = Instant::now();
-    let run_until = started + Duration::from_secs_f64(args.timeout);
-    let mut have_path = false;
-    let mut last_goal: Option<Instant> = None;
-    let mut last_supervise = Instant::now();
-    let mut last_headless = Instant::now();
-    let mut tick = tokio::time::interval(SUPERVISE_EVERY);
-    let shutdown = bvip_node::shutdown_signal();
-    tokio::pin!(shutdown);
-    loop {
-        if !have_path && last_goal.is_none_or(|t| t.elapsed() >= GOAL_RESEND) {
-            goal_pub.put(&goal).await?;
-            last_goal = Some(Instant::now());
-        }
-        tokio::select! {
-            r = truth_human.recv() => {
-                let m = r?.message;
-                record(&mut recorder, topics::SIM_TRUTH_HUMAN.name, &m)?;
-                if have_path { metrics.on_person(&m); }
-                live.person_speed_mps = m.velocity.map_or(0.0, |v| v.x.hypot(v.y));
-            }
-            r = truth_robot.recv() => {
-                let m = r?.message;
-                record(&mut recorder, topics::SIM_TRUTH_ROBOT.name, &m)?;
-                metrics.on_robot(&m);
-                live.robot_speed_mps = m.twist.map_or(0.0, |v| v.vx.hypot(v.vy));
-            }
-            r = leash.recv() => {
-                let m = r?.message;
-                record(&mut recorder, topics::LEASH_STATE.name, &m)?;
-                metrics.on_leash(&m);
-                live.leash = (m.length_m, m.tension_n);
-            }
-            r = path.recv() => {
-                let m = r?.message;
-                record(&mut recorder, topics::PATH.name, &m)?;
-                metrics.on_path(&m);
-                have_path = true;
-            }
-            r = gateway.recv() => {
-                let m = r?.message;
-                record(&mut recorder, topics::GATEWAY_STATUS.name, &m)?;
-                metrics.on_gateway_status(&m);
-                live.gateway_mode = msgs::GatewayMode::try_from(m.mode)
-                    .map(|g| g.as_str_name().trim_start_matches("GATEWAY_MODE_").to_lowercase())
-                    .unwrap_or_default();
-            }
-            r = mpc.recv() => {
-                let m = r?.message;
-                record(&mut recorder, topics::MPC_STATUS.name, &m)?;
-                metrics.on_mpc_status(&m);
-                live.mpc_ms = m.period_time_s * 1e3;
-                live.mpc_outcome = m.outcome.clone();
-            }
-            r = sim.recv() => {
-                let m = r?.message;
-                record(&mut recorder, topics::SIM_STATUS.name, &m)?;
-                metrics.on_sim_status(&m);
-                live.comfortable_mps = m.comfortable_speed_mps;
-            }
-            r = leash_cmd.recv() => {
-                let m = r?.message;
-                record(&mut recorder, topics::LEASH_COMMAND.name, &m)?;
-            }
-            _ = tick.tick() => {}
-            _ = &mut shutdown => {
-                eprintln!("bvip up: interrupted; stopping the services");
-                break;
-            }
-        }
-        if metrics.reached() || Instant::now() > run_until {
-            break;
-        }
-        if last_supervise.elapsed() >= SUPERVISE_EVERY {
-            last_supervise = Instant::now();
-            if args.no_restart {
-                if let Some((name, status)) = fleet.first_exited()? {
-                    return Err(exited_error(fleet, &name, &status));
-                }
-            } else {
-                for (name, status) in fleet.restart_exited()? {
-                    progress
-                        .suspend(|| eprintln!("bvip up: {name} exited ({status}); restarted it"));
-                }
-            }
-            live.distance_to_goal_m = metrics.distance_to_goal_m();
-            progress.set_message(live.line());
-            progress.tick();
-            if progress.is_hidden() && last_headless.elapsed() >= HEADLESS_PROGRESS_EVERY {
-                last_headless = Instant::now();
-                eprintln!(
-                    "bvip up: t {:5.1} s {}",
-                    started.elapsed().as_secs_f64(),
-                    live.line()
-                );
-            }
-        }
-    }
-    progress.finish_and_clear();
-    if let Some(r) = recorder.as_mut() {
-        std::io::Write::flush(&mut r.out).context("cannot write the record")?;
-    }
-    let summary = metrics.summary(fleet.restarts());
-    drop((
-        truth_human,
-        truth_robot,
-        leash,
-        path,
-        gateway,
-        mpc,
-        sim,
-        leash_cmd,
-        goal_pub,
-    ));
+    )
+    .await;
     bus.close().await?;
-    Ok(summary)
+    summary
 }
 
-/// What the progress line shows.
-#[derive(Debug, Default)]
-struct Live {
-    distance_to_goal_m: Option<f64>,
-    person_speed_mps: f64,
-    comfortable_mps: f64,
-    robot_speed_mps: f64,
-    leash: (f64, f64),
-    mpc_ms: f64,
-    mpc_outcome: String,
-    gateway_mode: String,
-}
-
-impl Live {
-    fn line(&self) -> String {
-        format!(
-            "goal {} | person {:.2} m/s (comfortable {:.2}) | robot {:.2} m/s | leash {:.2} m {:4.1} N | mpc {:4.1} ms {} | gateway {} [simulated]",
-            self.distance_to_goal_m
-                .map_or("  ?  ".to_owned(), |d| format!("{d:5.1} m")),
-            self.person_speed_mps,
-            self.comfortable_mps,
-            self.robot_speed_mps,
-            self.leash.0,
-            self.leash.1,
-            self.mpc_ms,
-            self.mpc_outcome,
-            self.gateway_mode
-        )
+fn run_of(args: &UpArgs, scenario: &Scenario) -> Run {
+    Run {
+        goal: scenario.goal,
+        tolerance_m: args.tolerance,
+        timeout_s: args.timeout,
+        record: args.record.clone(),
+        tool: "bvip up",
     }
-}
-
-/// The `--record` file: one `{"t_s", "topic", "message"}` JSON object per message received.
-struct Recorder {
-    out: std::io::BufWriter<std::fs::File>,
-    codec: bvip_cli::JsonCodec,
-    started: Instant,
-}
-
-fn record<M: prost::Message + prost::Name>(
-    out: &mut Option<Recorder>,
-    topic: &str,
-    message: &M,
-) -> anyhow::Result<()> {
-    if let Some(Recorder {
-        out: w,
-        codec,
-        started,
-    }) = out
-    {
-        let json = codec
-            .to_json(&M::full_name(), &message.encode_to_vec())
-            .context("cannot record a message")?;
-        let t_s = (started.elapsed().as_secs_f64() * 1e3).round() / 1e3;
-        let line = serde_json::json!({"t_s": t_s, "topic": topic, "message": json});
-        std::io::Write::write_all(w, format!("{line}\n").as_bytes())
-            .context("cannot write the record")?;
-    }
-    Ok(())
-}
-
-fn opt(v: Option<f64>, unit: &str) -> String {
-    v.map_or("n/a".to_owned(), |v| format!("{v:.2} {unit}"))
-}
-
-fn print_summary(s: &Summary) {
-    let restarts: u64 = s.service_restarts.values().sum();
-    println!("summary (simulated run, person {}):", s.person_id);
-    println!(
-        "  reached goal        {}  in {:.1} s, walked {:.1} m, {:.2} m from the goal at the end",
-        s.reached_goal, s.time_s, s.person_path_m, s.final_distance_to_goal_m
-    );
-    println!(
-        "  collisions          {} (robot {}, person {})",
-        s.collisions, s.robot_collisions, s.person_collisions
-    );
-    println!(
-        "  person speed        mean {:.2} m/s, straight median {} = {} of comfortable {:.2} m/s",
-        s.person_speed_mean_mps,
-        opt(s.speed_straight_median_mps, "m/s"),
-        s.speed_ratio_straight
-            .map_or("n/a".to_owned(), |r| format!("{:.0}%", r * 100.0)),
-        s.comfortable_speed_mps
-    );
-    println!(
-        "  robot-person        distance {:.2} ± {:.2} m, speed difference {:.2} m/s",
-        s.distance_mean_m, s.distance_std_m, s.speed_difference_mean_mps
-    );
-    println!(
-        "  tension             mean {:.1} N, max {:.1} N, |dF/dt| mean {:.1} N/s, p99 {:.1} N/s",
-        s.tension_mean_n, s.tension_max_n, s.tension_rate_mean_nps, s.tension_rate_p99_nps
-    );
-    println!(
-        "  control latency     p50 {}, p99 {} ({} commands)",
-        opt(s.control_latency_p50_ms, "ms"),
-        opt(s.control_latency_p99_ms, "ms"),
-        s.control_latency_samples
-    );
-    println!(
-        "  mpc period          p50 {}, p99 {} ({} solved, {} fallbacks, {} stops)",
-        opt(s.mpc_solve_p50_ms, "ms"),
-        opt(s.mpc_solve_p99_ms, "ms"),
-        s.mpc_solved,
-        s.fallbacks,
-        s.mpc_stops
-    );
-    println!(
-        "  safety              {} interventions, {} clamped ticks {:?}, {} restarts {:?}",
-        s.interventions, s.clamped_ticks, s.interventions_by_reason, restarts, s.service_restarts
-    );
 }
 
 #[cfg(test)]

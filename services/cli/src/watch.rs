@@ -1,0 +1,405 @@
+//! Watching a guiding run on the bus: waits for the five services, sends the goal, shows the run live,
+//! measures it ([`RunMetrics`]) and ends at the goal, at the time limit or on Ctrl-C. `bvip up` watches
+//! the processes it started (and restarts those that exit); `bvip guide` watches services started by
+//! someone else (docker compose, a robot and a laptop).
+//!
+//! Every number it reports comes from the simulation and is simulated.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use bvip_bus::{Bus, BusConfig, topics};
+use bvip_cli::run_metrics::{RunMetrics, Summary};
+use bvip_msgs as msgs;
+use indicatif::{ProgressBar, ProgressStyle};
+
+use crate::fleet::Fleet;
+
+/// The services of the guiding loop, in start order: the gateway first so the states flow when the
+/// others come up.
+pub const SERVICES: [&str; 5] = ["gateway", "mapping", "planner", "predictor", "mpc"];
+/// How often the goal is re-sent until the planner has a path (a late planner still gets it).
+const GOAL_RESEND: Duration = Duration::from_secs(2);
+/// How often exited services are looked for and the progress line is refreshed.
+const SUPERVISE_EVERY: Duration = Duration::from_millis(250);
+/// How often the progress line is logged when there is no terminal.
+const HEADLESS_PROGRESS_EVERY: Duration = Duration::from_secs(5);
+
+/// What a run is asked to do.
+#[derive(Debug, Clone)]
+pub struct Run {
+    /// Where to guide the person, m.
+    pub goal: (f64, f64),
+    /// The goal counts as reached this close, m.
+    pub tolerance_m: f64,
+    /// Give up after this long, s.
+    pub timeout_s: f64,
+    /// Record every message received as JSON lines here.
+    pub record: Option<PathBuf>,
+    /// Name of the tool, for its log lines.
+    pub tool: &'static str,
+}
+
+/// The processes a run supervises, when it started them.
+pub struct Supervised<'a> {
+    /// The processes.
+    pub fleet: &'a mut Fleet,
+    /// End the run when one exits instead of restarting it.
+    pub no_restart: bool,
+}
+
+/// Opens a session with `config`, retrying for up to `timeout` while the router comes up.
+pub async fn open_bus_retrying(config: &BusConfig, timeout: Duration) -> anyhow::Result<Bus> {
+    let deadline = Instant::now() + timeout;
+    loop {
+        match Bus::open(config).await {
+            Ok(bus) => return Ok(bus),
+            Err(e) if Instant::now() > deadline => {
+                return Err(e).context(format!(
+                    "cannot reach the router at {:?} within {timeout:?}",
+                    config.connect
+                ));
+            }
+            Err(_) => tokio::time::sleep(Duration::from_millis(200)).await,
+        }
+    }
+}
+
+fn exited_error(fleet: &Fleet, name: &str, status: &str) -> anyhow::Error {
+    let log = fleet.log_path(name);
+    let tail = std::fs::read_to_string(&log)
+        .map(|s| {
+            let lines: Vec<&str> = s.lines().collect();
+            lines[lines.len().saturating_sub(15)..].join("\n")
+        })
+        .unwrap_or_default();
+    anyhow::anyhow!(
+        "{name} exited ({status}); its log {}:\n{tail}",
+        log.display()
+    )
+}
+
+/// Waits until every service of [`SERVICES`] holds its liveliness token, at most `timeout`; when the
+/// processes are supervised, the first one to exit ends the wait with its log's tail.
+pub async fn wait_for_services(
+    bus: &Bus,
+    timeout: Duration,
+    mut fleet: Option<&mut Fleet>,
+) -> anyhow::Result<()> {
+    let deadline = Instant::now() + timeout;
+    loop {
+        if let Some(fleet) = fleet.as_deref_mut()
+            && let Some((name, status)) = fleet.first_exited()?
+        {
+            return Err(exited_error(fleet, &name, &status));
+        }
+        let alive = bus.alive_services(Duration::from_millis(500)).await?;
+        let missing: Vec<&str> = SERVICES
+            .iter()
+            .copied()
+            .filter(|s| !alive.iter().any(|a| a == s))
+            .collect();
+        if missing.is_empty() {
+            return Ok(());
+        }
+        anyhow::ensure!(
+            Instant::now() < deadline,
+            "{missing:?} not up within {timeout:?}{}",
+            fleet
+                .as_deref()
+                .map(|f| format!(
+                    "; see their logs in {}",
+                    f.log_path("").parent().unwrap_or(Path::new(".")).display()
+                ))
+                .unwrap_or_default()
+        );
+        tokio::time::sleep(Duration::from_millis(250)).await;
+    }
+}
+
+/// Sends the goal and watches the run until the person is there, the time is up or Ctrl-C; returns the
+/// run's summary.
+pub async fn watch(
+    bus: &Bus,
+    run: &Run,
+    mut supervised: Option<Supervised<'_>>,
+) -> anyhow::Result<Summary> {
+    let tool = run.tool;
+    let truth_human = bus.subscriber(topics::SIM_TRUTH_HUMAN).await?;
+    let truth_robot = bus.subscriber(topics::SIM_TRUTH_ROBOT).await?;
+    let leash = bus.subscriber(topics::LEASH_STATE).await?;
+    let path = bus.subscriber(topics::PATH).await?;
+    let gateway = bus.subscriber(topics::GATEWAY_STATUS).await?;
+    let mpc = bus.subscriber(topics::MPC_STATUS).await?;
+    let sim = bus.subscriber(topics::SIM_STATUS).await?;
+    let leash_cmd = bus.subscriber(topics::LEASH_COMMAND).await?;
+    let goal_pub = bus.publisher(topics::GOAL).await?;
+    let goal = msgs::Goal {
+        position: Some(msgs::Vec2 {
+            x: run.goal.0,
+            y: run.goal.1,
+        }),
+        tolerance_m: run.tolerance_m,
+        goal_id: tool.replace(' ', "-"),
+        ..Default::default()
+    };
+    let mut recorder = match &run.record {
+        Some(p) => Some(Recorder {
+            out: std::io::BufWriter::new(
+                std::fs::File::create(p)
+                    .with_context(|| format!("cannot create {}", p.display()))?,
+            ),
+            codec: bvip_cli::JsonCodec::new()?,
+            started: Instant::now(),
+        }),
+        None => None,
+    };
+    let mut metrics = RunMetrics::new(run.goal, run.tolerance_m);
+    let progress = ProgressBar::new_spinner();
+    progress.set_style(ProgressStyle::with_template(
+        "{spinner} {elapsed:>4} {msg}",
+    )?);
+    let mut live = Live::default();
+    let started = Instant::now();
+    let run_until = started + Duration::from_secs_f64(run.timeout_s);
+    let mut have_path = false;
+    let mut last_goal: Option<Instant> = None;
+    let mut last_supervise = Instant::now();
+    let mut last_headless = Instant::now();
+    let mut tick = tokio::time::interval(SUPERVISE_EVERY);
+    let shutdown = bvip_node::shutdown_signal();
+    tokio::pin!(shutdown);
+    loop {
+        if !have_path && last_goal.is_none_or(|t| t.elapsed() >= GOAL_RESEND) {
+            goal_pub.put(&goal).await?;
+            last_goal = Some(Instant::now());
+        }
+        tokio::select! {
+            r = truth_human.recv() => {
+                let m = r?.message;
+                record(&mut recorder, topics::SIM_TRUTH_HUMAN.name, &m)?;
+                if have_path { metrics.on_person(&m); }
+                live.person_speed_mps = m.velocity.map_or(0.0, |v| v.x.hypot(v.y));
+            }
+            r = truth_robot.recv() => {
+                let m = r?.message;
+                record(&mut recorder, topics::SIM_TRUTH_ROBOT.name, &m)?;
+                metrics.on_robot(&m);
+                live.robot_speed_mps = m.twist.map_or(0.0, |v| v.vx.hypot(v.vy));
+            }
+            r = leash.recv() => {
+                let m = r?.message;
+                record(&mut recorder, topics::LEASH_STATE.name, &m)?;
+                metrics.on_leash(&m);
+                live.leash = (m.length_m, m.tension_n);
+            }
+            r = path.recv() => {
+                let m = r?.message;
+                record(&mut recorder, topics::PATH.name, &m)?;
+                metrics.on_path(&m);
+                have_path = true;
+            }
+            r = gateway.recv() => {
+                let m = r?.message;
+                record(&mut recorder, topics::GATEWAY_STATUS.name, &m)?;
+                metrics.on_gateway_status(&m);
+                live.gateway_mode = msgs::GatewayMode::try_from(m.mode)
+                    .map(|g| g.as_str_name().trim_start_matches("GATEWAY_MODE_").to_lowercase())
+                    .unwrap_or_default();
+            }
+            r = mpc.recv() => {
+                let m = r?.message;
+                record(&mut recorder, topics::MPC_STATUS.name, &m)?;
+                metrics.on_mpc_status(&m);
+                live.mpc_ms = m.period_time_s * 1e3;
+                live.mpc_outcome = m.outcome.clone();
+            }
+            r = sim.recv() => {
+                let m = r?.message;
+                record(&mut recorder, topics::SIM_STATUS.name, &m)?;
+                metrics.on_sim_status(&m);
+                live.comfortable_mps = m.comfortable_speed_mps;
+            }
+            r = leash_cmd.recv() => {
+                let m = r?.message;
+                record(&mut recorder, topics::LEASH_COMMAND.name, &m)?;
+            }
+            _ = tick.tick() => {}
+            _ = &mut shutdown => {
+                eprintln!("{tool}: interrupted");
+                break;
+            }
+        }
+        if metrics.reached() || Instant::now() > run_until {
+            break;
+        }
+        if last_supervise.elapsed() >= SUPERVISE_EVERY {
+            last_supervise = Instant::now();
+            if let Some(s) = supervised.as_mut() {
+                if s.no_restart {
+                    if let Some((name, status)) = s.fleet.first_exited()? {
+                        return Err(exited_error(s.fleet, &name, &status));
+                    }
+                } else {
+                    for (name, status) in s.fleet.restart_exited()? {
+                        progress.suspend(|| {
+                            eprintln!("{tool}: {name} exited ({status}); restarted it")
+                        });
+                    }
+                }
+            }
+            live.distance_to_goal_m = metrics.distance_to_goal_m();
+            progress.set_message(live.line());
+            progress.tick();
+            if progress.is_hidden() && last_headless.elapsed() >= HEADLESS_PROGRESS_EVERY {
+                last_headless = Instant::now();
+                eprintln!(
+                    "{tool}: t {:5.1} s {}",
+                    started.elapsed().as_secs_f64(),
+                    live.line()
+                );
+            }
+        }
+    }
+    progress.finish_and_clear();
+    if let Some(r) = recorder.as_mut() {
+        std::io::Write::flush(&mut r.out).context("cannot write the record")?;
+    }
+    let restarts = supervised
+        .as_ref()
+        .map(|s| s.fleet.restarts().clone())
+        .unwrap_or_default();
+    Ok(metrics.summary(&restarts))
+}
+
+/// Prints the summary, writes it as JSON to `path` when given, and fails when the goal was not reached.
+pub fn report(
+    summary: &Summary,
+    path: Option<&Path>,
+    run: &Run,
+    where_to_look: &str,
+) -> anyhow::Result<()> {
+    print_summary(summary);
+    if let Some(path) = path {
+        std::fs::write(path, serde_json::to_string_pretty(summary)? + "\n")
+            .with_context(|| format!("cannot write the summary to {}", path.display()))?;
+    }
+    anyhow::ensure!(
+        summary.reached_goal,
+        "the person did not reach the goal within {} s (simulated run; {where_to_look})",
+        run.timeout_s
+    );
+    Ok(())
+}
+
+/// What the progress line shows.
+#[derive(Debug, Default)]
+struct Live {
+    distance_to_goal_m: Option<f64>,
+    person_speed_mps: f64,
+    comfortable_mps: f64,
+    robot_speed_mps: f64,
+    leash: (f64, f64),
+    mpc_ms: f64,
+    mpc_outcome: String,
+    gateway_mode: String,
+}
+
+impl Live {
+    fn line(&self) -> String {
+        format!(
+            "goal {} | person {:.2} m/s (comfortable {:.2}) | robot {:.2} m/s | leash {:.2} m {:4.1} N | mpc {:4.1} ms {} | gateway {} [simulated]",
+            self.distance_to_goal_m
+                .map_or("  ?  ".to_owned(), |d| format!("{d:5.1} m")),
+            self.person_speed_mps,
+            self.comfortable_mps,
+            self.robot_speed_mps,
+            self.leash.0,
+            self.leash.1,
+            self.mpc_ms,
+            self.mpc_outcome,
+            self.gateway_mode
+        )
+    }
+}
+
+/// The `--record` file: one `{"t_s", "topic", "message"}` JSON object per message received.
+struct Recorder {
+    out: std::io::BufWriter<std::fs::File>,
+    codec: bvip_cli::JsonCodec,
+    started: Instant,
+}
+
+fn record<M: prost::Message + prost::Name>(
+    out: &mut Option<Recorder>,
+    topic: &str,
+    message: &M,
+) -> anyhow::Result<()> {
+    if let Some(Recorder {
+        out: w,
+        codec,
+        started,
+    }) = out
+    {
+        let json = codec
+            .to_json(&M::full_name(), &message.encode_to_vec())
+            .context("cannot record a message")?;
+        let t_s = (started.elapsed().as_secs_f64() * 1e3).round() / 1e3;
+        let line = serde_json::json!({"t_s": t_s, "topic": topic, "message": json});
+        std::io::Write::write_all(w, format!("{line}\n").as_bytes())
+            .context("cannot write the record")?;
+    }
+    Ok(())
+}
+
+fn opt(v: Option<f64>, unit: &str) -> String {
+    v.map_or("n/a".to_owned(), |v| format!("{v:.2} {unit}"))
+}
+
+fn print_summary(s: &Summary) {
+    let restarts: u64 = s.service_restarts.values().sum();
+    println!("summary (simulated run, person {}):", s.person_id);
+    println!(
+        "  reached goal        {}  in {:.1} s, walked {:.1} m, {:.2} m from the goal at the end",
+        s.reached_goal, s.time_s, s.person_path_m, s.final_distance_to_goal_m
+    );
+    println!(
+        "  collisions          {} (robot {}, person {})",
+        s.collisions, s.robot_collisions, s.person_collisions
+    );
+    println!(
+        "  person speed        mean {:.2} m/s, straight median {} = {} of comfortable {:.2} m/s",
+        s.person_speed_mean_mps,
+        opt(s.speed_straight_median_mps, "m/s"),
+        s.speed_ratio_straight
+            .map_or("n/a".to_owned(), |r| format!("{:.0}%", r * 100.0)),
+        s.comfortable_speed_mps
+    );
+    println!(
+        "  robot-person        distance {:.2} ± {:.2} m, speed difference {:.2} m/s",
+        s.distance_mean_m, s.distance_std_m, s.speed_difference_mean_mps
+    );
+    println!(
+        "  tension             mean {:.1} N, max {:.1} N, |dF/dt| mean {:.1} N/s, p99 {:.1} N/s",
+        s.tension_mean_n, s.tension_max_n, s.tension_rate_mean_nps, s.tension_rate_p99_nps
+    );
+    println!(
+        "  control latency     p50 {}, p99 {} ({} commands)",
+        opt(s.control_latency_p50_ms, "ms"),
+        opt(s.control_latency_p99_ms, "ms"),
+        s.control_latency_samples
+    );
+    println!(
+        "  mpc period          p50 {}, p99 {} ({} solved, {} fallbacks, {} stops)",
+        opt(s.mpc_solve_p50_ms, "ms"),
+        opt(s.mpc_solve_p99_ms, "ms"),
+        s.mpc_solved,
+        s.fallbacks,
+        s.mpc_stops
+    );
+    println!(
+        "  safety              {} interventions, {} clamped ticks {:?}, {} restarts {:?}",
+        s.interventions, s.clamped_ticks, s.interventions_by_reason, restarts, s.service_restarts
+    );
+}
