@@ -44,7 +44,8 @@ pub const STATUS_RUNNING: &str = "running";
 /// Log filter when `RUST_LOG` is unset: our logs at info, Zenoh's only from warnings up.
 pub const DEFAULT_LOG_FILTER: &str = "info,zenoh=warn";
 
-/// Sets up logging to stderr, filtered by `RUST_LOG` (default [`DEFAULT_LOG_FILTER`]).
+/// Sets up logging to stderr, filtered by `RUST_LOG` (default [`DEFAULT_LOG_FILTER`]), coloured only on
+/// a terminal (a log file or `docker logs` gets plain text).
 pub fn init_tracing() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(DEFAULT_LOG_FILTER));
@@ -52,6 +53,7 @@ pub fn init_tracing() {
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .try_init();
 }
 
