@@ -1,0 +1,91 @@
+# The laptop's half of a split deployment: the Zenoh router (published on the host's port 7447, for the
+# robot to connect to), mapping, planner, predictor, mpc, and `bvip guide` (sends the goal, shows the run,
+# prints the summary; simulated while the robot runs its simulation backend).
+#
+#   cd deploy/laptop && docker-compose up            # the robot runs deploy/robot/
+#
+# The same services as plain processes: deploy/laptop/run.sh. The top-level docker-compose.yml runs this
+# file and deploy/robot/'s together on one machine.
+
+# No depends_on (a service that extends this file may not have one): a service that finds no router
+# exits, and its restart policy starts it again; the top-level file adds the ordering.
+x-service: &service
+  image: ${BVIP_IMAGE:-bvip:local}
+  restart: unless-stopped
+  volumes:
+    - ..:/opt/bvip/deploy:ro
+
+x-env: &env
+  RUST_LOG: ${RUST_LOG:-info,zenoh=warn}
+  BVIP_CONFIG: /opt/bvip/deploy/bvip.toml
+
+x-health: &health
+  interval: 5s
+  timeout: 5s
+  retries: 12
+  start_period: 5s
+
+services:
+  router:
+    image: ${BVIP_IMAGE:-bvip:local}
+    restart: unless-stopped
+    volumes:
+      - ..:/opt/bvip/deploy:ro
+    environment: *env
+    ports:
+      # Where the robot reaches it: all interfaces, port 7447 (BVIP_ROUTER_PUBLISH=127.0.0.1: picks a free
+      # loopback port instead, as the tests do).
+      - "${BVIP_ROUTER_PUBLISH:-0.0.0.0:7447}:7447"
+    command: ["bvip", "router", "--mode", "router", "--listen", "tcp/0.0.0.0:7447"]
+    healthcheck:
+      <<: *health
+      test: ["CMD", "bvip", "--mode", "client", "--connect", "tcp/127.0.0.1:7447", "alive"]
+
+  mapping:
+    <<: *service
+    environment:
+      <<: *env
+      BVIP_MAPPING__MAP: /opt/bvip/deploy/maps/hall.yaml
+    command: ["bvip-mapping", "--mode", "client", "--connect", "tcp/router:7447"]
+    healthcheck:
+      <<: *health
+      test: ["CMD", "bvip", "--mode", "client", "--connect", "tcp/router:7447", "alive", "mapping"]
+
+  planner:
+    <<: *service
+    environment: *env
+    command: ["bvip-planner", "--mode", "client", "--connect", "tcp/router:7447"]
+    healthcheck:
+      <<: *health
+      test: ["CMD", "bvip", "--mode", "client", "--connect", "tcp/router:7447", "alive", "planner"]
+
+  predictor:
+    <<: *service
+    environment:
+      <<: *env
+      BVIP_PREDICTOR__MODELS_DIR: /opt/bvip/onnx/models
+      BVIP_PREDICTOR__HMP_MODEL: ${BVIP_HMP_MODEL:-cnn}
+    command: ["bvip-predictor", "--mode", "client", "--connect", "tcp/router:7447"]
+    healthcheck:
+      <<: *health
+      test: ["CMD", "bvip", "--mode", "client", "--connect", "tcp/router:7447", "alive", "predictor"]
+
+  mpc:
+    <<: *service
+    environment:
+      <<: *env
+      BVIP_MPC__MODELS_DIR: /opt/bvip/onnx/models
+      BVIP_MPC__HMP_MODEL: cnn
+    command: ["bvip-mpc", "--mode", "client", "--connect", "tcp/router:7447"]
+    healthcheck:
+      <<: *health
+      test: ["CMD", "bvip", "--mode", "client", "--connect", "tcp/router:7447", "alive", "mpc"]
+
+  guide:
+    image: ${BVIP_IMAGE:-bvip:local}
+    restart: "no"
+    volumes:
+      - ..:/opt/bvip/deploy:ro
+    environment: *env
+    command: ["bvip", "--mode", "client", "--connect", "tcp/router:7447", "guide", "--goal", "17.5,5.0",
+              "--timeout", "${BVIP_GUIDE_TIMEOUT:-180}", "--summary", "/tmp/summary.json"]

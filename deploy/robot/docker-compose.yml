@@ -1,0 +1,35 @@
+# The robot's half of a split deployment: the gateway alone (here on its simulation backend), a Zenoh
+# client of the laptop's router. The laptop's address is the one thing to edit: BVIP_LAPTOP in
+# deploy/robot/.env (or the environment).
+#
+#   cd deploy/robot && docker-compose up             # the laptop runs deploy/laptop/
+#
+# As a plain process: deploy/robot/run.sh. The top-level docker-compose.yml runs this file and
+# deploy/laptop/'s together on one machine (there the laptop is the `router` container).
+
+services:
+  gateway:
+    image: ${BVIP_IMAGE:-bvip:local}
+    restart: unless-stopped
+    volumes:
+      - ..:/opt/bvip/deploy:ro
+    environment:
+      RUST_LOG: ${RUST_LOG:-info,zenoh=warn}
+      BVIP_CONFIG: /opt/bvip/deploy/bvip.toml
+      # The default scenario: the project's hall, volunteer v05, the robot at (3.2, 3.0) facing the goal.
+      BVIP_GATEWAY__SIM__MAP: /opt/bvip/deploy/maps/hall.yaml
+      BVIP_GATEWAY__SIM__PERSON: ${BVIP_PERSON:-v05}
+      BVIP_GATEWAY__SIM__ROBOT_X_M: "3.2"
+      BVIP_GATEWAY__SIM__ROBOT_Y_M: "3.0"
+      BVIP_GATEWAY__SIM__ROBOT_YAW_RAD: "0.1390"
+    # Both halves on one dev machine as two projects: BVIP_LAPTOP=host.docker.internal reaches the laptop
+    # half's router through the port it publishes on the host.
+    extra_hosts:
+      - "host.docker.internal:host-gateway"
+    command: ["bvip-gateway", "--mode", "client", "--connect", "tcp/${BVIP_LAPTOP:-router}:7447"]
+    healthcheck:
+      interval: 5s
+      timeout: 5s
+      retries: 12
+      start_period: 5s
+      test: ["CMD", "bvip", "--mode", "client", "--connect", "tcp/${BVIP_LAPTOP:-router}:7447", "alive", "gateway"]
