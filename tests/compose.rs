@@ -62,6 +62,20 @@ impl Project {
         text
     }
 
+    /// A project labelled `label` with its image built; `None` (the test skips, saying so) without a
+    /// Docker engine.
+    fn with_image(label: &str) -> Option<Self> {
+        if !docker_engine_answers() {
+            eprintln!(
+                "SKIPPED: no Docker engine answers `docker info`; the compose tests need one"
+            );
+            return None;
+        }
+        let project = Self::new(label);
+        project.build_image();
+        Some(project)
+    }
+
     /// Builds the project's image from the release binaries the README's test command built.
     fn build_image(&self) {
         release_bin("bvip");
@@ -147,12 +161,9 @@ fn tail(out: &Output) -> String {
 
 #[test]
 fn compose_up_guides_the_default_person_to_the_goal() {
-    if !docker_engine_answers() {
-        eprintln!("SKIPPED: no Docker engine answers `docker info`; the compose test needs one");
+    let Some(project) = Project::with_image("up") else {
         return;
-    }
-    let project = Project::new("up");
-    project.build_image();
+    };
     let started = Instant::now();
     let log = project.run(&["up", "--exit-code-from", "guide", "--no-color"]);
     eprintln!(
@@ -164,12 +175,9 @@ fn compose_up_guides_the_default_person_to_the_goal() {
 
 #[test]
 fn the_predictor_replaced_mid_run_by_another_model_still_guides_the_person_to_the_goal() {
-    if !docker_engine_answers() {
-        eprintln!("SKIPPED: no Docker engine answers `docker info`; the compose test needs one");
+    let Some(project) = Project::with_image("swap") else {
         return;
-    }
-    let project = Project::new("swap");
-    project.build_image();
+    };
     project.run(&["up", "--detach", "--no-color"]);
     // Mid-run: once the guide has reported 8 s of guiding.
     let deadline = Instant::now() + Duration::from_secs(120);

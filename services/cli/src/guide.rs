@@ -5,14 +5,13 @@
 //!
 //! Every number it reports comes from the simulation and is simulated.
 
-use std::path::PathBuf;
 use std::time::Duration;
 
 use bvip_bus::BusConfig;
 
 use crate::parse_xy;
 use crate::up::DEFAULT_GOAL;
-use crate::watch::{Run, open_bus_retrying, report, wait_for_services, watch};
+use crate::watch::{RunArgs, open_bus_retrying, report, wait_for_services, watch};
 
 /// Flags of `bvip guide` (the common --connect, --mode and --config say where the bus is).
 #[derive(Debug, clap::Args)]
@@ -20,43 +19,24 @@ pub struct GuideArgs {
     /// Where to guide the person, m [default: the default map's goal, 17.5,5.0].
     #[arg(long, value_name = "X,Y", value_parser = parse_xy, allow_hyphen_values = true)]
     pub goal: Option<(f64, f64)>,
-    /// The goal counts as reached when the person is this close, m.
-    #[arg(long, default_value_t = 0.5, value_name = "M")]
-    pub tolerance: f64,
-    /// Give up after this many seconds of guiding.
-    #[arg(long, default_value_t = 180.0, value_name = "SECONDS")]
-    pub timeout: f64,
     /// How long to wait for the router and the five services, s.
     #[arg(long, default_value_t = 120.0, value_name = "SECONDS")]
     pub wait: f64,
-    /// Write the summary as JSON to this file.
-    #[arg(long, value_name = "FILE.json")]
-    pub summary: Option<PathBuf>,
-    /// Record the run (ground truth, leash, commands, statuses) as JSON lines to this file.
-    #[arg(long, value_name = "FILE")]
-    pub record: Option<PathBuf>,
+    #[command(flatten)]
+    pub run: RunArgs,
 }
 
 /// Runs `bvip guide`.
 pub async fn run(args: GuideArgs, bus_config: &BusConfig) -> anyhow::Result<()> {
-    for (name, value) in [
-        ("--tolerance", args.tolerance),
-        ("--timeout", args.timeout),
-        ("--wait", args.wait),
-    ] {
-        anyhow::ensure!(
-            value.is_finite() && value > 0.0,
-            "{name} must be a positive number, not {value}"
-        );
-    }
+    anyhow::ensure!(
+        args.wait.is_finite() && args.wait > 0.0,
+        "--wait must be a positive number, not {}",
+        args.wait
+    );
     let wait = Duration::from_secs_f64(args.wait);
-    let run = Run {
-        goal: args.goal.unwrap_or(DEFAULT_GOAL),
-        tolerance_m: args.tolerance,
-        timeout_s: args.timeout,
-        record: args.record.clone(),
-        tool: "bvip guide",
-    };
+    let run = args
+        .run
+        .run_to(args.goal.unwrap_or(DEFAULT_GOAL), "bvip guide")?;
     let bus = open_bus_retrying(bus_config, wait).await?;
     wait_for_services(&bus, wait, None).await?;
     eprintln!(
@@ -67,7 +47,7 @@ pub async fn run(args: GuideArgs, bus_config: &BusConfig) -> anyhow::Result<()> 
     bus.close().await?;
     report(
         &summary?,
-        args.summary.as_deref(),
+        args.run.summary.as_deref(),
         &run,
         "see the services' logs",
     )

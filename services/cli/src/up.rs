@@ -15,7 +15,7 @@ use bvip_msgs as msgs;
 use crate::fleet::{Fleet, Spec};
 use crate::parse_xy;
 use crate::watch::{
-    Run, SERVICES, Supervised, open_bus_retrying, report, wait_for_services, watch,
+    Run, RunArgs, SERVICES, Supervised, open_bus_retrying, report, wait_for_services, watch,
 };
 
 /// The default map, relative to the project: a hall made for the project (`deploy/maps/make_hall.py`).
@@ -82,21 +82,11 @@ pub struct UpArgs {
     /// Where to guide the person, m [default on the default map: 17.5,5.0].
     #[arg(long, value_name = "X,Y", value_parser = parse_xy, allow_hyphen_values = true)]
     pub goal: Option<(f64, f64)>,
-    /// The goal counts as reached when the person is this close, m.
-    #[arg(long, default_value_t = 0.5, value_name = "M")]
-    pub tolerance: f64,
     /// HMP of the forecasts and the MPC.
     #[arg(long, value_enum, default_value = "cnn")]
     pub model: Model,
-    /// Give up after this many seconds of guiding.
-    #[arg(long, default_value_t = 180.0, value_name = "SECONDS")]
-    pub timeout: f64,
-    /// Write the summary as JSON to this file.
-    #[arg(long, value_name = "FILE.json")]
-    pub summary: Option<PathBuf>,
-    /// Record the run (ground truth, leash, commands, statuses) as JSON lines to this file.
-    #[arg(long, value_name = "FILE")]
-    pub record: Option<PathBuf>,
+    #[command(flatten)]
+    pub run: RunArgs,
     /// Folder for the services' logs and `pids.json` [default: a new folder under the system temp dir].
     #[arg(long, value_name = "DIR")]
     pub log_dir: Option<PathBuf>,
@@ -207,15 +197,8 @@ pub async fn run(
     node: &bvip_node::NodeArgs,
     bus_config: &BusConfig,
 ) -> anyhow::Result<()> {
-    anyhow::ensure!(
-        args.tolerance.is_finite() && args.tolerance > 0.0,
-        "--tolerance must be a positive number of metres"
-    );
-    anyhow::ensure!(
-        args.timeout.is_finite() && args.timeout > 0.0,
-        "--timeout must be a positive number of seconds"
-    );
     let scenario = scenario(&args)?;
+    let run = args.run.run_to(scenario.goal, "bvip up")?;
     let bin_dir = match &args.bin_dir {
         Some(d) => d.clone(),
         None => std::env::current_exe()
@@ -282,7 +265,7 @@ pub async fn run(
         env: Vec::new(),
     })?;
     let result = start_and_watch(
-        &args, &scenario, &models, &endpoint, &common, &programs, bus_config, &mut fleet,
+        &args, &run, &scenario, &models, &endpoint, &common, &programs, bus_config, &mut fleet,
     )
     .await;
     let killed = fleet.stop().await;
@@ -295,8 +278,8 @@ pub async fn run(
     let summary = result?;
     report(
         &summary,
-        args.summary.as_deref(),
-        &run_of(&args, &scenario),
+        args.run.summary.as_deref(),
+        &run,
         &format!("logs in {}", log_dir.display()),
     )
 }
@@ -338,6 +321,7 @@ async fn open_bus(config: &BusConfig, endpoint: &str) -> anyhow::Result<Bus> {
 #[allow(clippy::too_many_arguments)]
 async fn start_and_watch(
     args: &UpArgs,
+    run: &Run,
     scenario: &Scenario,
     models: &Path,
     endpoint: &str,
@@ -359,7 +343,7 @@ async fn start_and_watch(
     eprintln!("bvip up: all five services are up; sending the goal");
     let summary = watch(
         &bus,
-        &run_of(args, scenario),
+        run,
         Some(Supervised {
             fleet,
             no_restart: args.no_restart,
@@ -368,16 +352,6 @@ async fn start_and_watch(
     .await;
     bus.close().await?;
     summary
-}
-
-fn run_of(args: &UpArgs, scenario: &Scenario) -> Run {
-    Run {
-        goal: scenario.goal,
-        tolerance_m: args.tolerance,
-        timeout_s: args.timeout,
-        record: args.record.clone(),
-        tool: "bvip up",
-    }
 }
 
 #[cfg(test)]
@@ -399,11 +373,13 @@ mod tests {
             start,
             start_yaw_deg: None,
             goal: None,
-            tolerance: 0.5,
             model: Model::Cnn,
-            timeout: 1.0,
-            summary: None,
-            record: None,
+            run: RunArgs {
+                tolerance: 0.5,
+                timeout: 1.0,
+                summary: None,
+                record: None,
+            },
             log_dir: None,
             bin_dir: None,
             models: None,

@@ -41,6 +41,44 @@ pub struct Run {
     pub tool: &'static str,
 }
 
+/// The flags `bvip up` and `bvip guide` share: when the goal counts as reached, how long to try, and
+/// what to write.
+#[derive(Debug, Clone, clap::Args)]
+pub struct RunArgs {
+    /// The goal counts as reached when the person is this close, m.
+    #[arg(long, default_value_t = 0.5, value_name = "M")]
+    pub tolerance: f64,
+    /// Give up after this many seconds of guiding.
+    #[arg(long, default_value_t = 180.0, value_name = "SECONDS")]
+    pub timeout: f64,
+    /// Write the summary as JSON to this file.
+    #[arg(long, value_name = "FILE.json")]
+    pub summary: Option<PathBuf>,
+    /// Record the run (ground truth, leash, commands, statuses) as JSON lines to this file.
+    #[arg(long, value_name = "FILE")]
+    pub record: Option<PathBuf>,
+}
+
+impl RunArgs {
+    /// The run to `goal` by `tool`; an error naming the flag when --tolerance or --timeout is not a
+    /// positive number.
+    pub fn run_to(&self, goal: (f64, f64), tool: &'static str) -> anyhow::Result<Run> {
+        for (name, value) in [("--tolerance", self.tolerance), ("--timeout", self.timeout)] {
+            anyhow::ensure!(
+                value.is_finite() && value > 0.0,
+                "{name} must be a positive number, not {value}"
+            );
+        }
+        Ok(Run {
+            goal,
+            tolerance_m: self.tolerance,
+            timeout_s: self.timeout,
+            record: self.record.clone(),
+            tool,
+        })
+    }
+}
+
 /// The processes a run supervises, when it started them.
 pub struct Supervised<'a> {
     /// The processes.
