@@ -45,12 +45,7 @@ pub async fn run(args: GuideArgs, bus_config: &BusConfig) -> anyhow::Result<()> 
     );
     let summary = watch(&bus, &run, None).await;
     bus.close().await?;
-    report(
-        &summary?,
-        args.run.summary.as_deref(),
-        &run,
-        "see the services' logs",
-    )
+    report(&summary?, &run, "see the services' logs")
 }
 
 /// Flags of `bvip alive`.

@@ -276,12 +276,7 @@ pub async fn run(
         );
     }
     let summary = result?;
-    report(
-        &summary,
-        args.run.summary.as_deref(),
-        &run,
-        &format!("logs in {}", log_dir.display()),
-    )
+    report(&summary, &run, &format!("logs in {}", log_dir.display()))
 }
 
 /// The environment that sets each service up for this run.

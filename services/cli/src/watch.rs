@@ -37,6 +37,8 @@ pub struct Run {
     pub timeout_s: f64,
     /// Record every message received as JSON lines here.
     pub record: Option<PathBuf>,
+    /// Write the summary as JSON here.
+    pub summary: Option<PathBuf>,
     /// Name of the tool, for its log lines.
     pub tool: &'static str,
 }
@@ -74,6 +76,7 @@ impl RunArgs {
             tolerance_m: self.tolerance,
             timeout_s: self.timeout,
             record: self.record.clone(),
+            summary: self.summary.clone(),
             tool,
         })
     }
@@ -311,15 +314,11 @@ pub async fn watch(
     Ok(metrics.summary(&restarts))
 }
 
-/// Prints the summary, writes it as JSON to `path` when given, and fails when the goal was not reached.
-pub fn report(
-    summary: &Summary,
-    path: Option<&Path>,
-    run: &Run,
-    where_to_look: &str,
-) -> anyhow::Result<()> {
+/// Prints the summary, writes it as JSON to the run's summary file when it has one, and fails when the
+/// goal was not reached.
+pub fn report(summary: &Summary, run: &Run, where_to_look: &str) -> anyhow::Result<()> {
     print_summary(summary);
-    if let Some(path) = path {
+    if let Some(path) = &run.summary {
         std::fs::write(path, serde_json::to_string_pretty(summary)? + "\n")
             .with_context(|| format!("cannot write the summary to {}", path.display()))?;
     }
