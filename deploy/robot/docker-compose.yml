@@ -13,15 +13,13 @@ services:
     restart: unless-stopped
     volumes:
       - ..:/opt/bvip/deploy:ro
+    # The default scenario: the project's hall, volunteer v05, the robot's start from sim.env.
+    env_file: sim.env
     environment:
       RUST_LOG: ${RUST_LOG:-info,zenoh=warn}
       BVIP_CONFIG: /opt/bvip/deploy/bvip.toml
-      # The default scenario: the project's hall, volunteer v05, the robot at (3.2, 3.0) facing the goal.
       BVIP_GATEWAY__SIM__MAP: /opt/bvip/deploy/maps/hall.yaml
       BVIP_GATEWAY__SIM__PERSON: ${BVIP_PERSON:-v05}
-      BVIP_GATEWAY__SIM__ROBOT_X_M: "3.2"
-      BVIP_GATEWAY__SIM__ROBOT_Y_M: "3.0"
-      BVIP_GATEWAY__SIM__ROBOT_YAW_RAD: "0.1390"
     # Both halves on one dev machine as two projects: BVIP_LAPTOP=host.docker.internal reaches the laptop
     # half's router through the port it publishes on the host.
     extra_hosts:

@@ -13,7 +13,10 @@ PATH="$PATH:$(dirname "$deploy")/target/release"
 export BVIP_CONFIG="${BVIP_CONFIG:-$deploy/bvip.toml}"
 export BVIP_GATEWAY__SIM__MAP="${BVIP_GATEWAY__SIM__MAP:-$deploy/maps/hall.yaml}"
 export BVIP_GATEWAY__SIM__PERSON="${BVIP_PERSON:-v05}"
-export BVIP_GATEWAY__SIM__ROBOT_X_M=3.2 BVIP_GATEWAY__SIM__ROBOT_Y_M=3.0 BVIP_GATEWAY__SIM__ROBOT_YAW_RAD=0.1390
+set -a
+# shellcheck source=/dev/null
+. "$here/sim.env"
+set +a
 laptop="$BVIP_LAPTOP"
 # Every other BVIP_* variable is configuration to the services (BVIP_<TABLE>__<KEY>): these two are not.
 unset BVIP_LAPTOP BVIP_PERSON
