@@ -13,6 +13,16 @@ pub const DEFAULT_ROUTER_ENDPOINT: &str = "tcp/127.0.0.1:7447";
 /// Where a peer listens by default when no Zenoh file is given: loopback, any free port, so processes on one
 /// machine can talk directly once the router has introduced them.
 pub const DEFAULT_PEER_LISTEN: &str = "tcp/127.0.0.1:0";
+/// In a TLS bundle folder ([`BusConfig::tls`]): the certificate of the CA that signs every host's.
+pub const TLS_CA_FILE: &str = "ca.pem";
+/// In a TLS bundle folder: this host's certificate (its common name is its identity for access control).
+pub const TLS_CERT_FILE: &str = "cert.pem";
+/// In a TLS bundle folder: this host's private key (unencrypted PKCS#8 PEM).
+pub const TLS_KEY_FILE: &str = "key.pem";
+/// Common name of the laptop's certificate, as `deploy/tls/make-certs.sh` issues it.
+pub const DEFAULT_LAPTOP_IDENTITY: &str = "bvip-laptop";
+/// Common name of the robot's certificate, as `deploy/tls/make-certs.sh` issues it.
+pub const DEFAULT_ROBOT_IDENTITY: &str = "bvip-robot";
 
 /// Zenoh session mode.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -75,6 +85,37 @@ pub struct BusConfig {
     pub multicast_scouting: Option<bool>,
     /// Send control-class samples without batching (lower latency, a little more CPU and packets).
     pub express: bool,
+    /// Mutual TLS on `tls/` endpoints: a folder holding [`TLS_CA_FILE`], [`TLS_CERT_FILE`] and
+    /// [`TLS_KEY_FILE`] (one host's bundle from `deploy/tls/make-certs.sh`). Both ends present a
+    /// certificate signed by the CA, and a client checks that the router's certificate names the host
+    /// it connects to.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tls: Option<PathBuf>,
+    /// Access control, enforced by a router ([`crate::acl`]): which identity may publish what.
+    pub access_control: AccessControlConfig,
+}
+
+/// Who may do what on a router's connections ([`crate::acl`]); identities are the common names of the
+/// hosts' TLS certificates, so it needs [`BusConfig::tls`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AccessControlConfig {
+    /// Enforce it (router mode only); everything it does not allow is denied.
+    pub enabled: bool,
+    /// Common names of the laptop's certificates.
+    pub laptop_names: Vec<String>,
+    /// Common names of the robot's certificates.
+    pub robot_names: Vec<String>,
+}
+
+impl Default for AccessControlConfig {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            laptop_names: vec![DEFAULT_LAPTOP_IDENTITY.to_owned()],
+            robot_names: vec![DEFAULT_ROBOT_IDENTITY.to_owned()],
+        }
+    }
 }
 
 impl Default for BusConfig {
@@ -87,6 +128,8 @@ impl Default for BusConfig {
             listen: None,
             multicast_scouting: None,
             express: true,
+            tls: None,
+            access_control: AccessControlConfig::default(),
         }
     }
 }
@@ -142,6 +185,47 @@ impl BusConfig {
                 "scouting/multicast/enabled",
                 if multicast { "true" } else { "false" },
             )?;
+        }
+        if let Some(dir) = &self.tls {
+            let file = |name: &str| -> Result<String, BusError> {
+                let path = dir.join(name);
+                if path.is_file() {
+                    Ok(json_str(&path.display().to_string()))
+                } else {
+                    Err(BusError::Config(format!(
+                        "bus.tls: no {name} in {} (make the bundles with deploy/tls/make-certs.sh)",
+                        dir.display()
+                    )))
+                }
+            };
+            let (ca, cert, key) = (
+                file(TLS_CA_FILE)?,
+                file(TLS_CERT_FILE)?,
+                file(TLS_KEY_FILE)?,
+            );
+            let tls = "transport/link/tls";
+            set(&mut config, &format!("{tls}/root_ca_certificate"), &ca)?;
+            set(&mut config, &format!("{tls}/listen_certificate"), &cert)?;
+            set(&mut config, &format!("{tls}/listen_private_key"), &key)?;
+            set(&mut config, &format!("{tls}/connect_certificate"), &cert)?;
+            set(&mut config, &format!("{tls}/connect_private_key"), &key)?;
+            set(&mut config, &format!("{tls}/enable_mtls"), "true")?;
+            set(
+                &mut config,
+                &format!("{tls}/verify_name_on_connect"),
+                "true",
+            )?;
+        }
+        if self.access_control.enabled {
+            if self.tls.is_none() {
+                return Err(BusError::Config(
+                    "bus.access_control needs bus.tls: identities are the certificates' names"
+                        .into(),
+                ));
+            }
+            let keys = crate::Keys::new(&self.robot_id)?;
+            let acl = crate::acl::access_control(&keys, &self.access_control);
+            set(&mut config, "access_control", &acl.to_string())?;
         }
         Ok(config)
     }

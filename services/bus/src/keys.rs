@@ -23,6 +23,18 @@ pub enum TopicQos {
     Bulk,
 }
 
+/// Which host's identity may publish a topic (or answer a service) when the router enforces access
+/// control ([`crate::acl`]): the robot publishes its sensors, the laptop plans and commands.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Side {
+    /// Only the robot (the gateway): its sensors, status and simulator truth.
+    Robot,
+    /// Only the laptop (mapping, planner, predictor, mpc, the `bvip` tools): states, plans, commands.
+    Laptop,
+    /// Either host, each under its own instance chunk (heartbeats).
+    Each,
+}
+
 /// A pub/sub topic carrying messages of type `M`.
 #[derive(Debug)]
 pub struct Topic<M> {
@@ -32,6 +44,8 @@ pub struct Topic<M> {
     pub per_instance: bool,
     /// Delivery class.
     pub qos: TopicQos,
+    /// Who may publish it.
+    pub side: Side,
     _message: PhantomData<fn() -> M>,
 }
 
@@ -43,13 +57,22 @@ impl<M> Clone for Topic<M> {
 impl<M> Copy for Topic<M> {}
 
 impl<M> Topic<M> {
-    /// A control-class topic named `name`.
+    /// A control-class topic named `name`, published from the laptop.
     pub const fn new(name: &'static str) -> Self {
         Self {
             name,
             per_instance: false,
             qos: TopicQos::Control,
+            side: Side::Laptop,
             _message: PhantomData,
+        }
+    }
+
+    /// The same topic, published by the robot.
+    pub const fn from_robot(self) -> Self {
+        Self {
+            side: Side::Robot,
+            ..self
         }
     }
 
@@ -61,16 +84,17 @@ impl<M> Topic<M> {
         }
     }
 
-    /// The same topic with one key chunk per publishing instance.
+    /// The same topic with one key chunk per publishing instance, published from either host.
     pub const fn per_instance(self) -> Self {
         Self {
             per_instance: true,
+            side: Side::Each,
             ..self
         }
     }
 }
 
-/// A query service: requests of type `Req` answered with `Rep`.
+/// A query service: requests of type `Req` answered with `Rep`, from the laptop (and asked only there).
 #[derive(Debug)]
 pub struct Service<Req, Rep> {
     /// Service name under the robot prefix, e.g. `srv/map`.
@@ -113,12 +137,14 @@ macro_rules! catalog {
                 $( CatalogEntry {
                     name: topics::$tconst.name,
                     kind: EntryKind::Topic { per_instance: topics::$tconst.per_instance },
+                    side: topics::$tconst.side,
                     message: <$tty as prost::Name>::full_name(),
                     reply: None,
                 }, )*
                 $( CatalogEntry {
                     name: $sname,
                     kind: EntryKind::Service,
+                    side: Side::Laptop,
                     message: <$req as prost::Name>::full_name(),
                     reply: Some(<$rep as prost::Name>::full_name()),
                 }, )*
@@ -130,17 +156,17 @@ macro_rules! catalog {
 catalog! {
     topics {
         /// Raw odometry from the gateway (frame "odom"), at the sensor rate.
-        ROBOT_ODOM: msgs::RobotState = Topic::new("state/robot/odom");
+        ROBOT_ODOM: msgs::RobotState = Topic::new("state/robot/odom").from_robot();
         /// The localized robot (frame "map"), from the mapping service.
         ROBOT_STATE: msgs::RobotState = Topic::new("state/robot");
         /// The located person (frame "map"), from the mapping service.
         HUMAN_STATE: msgs::HumanState = Topic::new("state/human");
         /// The leash as measured on the robot, from the gateway.
-        LEASH_STATE: msgs::LeashState = Topic::new("state/leash");
+        LEASH_STATE: msgs::LeashState = Topic::new("state/leash").from_robot();
         /// Planar laser scans, from the gateway.
-        LASER_SCAN: msgs::LaserScan = Topic::new("sensor/scan").bulk();
+        LASER_SCAN: msgs::LaserScan = Topic::new("sensor/scan").bulk().from_robot();
         /// The person's torso tag as the robot's camera sees it, from the gateway.
-        TORSO_DETECTION: msgs::TorsoDetection = Topic::new("sensor/torso");
+        TORSO_DETECTION: msgs::TorsoDetection = Topic::new("sensor/torso").from_robot();
         /// The occupancy map, published when it changes (late joiners query `srv/map`).
         MAP: msgs::OccupancyGrid = Topic::new("map").bulk();
         /// Where to guide the person.
@@ -160,17 +186,17 @@ catalog! {
         /// Emergency stop and its reset.
         ESTOP: msgs::EStop = Topic::new("cmd/estop");
         /// The gateway's status, at 10 Hz.
-        GATEWAY_STATUS: msgs::GatewayStatus = Topic::new("status/gateway");
+        GATEWAY_STATUS: msgs::GatewayStatus = Topic::new("status/gateway").from_robot();
         /// What the MPC did in each control period.
         MPC_STATUS: msgs::MpcStatus = Topic::new("status/mpc");
         /// One heartbeat per service and second: `heartbeat/<service>`.
         HEARTBEAT: msgs::Heartbeat = Topic::new("heartbeat").per_instance();
         /// Simulator ground truth of the robot, for evaluation only (never an input of the loop).
-        SIM_TRUTH_ROBOT: msgs::RobotState = Topic::new("sim/truth/robot");
+        SIM_TRUTH_ROBOT: msgs::RobotState = Topic::new("sim/truth/robot").from_robot();
         /// Simulator ground truth of the person, for evaluation only (never an input of the loop).
-        SIM_TRUTH_HUMAN: msgs::HumanState = Topic::new("sim/truth/human");
+        SIM_TRUTH_HUMAN: msgs::HumanState = Topic::new("sim/truth/human").from_robot();
         /// The simulation backend's account (person, collisions, simulated time), for evaluation only.
-        SIM_STATUS: msgs::SimStatus = Topic::new("sim/status");
+        SIM_STATUS: msgs::SimStatus = Topic::new("sim/status").from_robot();
     }
     services {
         /// The current map or one of its inflated layers.
@@ -201,6 +227,8 @@ pub struct CatalogEntry {
     pub name: &'static str,
     /// Topic or service.
     pub kind: EntryKind,
+    /// Who may publish it (answer it, for a service).
+    pub side: Side,
     /// Full name of the message (the request, for a service).
     pub message: String,
     /// Full name of the reply message, for a service.

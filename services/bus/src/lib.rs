@@ -8,8 +8,10 @@
 //! - A payload that does not decode as the expected type is logged, counted in [`BusMetrics`] and skipped:
 //!   receivers never panic and keep receiving.
 //! - [`BusConfig`]: a Zenoh JSON5 file plus overrides, so one binary runs alone, in containers, or split
-//!   across robot and laptop.
+//!   across robot and laptop; mutual TLS from one host's certificate bundle.
+//! - [`acl`]: the access control a router enforces on the robot-laptop link, from the catalog.
 
+pub mod acl;
 mod codec;
 pub mod config;
 pub mod keys;
@@ -29,7 +31,7 @@ use zenoh::query::{self, Query, Reply};
 use zenoh::sample::Sample;
 
 pub use codec::{DecodeError, encoding_for};
-pub use config::{BusConfig, Mode};
+pub use config::{AccessControlConfig, BusConfig, Mode};
 pub use keys::{CatalogEntry, EntryKind, Keys, Service, Topic, TopicQos, catalog, topics};
 pub use metrics::{BusMetrics, MetricsSnapshot};
 pub use zenoh::liveliness::LivelinessToken;

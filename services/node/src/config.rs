@@ -62,6 +62,10 @@ pub struct NodeArgs {
     /// Enable or disable UDP multicast scouting [default: false].
     #[arg(long, value_name = "BOOL", global = true)]
     pub multicast_scouting: Option<bool>,
+    /// Mutual TLS on tls/ endpoints with this host's bundle (ca.pem, cert.pem, key.pem), as
+    /// deploy/tls/make-certs.sh makes them.
+    #[arg(long, value_name = "DIR", global = true)]
+    pub tls: Option<PathBuf>,
 }
 
 /// Settings of the shell itself.
@@ -194,6 +198,9 @@ fn flag_overrides(args: &NodeArgs) -> BTreeMap<&'static str, figment::value::Val
     if let Some(m) = args.multicast_scouting {
         map.insert("multicast_scouting", Value::from(m));
     }
+    if let Some(dir) = &args.tls {
+        map.insert("tls", Value::from(dir.display().to_string()));
+    }
     map
 }
 
@@ -275,6 +282,36 @@ mod tests {
             assert!(
                 lower.contains("bvip_") && lower.contains("radius_m"),
                 "{err}"
+            );
+            Ok(())
+        });
+    }
+
+    #[test]
+    fn a_deployment_sets_the_link_from_the_environment() {
+        // The compose files set the bus this way (a list as TOML, a folder, a nested table).
+        figment::Jail::expect_with(|jail| {
+            jail.set_env("BVIP_BUS__MODE", "client");
+            jail.set_env("BVIP_BUS__CONNECT", r#"["tls/router:7447"]"#);
+            jail.set_env("BVIP_BUS__TLS", "/opt/bvip/deploy/tls/certs/laptop");
+            jail.set_env("BVIP_BUS__ACCESS_CONTROL__ENABLED", "true");
+            let c: NodeConfig<Demo> = load_config("demo", &NodeArgs::default()).unwrap();
+            assert_eq!(c.bus.mode, Some(Mode::Client));
+            assert_eq!(c.bus.connect, Some(vec!["tls/router:7447".to_owned()]));
+            assert_eq!(
+                c.bus.tls.as_deref(),
+                Some(std::path::Path::new("/opt/bvip/deploy/tls/certs/laptop"))
+            );
+            assert!(c.bus.access_control.enabled);
+            assert_eq!(c.bus.access_control.robot_names, ["bvip-robot"]);
+            let args = NodeArgs {
+                tls: Some("robot-bundle".into()),
+                ..NodeArgs::default()
+            };
+            let c: NodeConfig<Demo> = load_config("demo", &args).unwrap();
+            assert_eq!(
+                c.bus.tls.as_deref(),
+                Some(std::path::Path::new("robot-bundle"))
             );
             Ok(())
         });
