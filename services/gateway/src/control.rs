@@ -48,6 +48,34 @@ pub enum Outgoing {
     TruthHuman(msgs::HumanState),
     /// The simulation backend's account (`sim/status`).
     SimStatus(msgs::SimStatus),
+    /// Not a bus message: a safety event for the gateway's log.
+    Event(SafetyEvent),
+}
+
+/// A deadman stop as it happens, for the log: how long after the newest command each stage came, which is
+/// what an operator (and the partition test) checks against the safety bounds.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SafetyEvent {
+    /// Commands stopped coming: braking began `command_age_s` after the newest, from `speed_mps` (the
+    /// speed of the tick before).
+    DeadmanBraking {
+        /// Age of the newest velocity command when braking began, s.
+        command_age_s: f64,
+        /// Body speed when braking began, m/s.
+        speed_mps: f64,
+        /// Yaw rate when braking began, rad/s.
+        yaw_rate_radps: f64,
+    },
+    /// The robot came to rest `command_age_s` after the newest command.
+    AtRest {
+        /// Age of the newest velocity command at rest, s.
+        command_age_s: f64,
+    },
+    /// Fresh commands again, after `stopped_s` under the deadman stop.
+    Resumed {
+        /// Time from the start of braking to the first fresh command, s.
+        stopped_s: f64,
+    },
 }
 
 /// Rates of the loop's outputs, as tick divisors.
@@ -87,6 +115,10 @@ pub struct ControlLoop<B: Backend> {
     rejected: u64,
     /// Control-loop latencies of the velocity commands accepted since the last status, ms.
     control_latency_ms: Vec<f64>,
+    /// When the current deadman stop began, and whether the robot has come to rest in it.
+    deadman: Option<(u64, bool)>,
+    /// The twist passed to the drivers in the previous tick.
+    last_twist: crate::safety::Twist,
 }
 
 impl<B: Backend> ControlLoop<B> {
@@ -112,6 +144,8 @@ impl<B: Backend> ControlLoop<B> {
             status_stamper: HeaderStamper::new(robot_id, ""),
             rejected: 0,
             control_latency_ms: Vec::new(),
+            deadman: None,
+            last_twist: Default::default(),
         }
     }
 
@@ -206,6 +240,7 @@ impl<B: Backend> ControlLoop<B> {
             }
             self.backend.extras(now_ns, out);
         }
+        self.log_deadman(output.mode, output.twist, now_ns, out);
         if output.mode != self.last_mode || self.ticks.is_multiple_of(self.rates.status_every) {
             self.last_mode = output.mode;
             let (vel_age, leash_age) = self.safety.command_ages_s(now_ns);
@@ -227,6 +262,45 @@ impl<B: Backend> ControlLoop<B> {
                 measured_tension_n: self.measured_tension_n,
                 control_latency_ms: std::mem::take(&mut self.control_latency_ms),
             }));
+        }
+    }
+}
+
+impl<B: Backend> ControlLoop<B> {
+    /// Follows a deadman stop through braking, rest and resumption (`self.last_mode` is the previous
+    /// tick's mode here).
+    fn log_deadman(
+        &mut self,
+        mode: GatewayMode,
+        twist: crate::safety::Twist,
+        now_ns: u64,
+        out: &mut Vec<Outgoing>,
+    ) {
+        let command_age_s = self.safety.command_ages_s(now_ns).0;
+        let before = std::mem::replace(&mut self.last_twist, twist);
+        match (self.last_mode, mode, self.deadman) {
+            (GatewayMode::Active, GatewayMode::DeadmanStop, _) => {
+                self.deadman = Some((now_ns, false));
+                out.push(Outgoing::Event(SafetyEvent::DeadmanBraking {
+                    command_age_s,
+                    speed_mps: before.vx.hypot(before.vy),
+                    yaw_rate_radps: before.wz,
+                }));
+            }
+            (_, GatewayMode::DeadmanStop, Some((since, false)))
+                if twist.vx == 0.0 && twist.vy == 0.0 && twist.wz == 0.0 =>
+            {
+                self.deadman = Some((since, true));
+                out.push(Outgoing::Event(SafetyEvent::AtRest { command_age_s }));
+            }
+            (GatewayMode::DeadmanStop, GatewayMode::Active, Some((since, _))) => {
+                self.deadman = None;
+                out.push(Outgoing::Event(SafetyEvent::Resumed {
+                    stopped_s: now_ns.saturating_sub(since) as f64 / 1e9,
+                }));
+            }
+            (_, GatewayMode::DeadmanStop, _) => {}
+            _ => self.deadman = None,
         }
     }
 }
@@ -333,5 +407,103 @@ impl Backend for SimBackend {
                 intensities: Vec::new(),
             }));
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MS: u64 = 1_000_000;
+
+    fn sim_loop() -> ControlLoop<SimBackend> {
+        let params = bvip_sim::SimParams {
+            step_s: Rates::default().tick_s,
+            ..Default::default()
+        };
+        let robot = bvip_sim::Pose {
+            x: 3.0,
+            y: 3.0,
+            yaw: 0.0,
+        };
+        let backend = SimBackend::new(params, bvip_sim::protocol::hmp_hall(), robot, None).unwrap();
+        let limits = Limits::default();
+        ControlLoop::new(
+            backend,
+            limits,
+            TensionGains::default(),
+            Rates::default(),
+            "t",
+        )
+    }
+
+    fn events(out: &mut Vec<Outgoing>) -> Vec<SafetyEvent> {
+        out.drain(..)
+            .filter_map(|m| match m {
+                Outgoing::Event(e) => Some(e),
+                _ => None,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_deadman_stop_is_reported_braking_at_rest_and_resumed() {
+        let mut control = sim_loop();
+        let mut stamper = HeaderStamper::new("t", "");
+        let mut command = |now_ns: u64| {
+            Incoming::Velocity(msgs::VelocityCommand {
+                header: Some(stamper.stamp_at(now_ns)),
+                twist: Some(msgs::Twist2D {
+                    vx: 0.5,
+                    vy: 0.0,
+                    wz: 0.0,
+                }),
+                ..Default::default()
+            })
+        };
+        let mut out = Vec::new();
+        let mut seen = Vec::new();
+        // Commands at 50 Hz for 2 s, then none for 2 s, then again.
+        for tick in 0..3000u64 {
+            let now = 1_000 * MS + tick * 2 * MS;
+            let commanding = !(1000..2000).contains(&tick);
+            if commanding && tick % 10 == 0 {
+                control.command(&command(now), now);
+            }
+            control.tick(now, &mut out);
+            seen.extend(events(&mut out).into_iter().map(|e| (tick, e)));
+        }
+        let limits = Limits::default();
+        assert_eq!(seen.len(), 3, "{seen:?}");
+        let SafetyEvent::DeadmanBraking {
+            command_age_s,
+            speed_mps,
+            ..
+        } = seen[0].1
+        else {
+            panic!("{seen:?}")
+        };
+        // The last command came at tick 990: braking within the timeout plus a tick.
+        assert!(
+            (limits.command_timeout_s..limits.command_timeout_s + 0.003).contains(&command_age_s),
+            "{command_age_s}"
+        );
+        assert!((speed_mps - 0.5).abs() < 1e-9, "{speed_mps}");
+        let SafetyEvent::AtRest {
+            command_age_s: rest,
+        } = seen[1].1
+        else {
+            panic!("{seen:?}")
+        };
+        let bound = limits.command_timeout_s + 0.5 / limits.brake_decel_mps2 + 0.01;
+        assert!(rest > command_age_s && rest <= bound, "{rest} > {bound}");
+        let SafetyEvent::Resumed { stopped_s } = seen[2].1 else {
+            panic!("{seen:?}")
+        };
+        assert_eq!(seen[2].0, 2000);
+        assert!(
+            (stopped_s - (2000 - 1065) as f64 * 0.002).abs() < 0.01,
+            "{stopped_s}"
+        );
     }
 }

@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use bvip_bus::{Bus, topics};
-use bvip_gateway::control::{ControlLoop, Incoming, Outgoing, Rates};
+use bvip_gateway::control::{ControlLoop, Incoming, Outgoing, Rates, SafetyEvent};
 use bvip_gateway::driver::SimBackend;
 use bvip_gateway::{Config, SERVICE};
 use bvip_msgs::clock::monotonic_ns;
@@ -164,7 +164,31 @@ async fn publish(
             Outgoing::TruthRobot(x) => truth_robot.put(x).await?,
             Outgoing::TruthHuman(x) => truth_human.put(x).await?,
             Outgoing::SimStatus(x) => sim_status.put(x).await?,
+            Outgoing::Event(e) => log_safety_event(e),
         }
     }
     anyhow::bail!("the control thread stopped")
+}
+
+/// One log line per stage of a deadman stop (what the operator and the partition test read).
+fn log_safety_event(event: &SafetyEvent) {
+    match *event {
+        SafetyEvent::DeadmanBraking {
+            command_age_s,
+            speed_mps,
+            yaw_rate_radps,
+        } => tracing::warn!(
+            command_age_ms = command_age_s * 1e3,
+            speed_mps,
+            yaw_rate_radps,
+            "deadman: no fresh command, braking"
+        ),
+        SafetyEvent::AtRest { command_age_s } => tracing::warn!(
+            command_age_ms = command_age_s * 1e3,
+            "deadman: robot at rest"
+        ),
+        SafetyEvent::Resumed { stopped_s } => {
+            tracing::info!(stopped_s, "deadman: fresh commands, resuming")
+        }
+    }
 }
