@@ -1,7 +1,9 @@
 //! `docker-compose up` on this machine, as a user runs it: the image built with no registry
 //! (`deploy/docker/build-image.sh` from the release binaries), a router, the five services and
 //! `bvip guide` each in their own container; the simulated person reaches the goal, also when the
-//! predictor is replaced mid-run. Every figure here is simulated. Runs alone (see `.config/nextest.toml`):
+//! predictor is replaced mid-run, and when the robot is cut off from the laptop's network for a while on
+//! the secured link (TLS + access control, `deploy/*/tls.yml`); containers with the wrong certificates
+//! cannot command the gateway. Every figure here is simulated. Runs alone (see `.config/nextest.toml`):
 //! the loop needs the machine's cores in real time. Without a Docker engine the tests say so and skip.
 
 use std::path::{Path, PathBuf};
@@ -21,11 +23,24 @@ fn docker_engine_answers() -> bool {
         .is_ok_and(|o| o.status.success())
 }
 
-/// A compose project of its own (name, image tag), taken down with its image when dropped.
+/// A compose project of its own (name, image tag, and for the secured link its certificates), taken down
+/// with its image and certificates when dropped.
 struct Project {
     name: String,
     image: String,
+    /// The bundles' folder under `deploy/tls/` (the compose files mount `deploy/`), when secured.
+    certs: Option<String>,
 }
+
+/// The compose files of the secured link on one machine.
+const SECURED: [&str; 6] = [
+    "-f",
+    "docker-compose.yml",
+    "-f",
+    "deploy/laptop/tls.yml",
+    "-f",
+    "deploy/robot/tls.yml",
+];
 
 impl Project {
     fn new(label: &str) -> Self {
@@ -33,13 +48,21 @@ impl Project {
         Self {
             name: format!("bvipci{id}"),
             image: format!("bvip:ci{id}"),
+            certs: None,
         }
     }
 
     fn compose(&self, args: &[&str]) -> Command {
         let mut c = Command::new("docker-compose");
-        c.current_dir(project_root())
-            .args(["--project-name", &self.name, "--ansi", "never"])
+        c.current_dir(project_root());
+        if let Some(certs) = &self.certs {
+            c.args(SECURED).env("BVIP_CERTS_DIR", certs);
+            if !running_as_root() {
+                // The keys are the test user's, mode 0600: the containers run as that user.
+                c.env("BVIP_USER", format!("{}:{}", id("-u"), id("-g")));
+            }
+        }
+        c.args(["--project-name", &self.name, "--ansi", "never"])
             .args(args)
             .env("BVIP_IMAGE", &self.image)
             // The router on a free loopback port of the host, not 7447 (which a user's router may hold).
@@ -76,6 +99,80 @@ impl Project {
         Some(project)
     }
 
+    /// [`Self::with_image`] on the secured link: the project's own bundles made by
+    /// `deploy/tls/make-certs.sh` (router, laptop, robot), a stranger signed by the same CA (`intruder`)
+    /// and a laptop-named bundle of another CA (`foreign/laptop`).
+    fn secured(label: &str) -> Option<Self> {
+        if Command::new("openssl").arg("version").output().is_err() {
+            eprintln!("SKIPPED: no openssl; deploy/tls/make-certs.sh needs it");
+            return None;
+        }
+        let mut project = Self::with_image(label)?;
+        let certs = format!("certs-{}", project.name);
+        let out = project_root().join("deploy/tls").join(&certs);
+        project.certs = Some(certs);
+        let owner = running_as_root().then_some(["--owner", "10001:10001"]);
+        let make = |extra: &[&str], out: &Path| {
+            let made = Command::new(project_root().join("deploy/tls/make-certs.sh"))
+                .arg("--out")
+                .arg(out)
+                .args(owner.iter().flatten())
+                .args(extra)
+                .output()
+                .expect("run deploy/tls/make-certs.sh");
+            assert!(made.status.success(), "make-certs.sh: {}", tail(&made));
+        };
+        make(&[], &out);
+        make(&["--identity", "intruder:bvip-intruder"], &out);
+        make(&[], &out.join("foreign"));
+        Some(project)
+    }
+
+    /// The host's address of the router's published QUIC (UDP) port, e.g. `127.0.0.1:49153`.
+    fn router_address(&self) -> String {
+        self.run(&["port", "--protocol", "udp", "router", "7447"])
+            .trim()
+            .to_owned()
+    }
+
+    /// `bvip` on the host as a laptop-side client of the project's secured router.
+    fn laptop_tool(&self) -> Command {
+        let certs = self.certs.as_ref().expect("a secured project");
+        let mut c = Command::new(release_bin("bvip"));
+        c.arg("--tls")
+            .arg(project_root().join("deploy/tls").join(certs).join("laptop"))
+            .args(["--mode", "client", "--connect"])
+            .arg(format!("quic/{}", self.router_address()));
+        for (k, _) in std::env::vars().filter(|(k, _)| k.starts_with("BVIP_")) {
+            c.env_remove(k);
+        }
+        c
+    }
+
+    /// The gateway's status, read on the host through the secured router with the laptop's bundle.
+    fn gateway_status(&self) -> serde_json::Value {
+        let out = self
+            .laptop_tool()
+            .args(["echo", "status/gateway", "-n", "1", "--duration", "10"])
+            .output()
+            .expect("run bvip echo");
+        let text = String::from_utf8_lossy(&out.stdout);
+        serde_json::from_str(text.lines().next().unwrap_or_default())
+            .unwrap_or_else(|e| panic!("no gateway status ({e}):\n{}", tail(&out)))
+    }
+
+    /// `bvip pub` of a velocity command from a container of the laptop's image with the bundle `bundle`
+    /// (a folder under the project's certificates) in place of the laptop's.
+    fn publish_velocity_as(&self, bundle: &str) -> Output {
+        let certs = self.certs.as_ref().expect("a secured project");
+        let tls = format!("BVIP_BUS__TLS=/opt/bvip/deploy/tls/{certs}/{bundle}");
+        self.compose(&["run", "--rm", "--no-deps", "-e", &tls, "guide"])
+            .args(["bvip", "pub", "cmd/velocity", r#"{"twist": {"vx": 0.3}}"#])
+            .args(["-n", "50", "--rate", "50", "--wait", "1"])
+            .output()
+            .expect("docker-compose run")
+    }
+
     /// Builds the project's image from the release binaries the README's test command built.
     fn build_image(&self) {
         release_bin("bvip");
@@ -96,6 +193,37 @@ impl Project {
             started.elapsed().as_secs_f64(),
             String::from_utf8_lossy(&build.stdout).trim()
         );
+    }
+
+    /// Returns once `bvip guide` has reported `seconds` of guiding (mid-run).
+    fn wait_until_guided_for(&self, seconds: f64) {
+        let deadline = Instant::now() + Duration::from_secs(120);
+        let under_way = |log: &str| {
+            log.lines()
+                .filter_map(|l| l.split("bvip guide: t").nth(1))
+                .filter_map(|t| t.split_whitespace().next()?.parse::<f64>().ok())
+                .any(|t| t >= seconds)
+        };
+        while !under_way(&self.run(&["logs", "--no-color", "guide"])) {
+            assert!(Instant::now() < deadline, "the run never got under way");
+            std::thread::sleep(Duration::from_millis(500));
+        }
+    }
+
+    /// Waits for `bvip guide` to exit, checks it succeeded, and returns every service's log.
+    fn wait_for_guide(&self) -> String {
+        let wait = Command::new("docker")
+            .args(["wait", &self.container("guide")])
+            .output()
+            .expect("docker wait");
+        let log = self.run(&["logs", "--no-color"]);
+        assert_eq!(
+            String::from_utf8_lossy(&wait.stdout).trim(),
+            "0",
+            "bvip guide failed:\n{}",
+            last_lines(&log)
+        );
+        log
     }
 
     /// The id of `service`'s container.
@@ -137,7 +265,20 @@ impl Drop for Project {
             .compose(&["down", "--volumes", "--remove-orphans", "--timeout", "10"])
             .output();
         let _ = Command::new("docker").args(["rmi", &self.image]).output();
+        if let Some(certs) = &self.certs {
+            let _ = std::fs::remove_dir_all(project_root().join("deploy/tls").join(certs));
+        }
     }
+}
+
+fn running_as_root() -> bool {
+    id("-u") == "0"
+}
+
+/// `id -u` or `id -g`.
+fn id(flag: &str) -> String {
+    let out = Command::new("id").arg(flag).output().expect("run id");
+    String::from_utf8_lossy(&out.stdout).trim().to_owned()
 }
 
 /// Everything a command printed, stdout then stderr.
@@ -179,18 +320,7 @@ fn the_predictor_replaced_mid_run_by_another_model_still_guides_the_person_to_th
         return;
     };
     project.run(&["up", "--detach", "--no-color"]);
-    // Mid-run: once the guide has reported 8 s of guiding.
-    let deadline = Instant::now() + Duration::from_secs(120);
-    let under_way = |log: &str| {
-        log.lines()
-            .filter_map(|l| l.split("bvip guide: t").nth(1))
-            .filter_map(|t| t.split_whitespace().next()?.parse::<f64>().ok())
-            .any(|t| t >= 8.0)
-    };
-    while !under_way(&project.run(&["logs", "--no-color", "guide"])) {
-        assert!(Instant::now() < deadline, "the run never got under way");
-        std::thread::sleep(Duration::from_millis(500));
-    }
+    project.wait_until_guided_for(8.0);
     // The CNN predictor stopped and removed; an LSTM one started in its place.
     let swapped = Instant::now();
     project.run(&["rm", "--stop", "--force", "predictor"]);
@@ -204,17 +334,7 @@ fn the_predictor_replaced_mid_run_by_another_model_still_guides_the_person_to_th
         "predictor replaced in {:.1} s",
         swapped.elapsed().as_secs_f64()
     );
-    let wait = Command::new("docker")
-        .args(["wait", &project.container("guide")])
-        .output()
-        .expect("docker wait");
-    let log = project.run(&["logs", "--no-color"]);
-    assert_eq!(
-        String::from_utf8_lossy(&wait.stdout).trim(),
-        "0",
-        "bvip guide failed:\n{}",
-        last_lines(&log)
-    );
+    let log = project.wait_for_guide();
     project.guide_summary(&log);
     let predictor = project.run(&["logs", "--no-color", "predictor"]);
     assert!(
@@ -222,4 +342,151 @@ fn the_predictor_replaced_mid_run_by_another_model_still_guides_the_person_to_th
         "the new predictor runs the LSTM HMP:\n{}",
         last_lines(&predictor)
     );
+}
+
+/// The gateway's mode and the age of its newest accepted velocity command, from a status.
+fn mode_and_command_age(status: &serde_json::Value) -> (String, f64) {
+    (
+        status["mode"].as_str().unwrap_or_default().to_owned(),
+        status["last_velocity_command_age_s"]
+            .as_f64()
+            .unwrap_or(f64::NAN),
+    )
+}
+
+#[test]
+fn containers_without_the_laptops_certificate_cannot_command_the_gateway() {
+    let Some(project) = Project::secured("acl") else {
+        return;
+    };
+    // The secured router and the robot's gateway only: nothing else commands it.
+    project.run(&["up", "--detach", "--no-color", "gateway"]);
+    let (mode, _) = mode_and_command_age(&project.gateway_status());
+    assert_eq!(mode, "GATEWAY_MODE_IDLE", "never commanded yet");
+
+    // Another CA's certificate, even one named like the laptop's: refused at the handshake.
+    let foreign = project.publish_velocity_as("foreign/laptop");
+    assert!(
+        !foreign.status.success(),
+        "a foreign CA's client joined:\n{}",
+        tail(&foreign)
+    );
+    let text = printed(&foreign);
+    let why = text
+        .lines()
+        .find(|l| l.contains("handshake failed"))
+        .or_else(|| text.lines().find(|l| l.starts_with("Error:")))
+        .unwrap_or("");
+    eprintln!("foreign CA refused: {why}");
+    // The project's CA, but not the laptop's identity: connected, publishing, and never obeyed.
+    for bundle in ["intruder", "robot"] {
+        let out = project.publish_velocity_as(bundle);
+        assert!(
+            out.status.success(),
+            "{bundle} could not even join:\n{}",
+            tail(&out)
+        );
+        let status = project.gateway_status();
+        let (mode, age) = mode_and_command_age(&status);
+        assert_eq!(
+            mode, "GATEWAY_MODE_IDLE",
+            "{bundle}'s commands reached the gateway: {status}"
+        );
+        assert!(age > 1e9, "{bundle}'s command was accepted: {status}");
+        eprintln!("{bundle}: 50 velocity commands sent, none accepted (gateway {mode})");
+    }
+    // The laptop's certificate commands it: the same command, accepted.
+    let out = project.publish_velocity_as("laptop");
+    assert!(out.status.success(), "{}", tail(&out));
+    let status = project.gateway_status();
+    let (mode, age) = mode_and_command_age(&status);
+    assert_ne!(mode, "GATEWAY_MODE_IDLE", "the laptop's commands: {status}");
+    assert!(
+        age < 10.0,
+        "the laptop's command was not accepted: {status}"
+    );
+    eprintln!("laptop: accepted (gateway {mode}, newest command {age:.2} s old)");
+}
+
+/// `field=value` numbers of the log lines containing `message`.
+fn logged(log: &str, message: &str, field: &str) -> Vec<f64> {
+    log.lines()
+        .filter(|l| l.contains(message))
+        .filter_map(|l| l.split(&format!("{field}=")).nth(1))
+        .filter_map(|v| v.split_whitespace().next()?.parse().ok())
+        .collect()
+}
+
+#[test]
+fn the_robot_cut_off_from_the_laptop_stops_safely_and_the_run_resumes_when_the_link_returns() {
+    let Some(project) = Project::secured("cut") else {
+        return;
+    };
+    project.run(&["up", "--detach", "--no-color"]);
+    project.wait_until_guided_for(8.0);
+    let gateway = project.container("gateway");
+    let network = format!("{}_default", project.name);
+    let cut_at = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_secs_f64();
+    let docker = |args: &[&str]| {
+        let out = Command::new("docker").args(args).output().expect("docker");
+        assert!(out.status.success(), "docker {args:?}: {}", tail(&out));
+    };
+    docker(&["network", "disconnect", &network, &gateway]);
+    std::thread::sleep(Duration::from_secs(6));
+    docker(&["network", "connect", &network, &gateway]);
+    let restored = Instant::now();
+
+    let log = project.wait_for_guide();
+    project.guide_summary(&log);
+    let since = format!("{cut_at:.3}");
+    let out = Command::new("docker")
+        .args(["logs", "--since", &since, &gateway])
+        .output()
+        .expect("docker logs");
+    let gateway_log = printed(&out);
+    let braking = logged(
+        &gateway_log,
+        "deadman: no fresh command, braking",
+        "command_age_ms",
+    );
+    let at_rest = logged(&gateway_log, "deadman: robot at rest", "command_age_ms");
+    let speeds = logged(
+        &gateway_log,
+        "deadman: no fresh command, braking",
+        "speed_mps",
+    );
+    let yaw_rates = logged(
+        &gateway_log,
+        "deadman: no fresh command, braking",
+        "yaw_rate_radps",
+    );
+    let resumed = logged(
+        &gateway_log,
+        "deadman: fresh commands, resuming",
+        "stopped_s",
+    );
+    eprintln!(
+        "link cut for 6 s (simulated run): braking {braking:?} ms and at rest {at_rest:?} ms after the \
+         newest command, from {speeds:?} m/s; resumed after {resumed:?} s stopped; the run went on to \
+         the goal {:.1} s after the link returned",
+        restored.elapsed().as_secs_f64()
+    );
+    let (first_brake, first_rest) = (
+        *braking.first().expect("no deadman stop after the cut"),
+        *at_rest.first().expect("the robot never came to rest"),
+    );
+    // The gateway issue's bounds: braking within the 150 ms deadman timeout plus a 2 ms tick, at rest
+    // within that plus the braking time from the speed and yaw rate it had, at the gateway's default
+    // 1 m/s² and 3 rad/s², plus 20 ms for the last ticks.
+    assert!(first_brake <= 152.0 + 1.0, "braking {first_brake} ms");
+    let braking_s = (speeds[0] / 1.0).max(yaw_rates[0].abs() / 3.0);
+    let bound_ms = 152.0 + braking_s * 1e3 + 20.0;
+    assert!(
+        first_rest <= bound_ms,
+        "at rest {first_rest} ms > {bound_ms}"
+    );
+    assert!(!resumed.is_empty(), "the gateway never resumed");
 }

@@ -22,6 +22,7 @@ fn holds_defaults<T: DeserializeOwned + Default + PartialEq + Debug>(name: &str)
 
 #[test]
 fn the_deploy_config_holds_every_documented_default() {
+    holds_defaults::<bvip_bus::BusConfig>("bus");
     holds_defaults::<bvip_planner::Config>("planner")
         .validate()
         .unwrap();

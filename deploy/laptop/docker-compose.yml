@@ -2,10 +2,14 @@
 # robot to connect to), mapping, planner, predictor, mpc, and `bvip guide` (sends the goal, shows the run,
 # prints the summary; simulated while the robot runs its simulation backend).
 #
+#   deploy/tls/make-certs.sh --router-names <the laptop's name or address, as the robot dials it>
 #   cd deploy/laptop && docker-compose up            # the robot runs deploy/robot/
 #
-# The same services as plain processes: deploy/laptop/run.sh. The top-level docker-compose.yml runs this
-# file and deploy/robot/'s together on one machine.
+# In this folder, .env adds tls.yml: the robot-laptop link is mutual TLS with access control (only the
+# laptop's certificate may command, only the robot's may publish sensors) and the router listens on every
+# interface. The same services as plain processes: deploy/laptop/run.sh. The top-level docker-compose.yml
+# runs this file and deploy/robot/'s together on one machine (plain TCP, the router on loopback; add
+# -f deploy/laptop/tls.yml -f deploy/robot/tls.yml for the secured link).
 
 # No depends_on (a service that extends this file may not have one): a service that finds no router
 # exits, and its restart policy starts it again; the top-level file adds the ordering.
@@ -15,9 +19,13 @@ x-service: &service
   volumes:
     - ..:/opt/bvip/deploy:ro
 
+# The bus settings are environment (BVIP_BUS__*), so that tls.yml and the healthchecks' `bvip alive`
+# (which runs with its container's environment) share them.
 x-env: &env
   RUST_LOG: ${RUST_LOG:-info,zenoh=warn}
   BVIP_CONFIG: /opt/bvip/deploy/bvip.toml
+  BVIP_BUS__MODE: client
+  BVIP_BUS__CONNECT: '["tcp/router:7447"]'
 
 x-health: &health
   interval: 5s
@@ -31,12 +39,15 @@ services:
     restart: unless-stopped
     volumes:
       - ..:/opt/bvip/deploy:ro
-    environment: *env
+    # Its bus as flags, not environment: the healthcheck's client runs with this environment.
+    environment:
+      RUST_LOG: ${RUST_LOG:-info,zenoh=warn}
+      BVIP_CONFIG: /opt/bvip/deploy/bvip.toml
     ports:
-      # Where the robot reaches it: all interfaces, port 7447 (BVIP_ROUTER_PUBLISH=127.0.0.1: picks a free
-      # loopback port instead, as the tests do).
-      - "${BVIP_ROUTER_PUBLISH:-0.0.0.0:7447}:7447"
-    command: ["bvip", "router", "--mode", "router", "--listen", "tcp/0.0.0.0:7447"]
+      # Where the robot reaches it: the host's port 7447 on loopback; .env here publishes it on every
+      # interface, for the robot (BVIP_ROUTER_PUBLISH=127.0.0.1: picks a free port, as the tests do).
+      - "${BVIP_ROUTER_PUBLISH:-127.0.0.1:7447}:7447"
+    command: ["bvip", "router", "--listen", "tcp/0.0.0.0:7447"]
     healthcheck:
       <<: *health
       test: ["CMD", "bvip", "--mode", "client", "--connect", "tcp/127.0.0.1:7447", "alive"]
@@ -46,18 +57,18 @@ services:
     environment:
       <<: *env
       BVIP_MAPPING__MAP: /opt/bvip/deploy/maps/hall.yaml
-    command: ["bvip-mapping", "--mode", "client", "--connect", "tcp/router:7447"]
+    command: ["bvip-mapping"]
     healthcheck:
       <<: *health
-      test: ["CMD", "bvip", "--mode", "client", "--connect", "tcp/router:7447", "alive", "mapping"]
+      test: ["CMD", "bvip", "alive", "mapping"]
 
   planner:
     <<: *service
     environment: *env
-    command: ["bvip-planner", "--mode", "client", "--connect", "tcp/router:7447"]
+    command: ["bvip-planner"]
     healthcheck:
       <<: *health
-      test: ["CMD", "bvip", "--mode", "client", "--connect", "tcp/router:7447", "alive", "planner"]
+      test: ["CMD", "bvip", "alive", "planner"]
 
   predictor:
     <<: *service
@@ -65,10 +76,10 @@ services:
       <<: *env
       BVIP_PREDICTOR__MODELS_DIR: /opt/bvip/onnx/models
       BVIP_PREDICTOR__HMP_MODEL: ${BVIP_HMP_MODEL:-cnn}
-    command: ["bvip-predictor", "--mode", "client", "--connect", "tcp/router:7447"]
+    command: ["bvip-predictor"]
     healthcheck:
       <<: *health
-      test: ["CMD", "bvip", "--mode", "client", "--connect", "tcp/router:7447", "alive", "predictor"]
+      test: ["CMD", "bvip", "alive", "predictor"]
 
   mpc:
     <<: *service
@@ -76,10 +87,10 @@ services:
       <<: *env
       BVIP_MPC__MODELS_DIR: /opt/bvip/onnx/models
       BVIP_MPC__HMP_MODEL: cnn
-    command: ["bvip-mpc", "--mode", "client", "--connect", "tcp/router:7447"]
+    command: ["bvip-mpc"]
     healthcheck:
       <<: *health
-      test: ["CMD", "bvip", "--mode", "client", "--connect", "tcp/router:7447", "alive", "mpc"]
+      test: ["CMD", "bvip", "alive", "mpc"]
 
   guide:
     image: ${BVIP_IMAGE:-bvip:local}
@@ -87,5 +98,5 @@ services:
     volumes:
       - ..:/opt/bvip/deploy:ro
     environment: *env
-    command: ["bvip", "--mode", "client", "--connect", "tcp/router:7447", "guide", "--goal", "17.5,5.0",
-              "--timeout", "${BVIP_GUIDE_TIMEOUT:-180}", "--summary", "/tmp/summary.json"]
+    command: ["bvip", "guide", "--goal", "17.5,5.0", "--timeout", "${BVIP_GUIDE_TIMEOUT:-180}",
+              "--summary", "/tmp/summary.json"]

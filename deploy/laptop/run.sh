@@ -1,7 +1,11 @@
 #!/usr/bin/env bash
 # The laptop's half as plain processes: a Zenoh router listening on port 7447 of every interface (the
 # robot connects to it), then mapping, planner, predictor and mpc as its clients. Binaries from PATH, else
-# from target/release. Ctrl-C stops them all. Then, from any shell: `bvip guide --goal 17.5,5.0`.
+# from target/release. Ctrl-C stops them all. Then, from any shell:
+#   bvip --tls deploy/tls/certs/laptop --mode client --connect quic/localhost:7447 guide --goal 17.5,5.0
+# The link is mutual TLS (Zenoh's QUIC transport, UDP) with the router's access control, the bundles from
+# deploy/tls/make-certs.sh in BVIP_CERTS (default deploy/tls/certs); BVIP_LINK=tcp runs it unsecured (a
+# closed network only). BVIP_PORT moves the router off port 7447.
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 deploy="$(dirname "$here")"
@@ -12,11 +16,29 @@ export BVIP_MAPPING__MAP="${BVIP_MAPPING__MAP:-$deploy/maps/hall.yaml}"
 export BVIP_PREDICTOR__MODELS_DIR="$root/onnx/models" BVIP_MPC__MODELS_DIR="$root/onnx/models"
 export BVIP_PREDICTOR__HMP_MODEL="${BVIP_HMP_MODEL:-cnn}" BVIP_MPC__HMP_MODEL=cnn
 # Every other BVIP_* variable is configuration to the services (BVIP_<TABLE>__<KEY>): this one is not.
-unset BVIP_HMP_MODEL
+link="${BVIP_LINK:-quic}"
+port="${BVIP_PORT:-7447}"
+certs="${BVIP_CERTS:-$deploy/tls/certs}"
+router_args=() laptop_args=()
+case "$link" in
+  quic)
+    for bundle in router laptop; do
+      [ -f "$certs/$bundle/key.pem" ] || {
+        echo "run.sh: no $bundle bundle in $certs: run deploy/tls/make-certs.sh (or BVIP_LINK=tcp)" >&2
+        exit 1
+      }
+    done
+    router_args=(--tls "$certs/router" --access-control) laptop_args=(--tls "$certs/laptop") ;;
+  tcp) ;;
+  *) echo "run.sh: BVIP_LINK is quic or tcp, not $link" >&2; exit 2 ;;
+esac
+unset BVIP_HMP_MODEL BVIP_LINK BVIP_CERTS BVIP_PORT
 trap 'kill $(jobs -p) 2>/dev/null; wait' EXIT INT TERM
-bvip router --mode router --listen tcp/0.0.0.0:7447 &
-until bvip --mode client --connect tcp/127.0.0.1:7447 alive >/dev/null 2>&1; do sleep 0.5; done
+bvip router --mode router --listen "$link/0.0.0.0:$port" "${router_args[@]}" &
+until bvip --mode client --connect "$link/localhost:$port" "${laptop_args[@]}" alive >/dev/null 2>&1; do
+  sleep 0.5
+done
 for service in mapping planner predictor mpc; do
-  "bvip-$service" --mode client --connect tcp/127.0.0.1:7447 &
+  "bvip-$service" --mode client --connect "$link/localhost:$port" "${laptop_args[@]}" &
 done
 wait

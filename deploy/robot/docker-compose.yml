@@ -4,6 +4,8 @@
 #
 #   cd deploy/robot && docker-compose up             # the laptop runs deploy/laptop/
 #
+# In this folder, .env adds tls.yml: mutual TLS to the laptop's router with the robot's bundle
+# (deploy/tls/certs/robot, from deploy/tls/make-certs.sh on the laptop, copied here).
 # As a plain process: deploy/robot/run.sh. The top-level docker-compose.yml runs this file and
 # deploy/laptop/'s together on one machine (there the laptop is the `router` container).
 
@@ -18,16 +20,19 @@ services:
     environment:
       RUST_LOG: ${RUST_LOG:-info,zenoh=warn}
       BVIP_CONFIG: /opt/bvip/deploy/bvip.toml
+      # The bus as environment, shared with tls.yml and the healthcheck's `bvip alive`.
+      BVIP_BUS__MODE: client
+      BVIP_BUS__CONNECT: '["tcp/${BVIP_LAPTOP:-router}:7447"]'
       BVIP_GATEWAY__SIM__MAP: /opt/bvip/deploy/maps/hall.yaml
       BVIP_GATEWAY__SIM__PERSON: ${BVIP_PERSON:-v05}
     # Both halves on one dev machine as two projects: BVIP_LAPTOP=host.docker.internal reaches the laptop
     # half's router through the port it publishes on the host.
     extra_hosts:
       - "host.docker.internal:host-gateway"
-    command: ["bvip-gateway", "--mode", "client", "--connect", "tcp/${BVIP_LAPTOP:-router}:7447"]
+    command: ["bvip-gateway"]
     healthcheck:
       interval: 5s
       timeout: 5s
       retries: 12
       start_period: 5s
-      test: ["CMD", "bvip", "--mode", "client", "--connect", "tcp/${BVIP_LAPTOP:-router}:7447", "alive", "gateway"]
+      test: ["CMD", "bvip", "alive", "gateway"]

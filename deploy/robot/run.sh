@@ -1,7 +1,10 @@
 #!/usr/bin/env bash
 # The robot's half as a plain process: the gateway (simulation backend, the default scenario), a Zenoh
 # client of the laptop's router at BVIP_LAPTOP (deploy/robot/.env, or the environment). Binaries from
-# PATH, else from target/release. Every figure it reports is simulated.
+# PATH, else from target/release. Every figure it reports is simulated. The link is mutual TLS (Zenoh's
+# QUIC transport, UDP) with the robot's bundle (BVIP_CERTS/robot, default deploy/tls/certs/robot, from
+# deploy/tls/make-certs.sh on the laptop); BVIP_LINK=tcp runs it unsecured (a closed network only).
+# BVIP_PORT: the router's port if not 7447.
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 deploy="$(dirname "$here")"
@@ -18,6 +21,20 @@ set -a
 . "$here/sim.env"
 set +a
 laptop="$BVIP_LAPTOP"
-# Every other BVIP_* variable is configuration to the services (BVIP_<TABLE>__<KEY>): these two are not.
-unset BVIP_LAPTOP BVIP_PERSON
-exec bvip-gateway --mode client --connect "tcp/${laptop}:7447"
+link="${BVIP_LINK:-quic}"
+port="${BVIP_PORT:-7447}"
+certs="${BVIP_CERTS:-$deploy/tls/certs}"
+tls_args=()
+case "$link" in
+  quic)
+    [ -f "$certs/robot/key.pem" ] || {
+      echo "run.sh: no robot bundle in $certs/robot: copy it from the laptop's make-certs.sh (or BVIP_LINK=tcp)" >&2
+      exit 1
+    }
+    tls_args=(--tls "$certs/robot") ;;
+  tcp) ;;
+  *) echo "run.sh: BVIP_LINK is quic or tcp, not $link" >&2; exit 2 ;;
+esac
+# Every other BVIP_* variable is configuration to the services (BVIP_<TABLE>__<KEY>): these are not.
+unset BVIP_LAPTOP BVIP_PERSON BVIP_LINK BVIP_CERTS BVIP_PORT
+exec bvip-gateway --mode client --connect "$link/${laptop}:$port" "${tls_args[@]}"

@@ -85,10 +85,11 @@ pub struct BusConfig {
     pub multicast_scouting: Option<bool>,
     /// Send control-class samples without batching (lower latency, a little more CPU and packets).
     pub express: bool,
-    /// Mutual TLS on `tls/` endpoints: a folder holding [`TLS_CA_FILE`], [`TLS_CERT_FILE`] and
-    /// [`TLS_KEY_FILE`] (one host's bundle from `deploy/tls/make-certs.sh`). Both ends present a
+    /// Mutual TLS on `quic/` (and `tls/`) endpoints: a folder holding [`TLS_CA_FILE`], [`TLS_CERT_FILE`]
+    /// and [`TLS_KEY_FILE`] (one host's bundle from `deploy/tls/make-certs.sh`). Both ends present a
     /// certificate signed by the CA, and a client checks that the router's certificate names the host
-    /// it connects to.
+    /// it connects to. Use `quic/`: Zenoh 1.10's `tls/` (TCP) link reads and writes one rustls stream
+    /// from two tasks at once (eclipse-zenoh/zenoh#2557) and crashed our loop within minutes.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub tls: Option<PathBuf>,
     /// Access control, enforced by a router ([`crate::acl`]): which identity may publish what.
@@ -203,6 +204,14 @@ impl BusConfig {
                 file(TLS_CERT_FILE)?,
                 file(TLS_KEY_FILE)?,
             );
+            let endpoints = self.connect.iter().chain(&self.listen).flatten();
+            if let Some(e) = endpoints.into_iter().find(|e| e.starts_with("tls/")) {
+                tracing::warn!(
+                    endpoint = %e,
+                    "Zenoh's tls/ link is unsound under concurrent traffic (eclipse-zenoh/zenoh#2557): \
+                     use quic/ with the same certificates"
+                );
+            }
             let tls = "transport/link/tls";
             set(&mut config, &format!("{tls}/root_ca_certificate"), &ca)?;
             set(&mut config, &format!("{tls}/listen_certificate"), &cert)?;

@@ -1,6 +1,6 @@
-//! The robot-laptop link secured as deployed: a router with mutual TLS and access control (certificates
-//! from `deploy/tls/make-certs.sh`) and clients with the laptop's, the robot's, a stranger's and a foreign
-//! CA's certificates, all on loopback. Needs openssl (the script's one tool); without it the tests say so
+//! The robot-laptop link secured as deployed: a router with mutual TLS (Zenoh's QUIC transport, TLS 1.3)
+//! and access control (certificates from `deploy/tls/make-certs.sh`) and clients with the laptop's, the
+//! robot's, a stranger's and a foreign CA's certificates, all on loopback. Needs openssl (the script's one tool); without it the tests say so
 //! and skip.
 
 use std::path::{Path, PathBuf};
@@ -56,7 +56,7 @@ impl Drop for Certs {
 }
 
 fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
+    std::net::UdpSocket::bind("127.0.0.1:0")
         .unwrap()
         .local_addr()
         .unwrap()
@@ -66,7 +66,7 @@ fn free_port() -> u16 {
 fn router_config(certs: &Certs, port: u16) -> BusConfig {
     BusConfig {
         mode: Some(Mode::Router),
-        listen: Some(vec![format!("tls/localhost:{port}")]),
+        listen: Some(vec![format!("quic/localhost:{port}")]),
         connect: Some(vec![]),
         multicast_scouting: Some(false),
         tls: Some(certs.bundle("router")),
@@ -92,7 +92,7 @@ fn client_config(bundle: Option<PathBuf>, endpoint: String) -> BusConfig {
 async fn client(certs: &Certs, name: &str, port: u16) -> Bus {
     Bus::open(&client_config(
         Some(certs.bundle(name)),
-        format!("tls/localhost:{port}"),
+        format!("quic/localhost:{port}"),
     ))
     .await
     .unwrap_or_else(|e| panic!("{name} cannot join: {e}"))
@@ -204,7 +204,7 @@ async fn a_client_without_a_certificate_of_the_ca_cannot_join() {
     };
     let port = free_port();
     let router = Bus::open(&router_config(&certs, port)).await.unwrap();
-    let endpoint = format!("tls/localhost:{port}");
+    let endpoint = format!("quic/localhost:{port}");
     // A laptop-named certificate from another CA, and no certificate at all: refused at the handshake.
     let foreign = Bus::open(&client_config(
         Some(certs.bundle("foreign/laptop")),
@@ -214,9 +214,6 @@ async fn a_client_without_a_certificate_of_the_ca_cannot_join() {
     assert!(foreign.is_err(), "a foreign CA's certificate was accepted");
     let bare = Bus::open(&client_config(None, endpoint)).await;
     assert!(bare.is_err(), "a client without certificate was accepted");
-    // Plain TCP to the TLS port is no way in either.
-    let tcp = Bus::open(&client_config(None, format!("tcp/localhost:{port}"))).await;
-    assert!(tcp.is_err(), "plain TCP reached a TLS listener");
     router.close().await.unwrap();
 }
 

@@ -3,13 +3,21 @@
 use bvip_bus::{Mode, config::DEFAULT_ROUTER_ENDPOINT};
 use bvip_node::NodeConfig;
 
-/// Flags of `bvip router` (the common --listen, --connect and --zenoh-config apply).
+/// Flags of `bvip router` (the common --listen, --connect, --tls and --zenoh-config apply).
 #[derive(Debug, clap::Args)]
-pub struct RouterArgs {}
+pub struct RouterArgs {
+    /// Enforce the robot-laptop access control (bus.access_control; needs --tls): only the laptop's
+    /// certificate may command, only the robot's may publish its sensors, anything else is denied.
+    #[arg(long)]
+    pub access_control: bool,
+}
 
 /// Runs the router until Ctrl-C or SIGTERM.
-pub async fn run<S>(_args: RouterArgs, mut config: NodeConfig<S>) -> anyhow::Result<()> {
+pub async fn run<S>(args: RouterArgs, mut config: NodeConfig<S>) -> anyhow::Result<()> {
     let bus = &mut config.bus;
+    if args.access_control {
+        bus.access_control.enabled = true;
+    }
     if bus.mode.is_none() {
         bus.mode = Some(Mode::Router);
     }

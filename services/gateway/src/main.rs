@@ -114,7 +114,10 @@ fn run_loop(
         }
         control.tick(monotonic_ns(), &mut messages);
         for m in messages.drain(..) {
-            if out.send(m).is_err() {
+            // Logged here, not by the publishing task: a bus blocked by a lost link must not delay it.
+            if let Outgoing::Event(e) = &m {
+                log_safety_event(e);
+            } else if out.send(m).is_err() {
                 return;
             }
         }
@@ -164,7 +167,8 @@ async fn publish(
             Outgoing::TruthRobot(x) => truth_robot.put(x).await?,
             Outgoing::TruthHuman(x) => truth_human.put(x).await?,
             Outgoing::SimStatus(x) => sim_status.put(x).await?,
-            Outgoing::Event(e) => log_safety_event(e),
+            // Logged on the control thread, never sent here.
+            Outgoing::Event(_) => {}
         }
     }
     anyhow::bail!("the control thread stopped")

@@ -292,12 +292,12 @@ mod tests {
         // The compose files set the bus this way (a list as TOML, a folder, a nested table).
         figment::Jail::expect_with(|jail| {
             jail.set_env("BVIP_BUS__MODE", "client");
-            jail.set_env("BVIP_BUS__CONNECT", r#"["tls/router:7447"]"#);
+            jail.set_env("BVIP_BUS__CONNECT", r#"["quic/router:7447"]"#);
             jail.set_env("BVIP_BUS__TLS", "/opt/bvip/deploy/tls/certs/laptop");
             jail.set_env("BVIP_BUS__ACCESS_CONTROL__ENABLED", "true");
             let c: NodeConfig<Demo> = load_config("demo", &NodeArgs::default()).unwrap();
             assert_eq!(c.bus.mode, Some(Mode::Client));
-            assert_eq!(c.bus.connect, Some(vec!["tls/router:7447".to_owned()]));
+            assert_eq!(c.bus.connect, Some(vec!["quic/router:7447".to_owned()]));
             assert_eq!(
                 c.bus.tls.as_deref(),
                 Some(std::path::Path::new("/opt/bvip/deploy/tls/certs/laptop"))
