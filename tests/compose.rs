@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
-use bvip_system_tests::release_bin;
+use bvip_system_tests::{have_openssl, make_certs, release_bin};
 
 fn project_root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -103,28 +103,24 @@ impl Project {
     /// `deploy/tls/make-certs.sh` (router, laptop, robot), a stranger signed by the same CA (`intruder`)
     /// and a laptop-named bundle of another CA (`foreign/laptop`).
     fn secured(label: &str) -> Option<Self> {
-        if Command::new("openssl").arg("version").output().is_err() {
-            eprintln!("SKIPPED: no openssl; deploy/tls/make-certs.sh needs it");
+        if !have_openssl() {
             return None;
         }
         let mut project = Self::with_image(label)?;
         let certs = format!("certs-{}", project.name);
         let out = project_root().join("deploy/tls").join(&certs);
         project.certs = Some(certs);
-        let owner = running_as_root().then_some(["--owner", "10001:10001"]);
-        let make = |extra: &[&str], out: &Path| {
-            let made = Command::new(project_root().join("deploy/tls/make-certs.sh"))
-                .arg("--out")
-                .arg(out)
-                .args(owner.iter().flatten())
-                .args(extra)
-                .output()
-                .expect("run deploy/tls/make-certs.sh");
-            assert!(made.status.success(), "make-certs.sh: {}", tail(&made));
+        let owner: &[&str] = if running_as_root() {
+            &["--owner", "10001:10001"]
+        } else {
+            &[]
         };
-        make(&[], &out);
-        make(&["--identity", "intruder:bvip-intruder"], &out);
-        make(&[], &out.join("foreign"));
+        make_certs(&out, owner);
+        make_certs(
+            &out,
+            &[owner, &["--identity", "intruder:bvip-intruder"]].concat(),
+        );
+        make_certs(&out.join("foreign"), owner);
         Some(project)
     }
 

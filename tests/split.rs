@@ -9,7 +9,7 @@ use std::path::Path;
 use std::process::Command;
 use std::time::Instant;
 
-use bvip_system_tests::{Proc, release_bin};
+use bvip_system_tests::{Proc, have_openssl, make_certs, release_bin};
 
 fn project_root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -17,24 +17,14 @@ fn project_root() -> &'static Path {
 
 #[test]
 fn the_split_halves_as_plain_processes_guide_the_person_over_the_secured_link() {
-    if Command::new("openssl").arg("version").output().is_err() {
-        eprintln!("SKIPPED: no openssl; deploy/tls/make-certs.sh needs it");
+    if !have_openssl() {
         return;
     }
     release_bin("bvip-gateway");
     let dir = std::env::temp_dir().join(format!("bvip-split-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let certs = dir.join("certs");
-    let made = Command::new(project_root().join("deploy/tls/make-certs.sh"))
-        .arg("--out")
-        .arg(&certs)
-        .output()
-        .expect("run make-certs.sh");
-    assert!(
-        made.status.success(),
-        "{}",
-        String::from_utf8_lossy(&made.stderr)
-    );
+    make_certs(&certs, &[]);
     // QUIC: a free UDP port.
     let port = std::net::UdpSocket::bind("127.0.0.1:0")
         .and_then(|s| s.local_addr())

@@ -225,3 +225,28 @@ pub fn publish(endpoint: &str, topic: &str, json: &str, count: u32, rate_hz: u32
         ],
     )
 }
+
+/// True when openssl runs; otherwise says the test skips (`deploy/tls/make-certs.sh` needs it).
+pub fn have_openssl() -> bool {
+    let found = Command::new("openssl").arg("version").output().is_ok();
+    if !found {
+        eprintln!("SKIPPED: no openssl; deploy/tls/make-certs.sh needs it");
+    }
+    found
+}
+
+/// Runs `deploy/tls/make-certs.sh --out OUT EXTRA...`, failing the test with its stderr if it fails.
+pub fn make_certs(out: &std::path::Path, extra: &[&str]) {
+    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy/tls/make-certs.sh");
+    let made = Command::new(script)
+        .arg("--out")
+        .arg(out)
+        .args(extra)
+        .output()
+        .expect("run deploy/tls/make-certs.sh");
+    assert!(
+        made.status.success(),
+        "make-certs.sh {extra:?}: {}",
+        String::from_utf8_lossy(&made.stderr)
+    );
+}

@@ -144,26 +144,24 @@ mod tests {
         let acl = access_control(&keys, &AccessControlConfig::default());
         let robot = rule_keys(&acl, "robot-publishes");
         let laptop = rule_keys(&acl, "laptop-publishes");
-        for command in [
+        let commands = [
             topics::VELOCITY_COMMAND.name,
             topics::LEASH_COMMAND.name,
             topics::ESTOP.name,
             topics::GOAL.name,
-        ] {
-            let key = format!("bvip/guide1/{command}");
-            assert!(laptop.contains(&key), "{key}");
-            assert!(!robot.contains(&key), "{key}");
-        }
-        for sensor in [
+        ];
+        let sensors = [
             topics::ROBOT_ODOM.name,
             topics::LEASH_STATE.name,
             topics::LASER_SCAN.name,
             topics::TORSO_DETECTION.name,
             topics::GATEWAY_STATUS.name,
-        ] {
-            let key = format!("bvip/guide1/{sensor}");
-            assert!(robot.contains(&key), "{key}");
-            assert!(!laptop.contains(&key), "{key}");
+        ];
+        let sides = commands.map(|t| (t, Side::Laptop));
+        for (topic, side) in sides.into_iter().chain(sensors.map(|t| (t, Side::Robot))) {
+            let key = format!("bvip/guide1/{topic}");
+            assert_eq!(laptop.contains(&key), side == Side::Laptop, "{key}");
+            assert_eq!(robot.contains(&key), side == Side::Robot, "{key}");
         }
         // Every topic is someone's, and nothing is published under a wildcard but the heartbeats.
         assert_eq!(

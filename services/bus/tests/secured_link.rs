@@ -63,6 +63,15 @@ fn free_port() -> u16 {
         .port()
 }
 
+/// Certificates made for the test `label`, a secured router on a fresh port, and the port; `None` (skip)
+/// without openssl.
+async fn secured_router(label: &str) -> Option<(Certs, Bus, u16)> {
+    let certs = Certs::make(label)?;
+    let port = free_port();
+    let router = Bus::open(&router_config(&certs, port)).await.unwrap();
+    Some((certs, router, port))
+}
+
 fn router_config(certs: &Certs, port: u16) -> BusConfig {
     BusConfig {
         mode: Some(Mode::Router),
@@ -111,11 +120,9 @@ fn velocity(vx: f64) -> msgs::VelocityCommand {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn only_the_laptop_commands_the_robot_and_only_the_robot_publishes_its_sensors() {
-    let Some(certs) = Certs::make("acl") else {
+    let Some((certs, router, port)) = secured_router("acl").await else {
         return;
     };
-    let port = free_port();
-    let router = Bus::open(&router_config(&certs, port)).await.unwrap();
     let gateway = client(&certs, "robot", port).await;
     let robot_tool = client(&certs, "robot", port).await;
     let mpc = client(&certs, "laptop", port).await;
@@ -199,11 +206,9 @@ async fn only_the_laptop_commands_the_robot_and_only_the_robot_publishes_its_sen
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_client_without_a_certificate_of_the_ca_cannot_join() {
-    let Some(certs) = Certs::make("ca") else {
+    let Some((certs, router, port)) = secured_router("ca").await else {
         return;
     };
-    let port = free_port();
-    let router = Bus::open(&router_config(&certs, port)).await.unwrap();
     let endpoint = format!("quic/localhost:{port}");
     // A laptop-named certificate from another CA, and no certificate at all: refused at the handshake.
     let foreign = Bus::open(&client_config(
