@@ -48,8 +48,6 @@ pub enum Outgoing {
     TruthHuman(msgs::HumanState),
     /// The simulation backend's account (`sim/status`).
     SimStatus(msgs::SimStatus),
-    /// Not a bus message: a safety event for the gateway's log.
-    Event(SafetyEvent),
 }
 
 /// A deadman stop as it happens, for the log: how long after the newest command each stage came, which is
@@ -117,6 +115,8 @@ pub struct ControlLoop<B: Backend> {
     control_latency_ms: Vec<f64>,
     /// When the current deadman stop began, and whether the robot has come to rest in it.
     deadman: Option<(u64, bool)>,
+    /// Safety events since the caller last took them (not bus messages: lines for the log).
+    events: Vec<SafetyEvent>,
     /// The twist passed to the drivers in the previous tick.
     last_twist: crate::safety::Twist,
 }
@@ -145,6 +145,7 @@ impl<B: Backend> ControlLoop<B> {
             rejected: 0,
             control_latency_ms: Vec::new(),
             deadman: None,
+            events: Vec::new(),
             last_twist: Default::default(),
         }
     }
@@ -240,7 +241,7 @@ impl<B: Backend> ControlLoop<B> {
             }
             self.backend.extras(now_ns, out);
         }
-        self.log_deadman(output.mode, output.twist, now_ns, out);
+        self.follow_deadman(output.mode, output.twist, now_ns);
         if output.mode != self.last_mode || self.ticks.is_multiple_of(self.rates.status_every) {
             self.last_mode = output.mode;
             let (vel_age, leash_age) = self.safety.command_ages_s(now_ns);
@@ -267,37 +268,36 @@ impl<B: Backend> ControlLoop<B> {
 }
 
 impl<B: Backend> ControlLoop<B> {
+    /// The safety events of the ticks since the last call, oldest first.
+    pub fn take_events(&mut self) -> std::vec::Drain<'_, SafetyEvent> {
+        self.events.drain(..)
+    }
+
     /// Follows a deadman stop through braking, rest and resumption (`self.last_mode` is the previous
     /// tick's mode here).
-    fn log_deadman(
-        &mut self,
-        mode: GatewayMode,
-        twist: crate::safety::Twist,
-        now_ns: u64,
-        out: &mut Vec<Outgoing>,
-    ) {
+    fn follow_deadman(&mut self, mode: GatewayMode, twist: crate::safety::Twist, now_ns: u64) {
         let command_age_s = self.safety.command_ages_s(now_ns).0;
         let before = std::mem::replace(&mut self.last_twist, twist);
         match (self.last_mode, mode, self.deadman) {
             (GatewayMode::Active, GatewayMode::DeadmanStop, _) => {
                 self.deadman = Some((now_ns, false));
-                out.push(Outgoing::Event(SafetyEvent::DeadmanBraking {
+                self.events.push(SafetyEvent::DeadmanBraking {
                     command_age_s,
                     speed_mps: before.vx.hypot(before.vy),
                     yaw_rate_radps: before.wz,
-                }));
+                });
             }
             (_, GatewayMode::DeadmanStop, Some((since, false)))
                 if twist.vx == 0.0 && twist.vy == 0.0 && twist.wz == 0.0 =>
             {
                 self.deadman = Some((since, true));
-                out.push(Outgoing::Event(SafetyEvent::AtRest { command_age_s }));
+                self.events.push(SafetyEvent::AtRest { command_age_s });
             }
             (GatewayMode::DeadmanStop, GatewayMode::Active, Some((since, _))) => {
                 self.deadman = None;
-                out.push(Outgoing::Event(SafetyEvent::Resumed {
+                self.events.push(SafetyEvent::Resumed {
                     stopped_s: now_ns.saturating_sub(since) as f64 / 1e9,
-                }));
+                });
             }
             (_, GatewayMode::DeadmanStop, _) => {}
             _ => self.deadman = None,
@@ -437,15 +437,6 @@ mod tests {
         )
     }
 
-    fn events(out: &mut Vec<Outgoing>) -> Vec<SafetyEvent> {
-        out.drain(..)
-            .filter_map(|m| match m {
-                Outgoing::Event(e) => Some(e),
-                _ => None,
-            })
-            .collect()
-    }
-
     #[test]
     fn a_deadman_stop_is_reported_braking_at_rest_and_resumed() {
         let mut control = sim_loop();
@@ -471,7 +462,8 @@ mod tests {
                 control.command(&command(now), now);
             }
             control.tick(now, &mut out);
-            seen.extend(events(&mut out).into_iter().map(|e| (tick, e)));
+            out.clear();
+            seen.extend(control.take_events().map(|e| (tick, e)));
         }
         let limits = Limits::default();
         assert_eq!(seen.len(), 3, "{seen:?}");

@@ -113,11 +113,12 @@ fn run_loop(
             control.command(&incoming, at);
         }
         control.tick(monotonic_ns(), &mut messages);
+        // Logged here, not by the publishing task: a bus blocked by a lost link must not delay them.
+        for e in control.take_events() {
+            log_safety_event(&e);
+        }
         for m in messages.drain(..) {
-            // Logged here, not by the publishing task: a bus blocked by a lost link must not delay it.
-            if let Outgoing::Event(e) = &m {
-                log_safety_event(e);
-            } else if out.send(m).is_err() {
+            if out.send(m).is_err() {
                 return;
             }
         }
@@ -167,8 +168,6 @@ async fn publish(
             Outgoing::TruthRobot(x) => truth_robot.put(x).await?,
             Outgoing::TruthHuman(x) => truth_human.put(x).await?,
             Outgoing::SimStatus(x) => sim_status.put(x).await?,
-            // Logged on the control thread, never sent here.
-            Outgoing::Event(_) => {}
         }
     }
     anyhow::bail!("the control thread stopped")
