@@ -2,7 +2,7 @@
 //! (`deploy/docker/build-image.sh` from the release binaries), a router, the five services and
 //! `bvip guide` each in their own container; the simulated person reaches the goal, also when the
 //! predictor is replaced mid-run, and when the robot is cut off from the laptop's network for a while on
-//! the secured link (TLS + access control, `deploy/*/tls.yml`); containers with the wrong certificates
+//! the secured link (mutual TLS over QUIC + access control, `deploy/*/tls.yml`); containers with the wrong certificates
 //! cannot command the gateway. Every figure here is simulated. Runs alone (see `.config/nextest.toml`):
 //! the loop needs the machine's cores in real time. Without a Docker engine the tests say so and skip.
 
@@ -443,22 +443,13 @@ fn the_robot_cut_off_from_the_laptop_stops_safely_and_the_run_resumes_when_the_l
         .output()
         .expect("docker logs");
     let gateway_log = printed(&out);
-    let braking = logged(
-        &gateway_log,
-        "deadman: no fresh command, braking",
-        "command_age_ms",
+    let braking_field = |field| logged(&gateway_log, "deadman: no fresh command, braking", field);
+    let (braking, speeds, yaw_rates) = (
+        braking_field("command_age_ms"),
+        braking_field("speed_mps"),
+        braking_field("yaw_rate_radps"),
     );
     let at_rest = logged(&gateway_log, "deadman: robot at rest", "command_age_ms");
-    let speeds = logged(
-        &gateway_log,
-        "deadman: no fresh command, braking",
-        "speed_mps",
-    );
-    let yaw_rates = logged(
-        &gateway_log,
-        "deadman: no fresh command, braking",
-        "yaw_rate_radps",
-    );
     let resumed = logged(
         &gateway_log,
         "deadman: fresh commands, resuming",
@@ -474,12 +465,16 @@ fn the_robot_cut_off_from_the_laptop_stops_safely_and_the_run_resumes_when_the_l
         *braking.first().expect("no deadman stop after the cut"),
         *at_rest.first().expect("the robot never came to rest"),
     );
-    // The gateway issue's bounds: braking within the 150 ms deadman timeout plus a 2 ms tick, at rest
-    // within that plus the braking time from the speed and yaw rate it had, at the gateway's default
-    // 1 m/s² and 3 rad/s², plus 20 ms for the last ticks.
-    assert!(first_brake <= 152.0 + 1.0, "braking {first_brake} ms");
-    let braking_s = (speeds[0] / 1.0).max(yaw_rates[0].abs() / 3.0);
-    let bound_ms = 152.0 + braking_s * 1e3 + 20.0;
+    // The gateway issue's bounds, from the gateway's defaults (deploy/bvip.toml leaves them): braking
+    // within the deadman timeout (150 ms) plus a tick (2 ms), at rest within that plus the braking time
+    // from the speed and yaw rate it had (1 m/s², 3 rad/s²), plus 20 ms for the last ticks.
+    let limits = bvip_gateway::safety::Limits::default();
+    let tick_s = bvip_gateway::control::Rates::default().tick_s;
+    let brake_by_ms = (limits.command_timeout_s + tick_s) * 1e3;
+    assert!(first_brake <= brake_by_ms + 1.0, "braking {first_brake} ms");
+    let braking_s = (speeds[0] / limits.brake_decel_mps2)
+        .max(yaw_rates[0].abs() / limits.brake_decel_wz_radps2);
+    let bound_ms = brake_by_ms + braking_s * 1e3 + 20.0;
     assert!(
         first_rest <= bound_ms,
         "at rest {first_rest} ms > {bound_ms}"

@@ -204,8 +204,8 @@ impl BusConfig {
                 file(TLS_CERT_FILE)?,
                 file(TLS_KEY_FILE)?,
             );
-            let endpoints = self.connect.iter().chain(&self.listen).flatten();
-            if let Some(e) = endpoints.into_iter().find(|e| e.starts_with("tls/")) {
+            let mut endpoints = self.connect.iter().chain(&self.listen).flatten();
+            if let Some(e) = endpoints.find(|e| e.starts_with("tls/")) {
                 tracing::warn!(
                     endpoint = %e,
                     "Zenoh's tls/ link is unsound under concurrent traffic (eclipse-zenoh/zenoh#2557): \

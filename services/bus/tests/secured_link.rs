@@ -1,7 +1,7 @@
 //! The robot-laptop link secured as deployed: a router with mutual TLS (Zenoh's QUIC transport, TLS 1.3)
 //! and access control (certificates from `deploy/tls/make-certs.sh`) and clients with the laptop's, the
-//! robot's, a stranger's and a foreign CA's certificates, all on loopback. Needs openssl (the script's one tool); without it the tests say so
-//! and skip.
+//! robot's, a stranger's and a foreign CA's certificates, all on loopback. Needs openssl (the script's one
+//! tool); without it the tests say so and skip.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;

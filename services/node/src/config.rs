@@ -62,7 +62,7 @@ pub struct NodeArgs {
     /// Enable or disable UDP multicast scouting [default: false].
     #[arg(long, value_name = "BOOL", global = true)]
     pub multicast_scouting: Option<bool>,
-    /// Mutual TLS on tls/ endpoints with this host's bundle (ca.pem, cert.pem, key.pem), as
+    /// Mutual TLS on quic/ (and tls/) endpoints with this host's bundle (ca.pem, cert.pem, key.pem), as
     /// deploy/tls/make-certs.sh makes them.
     #[arg(long, value_name = "DIR", global = true)]
     pub tls: Option<PathBuf>,
