@@ -58,6 +58,13 @@ fn main() {
         cnn.sensitivity(&exo, M, &[0, 1], &ranges).unwrap();
     });
     report.set_summary("hmp_cnn_sensitivity_us", &sens);
+    // Peer: one nominal rollout. Every perturbed rollout in full would cost 1 + 2B of them; the
+    // causal lockstep batch runs each from where its block starts.
+    let rollout = time_us(300, || {
+        cnn.rollout(&exo, M).unwrap();
+    });
+    report.set_summary("hmp_cnn_rollout_us", &rollout);
+    report.set("hmp_cnn_sensitivity_over_rollout", sens.p50 / rollout.p50);
     let tcn_forecast = time_us(50, || {
         tcn.rollout(&exo, M).unwrap();
     });
@@ -108,10 +115,12 @@ fn main() {
     report.set("tcn_forecast_over_cnn_period", tcn_forecast.p50 / period);
     println!("mpc benchmark (horizon {M} steps, {BLOCKS} blocks; µs)");
     println!(
-        "HMP CNN rollout sensitivity ({} rollouts, lockstep batch): p50 {:8.1} p99 {:8.1}",
-        1 + 2 * BLOCKS,
+        "HMP CNN rollout sensitivity (1 + {} perturbed rollouts, causal lockstep batch): p50 {:8.1} p99 {:8.1} = {:.2}x one rollout (p50 {:8.1})",
+        2 * BLOCKS,
         sens.p50,
-        sens.p99
+        sens.p99,
+        sens.p50 / rollout.p50,
+        rollout.p50
     );
     println!(
         "human subproblem ({} variables, {} rows) build + Clarabel: p50 {:8.1} p99 {:8.1} ({failures} failures)",

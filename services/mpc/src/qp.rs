@@ -1,8 +1,11 @@
 //! One convex subproblem solved with Clarabel: minimise ½ xᵀPx + qᵀx subject to Ax + s = b, s in the
-//! cones. The planners' problems are small and fixed in shape, so the matrices keep one dense pattern:
-//! the solver is built on the first solve and later solves only overwrite the values in place
-//! (Clarabel's data updates; presolve and zero-dropping off so they stay allowed). Clarabel has no warm
-//! start; the problems are kept small (move blocking) and scaled to unit order instead.
+//! cones. The planners' problems are small and fixed in shape, so the matrices keep one pattern: the
+//! solver is built on the first solve and later solves only overwrite the values in place (Clarabel's
+//! data updates; presolve and zero-dropping off so they stay allowed). P's pattern is its dense upper
+//! triangle; A's is the union of the nonzeros seen so far, grown (and the solver rebuilt) only when a
+//! solve brings a nonzero outside it — most rows touch a few variables, and a dense A would make
+//! every factorisation dense. Clarabel has no warm start; the problems are kept small (move blocking)
+//! and scaled to unit order instead.
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
@@ -79,8 +82,12 @@ pub struct ConicQp {
     solver: Option<DefaultSolver<f64>>,
     /// P's upper triangle, column-major values of the dense pattern.
     p_values: Vec<f64>,
-    /// A's column-major values.
+    /// A's pattern: row indices per column, ascending.
+    a_pattern: Vec<Vec<usize>>,
+    /// A's column-major values on `a_pattern`.
     a_values: Vec<f64>,
+    /// Solvers built (the first, then one per growth of A's pattern).
+    builds: u64,
 }
 
 fn settings(limits: SolveLimits) -> DefaultSettings<f64> {
@@ -104,10 +111,22 @@ fn upper_pattern(n: usize) -> (Vec<usize>, Vec<usize>) {
     (colptr, rowval)
 }
 
-fn dense_pattern(m: usize, n: usize) -> (Vec<usize>, Vec<usize>) {
-    let colptr = (0..=n).map(|j| j * m).collect();
-    let rowval = (0..n).flat_map(|_| 0..m).collect();
-    (colptr, rowval)
+/// Grows `pattern` (row indices per column) to hold every nonzero of the row-major m × n `a`; true
+/// when it grew.
+fn grow_pattern(pattern: &mut [Vec<usize>], a: &[f64], m: usize) -> bool {
+    let n = pattern.len();
+    let mut grew = false;
+    for (j, rows) in pattern.iter_mut().enumerate() {
+        let missing: Vec<usize> = (0..m)
+            .filter(|&i| a[i * n + j] != 0.0 && rows.binary_search(&i).is_err())
+            .collect();
+        if !missing.is_empty() {
+            rows.extend(missing);
+            rows.sort_unstable();
+            grew = true;
+        }
+    }
+    grew
 }
 
 impl ConicQp {
@@ -121,8 +140,15 @@ impl ConicQp {
             limits,
             solver: None,
             p_values: vec![0.0; n * (n + 1) / 2],
-            a_values: vec![0.0; m * n],
+            a_pattern: vec![Vec::new(); n],
+            a_values: Vec::new(),
+            builds: 0,
         }
+    }
+
+    /// Solvers built so far: the first, then one each time A's pattern grew.
+    pub fn builds(&self) -> u64 {
+        self.builds
     }
 
     /// Variables.
@@ -158,10 +184,12 @@ impl ConicQp {
                 k += 1;
             }
         }
-        for j in 0..n {
-            for i in 0..m {
-                self.a_values[j * m + i] = a[i * n + j];
-            }
+        if grow_pattern(&mut self.a_pattern, a, m) {
+            self.solver = None;
+        }
+        self.a_values.clear();
+        for (j, rows) in self.a_pattern.iter().enumerate() {
+            self.a_values.extend(rows.iter().map(|&i| a[i * n + j]));
         }
         match &mut self.solver {
             Some(solver) => {
@@ -175,7 +203,11 @@ impl ConicQp {
             }
             None => {
                 let (pc, pr) = upper_pattern(n);
-                let (ac, ar) = dense_pattern(m, n);
+                let mut ac = vec![0];
+                for rows in &self.a_pattern {
+                    ac.push(ac.last().copied().unwrap_or(0) + rows.len());
+                }
+                let ar = self.a_pattern.concat();
                 let pm = CscMatrix::new(n, n, pc, pr, self.p_values.clone());
                 let am = CscMatrix::new(m, n, ac, ar, self.a_values.clone());
                 let cones: Vec<SupportedConeT<f64>> = self
@@ -189,6 +221,7 @@ impl ConicQp {
                 let solver = DefaultSolver::new(&pm, q, &am, b, &cones, settings(self.limits))
                     .map_err(|e| SolveError::Setup(format!("{e:?}")))?;
                 self.solver = Some(solver);
+                self.builds += 1;
             }
         }
         let solver = self.solver.as_mut().expect("built above");
@@ -300,6 +333,30 @@ mod tests {
             "{:?}",
             s.x
         );
+    }
+
+    #[test]
+    fn a_nonzero_outside_the_pattern_grows_it_and_rebuilds_once() {
+        // min x0² + x1² s.t. x0 ≥ 1 and (first) nothing on x1, then x1 ≥ 2, then x1 ≥ 3.
+        let mut qp = ConicQp::new(2, vec![Cone::Nonnegative(2)], LIMITS);
+        let p = [2.0, 0.0, 0.0, 2.0];
+        let solve =
+            |qp: &mut ConicQp, a: &[f64], b: &[f64]| qp.solve(&p, &[0.0, 0.0], a, b).unwrap();
+        let s = solve(&mut qp, &[-1.0, 0.0, 0.0, 0.0], &[-1.0, 1.0]);
+        assert!(
+            (s.x[0] - 1.0).abs() < 1e-6 && s.x[1].abs() < 1e-6,
+            "{:?}",
+            s.x
+        );
+        let s = solve(&mut qp, &[-1.0, 0.0, 0.0, -1.0], &[-1.0, -2.0]);
+        assert!((s.x[1] - 2.0).abs() < 1e-6, "{:?}", s.x);
+        assert_eq!(qp.builds(), 2);
+        let s = solve(&mut qp, &[-1.0, 0.0, 0.0, -1.0], &[-1.0, -3.0]);
+        assert!((s.x[1] - 3.0).abs() < 1e-6, "{:?}", s.x);
+        // A value that falls to zero stays in the pattern: no rebuild.
+        let s = solve(&mut qp, &[-1.0, 0.0, 0.0, 0.0], &[-1.0, 1.0]);
+        assert!(s.x[1].abs() < 1e-6, "{:?}", s.x);
+        assert_eq!(qp.builds(), 2);
     }
 
     #[test]

@@ -186,7 +186,9 @@ pub struct Sensitivity {
 /// [`rollout_window`]) and its sensitivity to the exogenous channels `controls` (indices into the
 /// exogenous row) moved together over each of `blocks` (ranges of future rows, 0 = the first
 /// future row; move blocking keeps the derivative count small). Forward differences, every perturbed
-/// rollout run in lockstep with the nominal one: `steps` batch calls of 1 + blocks × controls windows.
+/// rollout run in lockstep with the nominal one, in one batch call per step. The models are causal, so
+/// a rollout perturbed from row `s` on equals the nominal one up to step `s` and joins the batch only
+/// at step `s + 1`, from the nominal window: with equal blocks that saves about 40% of the calls.
 pub fn sensitivity_window(
     model: &WindowModel,
     window: &[f32],
@@ -196,53 +198,83 @@ pub fn sensitivity_window(
     blocks: &[std::ops::Range<usize>],
 ) -> Result<Sensitivity, PredictError> {
     let task = model.task();
-    let n_exo = check_exogenous(task, exogenous, steps.saturating_sub(1))?;
+    let future_rows = steps.saturating_sub(1);
+    let n_exo = check_exogenous(task, exogenous, future_rows)?;
     let (c, n_out) = (task.inputs().len(), task.outputs().len());
     let feedback = task.feedback();
     let n_pert = blocks.len() * controls.len();
-    let n = 1 + n_pert;
     let wlen = window.len();
-    // Every branch's exogenous sequence: the nominal one plus its perturbation.
-    let mut exo_of: Vec<Vec<f32>> = vec![exogenous.to_vec(); n];
+    // Each perturbed rollout: its exogenous sequence, its step, and the first step it differs at
+    // (`steps` when its block lies past the horizon).
+    let mut exo_of: Vec<Vec<f32>> = vec![exogenous.to_vec(); n_pert];
     let mut h = vec![0.0f32; n_pert];
+    let mut first_step = vec![steps; n_pert];
     for (b, range) in blocks.iter().enumerate() {
+        let rows = range.start.min(future_rows)..range.end.min(future_rows);
         for (k, &ctrl) in controls.iter().enumerate() {
             let i = b * controls.len() + k;
-            let base = range
+            let base = rows
                 .clone()
-                .filter(|&r| r < steps.saturating_sub(1))
                 .map(|r| exogenous[r * n_exo + ctrl].abs())
                 .fold(0.0f32, f32::max);
             h[i] = FD_STEP * base.max(1.0);
-            for r in range.clone().filter(|&r| r < steps.saturating_sub(1)) {
-                exo_of[1 + i][r * n_exo + ctrl] += h[i];
+            for r in rows.clone() {
+                exo_of[i][r * n_exo + ctrl] += h[i];
+            }
+            if !rows.is_empty() {
+                first_step[i] = rows.start + 1;
             }
         }
     }
-    let mut windows: Vec<f32> = std::iter::repeat_n(window, n).flatten().copied().collect();
-    let mut outs = vec![Vec::with_capacity(steps * n_out); n];
+    let shift_in = |w: &mut [f32], row: &[f32]| {
+        w.copy_within(c.., 0);
+        w[wlen - c..].copy_from_slice(row);
+    };
+    let mut nominal_window = window.to_vec();
+    let mut windows = vec![Vec::new(); n_pert];
+    let mut nominal = Vec::with_capacity(steps * n_out);
+    let mut outs = vec![Vec::with_capacity(steps * n_out); n_pert];
+    let mut batch = Vec::with_capacity((1 + n_pert) * wlen);
     for k in 0..steps {
-        let v = model.predict_batch(&windows, n)?;
-        for (i, out) in outs.iter_mut().enumerate() {
-            let vi = &v[i * n_out..(i + 1) * n_out];
-            out.extend_from_slice(vi);
-            if k + 1 < steps {
+        let active: Vec<usize> = (0..n_pert).filter(|&i| first_step[i] <= k).collect();
+        batch.clear();
+        batch.extend_from_slice(&nominal_window);
+        for &i in &active {
+            batch.extend_from_slice(&windows[i]);
+        }
+        let v = model.predict_batch(&batch, 1 + active.len())?;
+        let v0 = &v[..n_out];
+        nominal.extend_from_slice(v0);
+        let mut next = active.iter().enumerate();
+        let mut upcoming = next.next();
+        for i in 0..n_pert {
+            let vi = match upcoming {
+                Some((j, &a)) if a == i => {
+                    upcoming = next.next();
+                    &v[(1 + j) * n_out..(2 + j) * n_out]
+                }
+                _ => v0,
+            };
+            outs[i].extend_from_slice(vi);
+            if k + 1 < steps && first_step[i] <= k + 1 {
+                if first_step[i] == k + 1 {
+                    windows[i] = nominal_window.clone();
+                }
                 let row = next_row(&feedback, vi, &exo_of[i][k * n_exo..(k + 1) * n_exo]);
-                let w = &mut windows[i * wlen..(i + 1) * wlen];
-                w.copy_within(c.., 0);
-                w[wlen - c..].copy_from_slice(&row);
+                shift_in(&mut windows[i], &row);
             }
+        }
+        if k + 1 < steps {
+            let row = next_row(&feedback, v0, &exogenous[k * n_exo..(k + 1) * n_exo]);
+            shift_in(&mut nominal_window, &row);
         }
     }
     let rows = steps * n_out;
     let mut jacobian = vec![0.0f32; rows * n_pert];
     for (i, hi) in h.iter().enumerate() {
-        for r in 0..rows {
-            jacobian[r * n_pert + i] = (outs[1 + i][r] - outs[0][r]) / hi;
+        for r in first_step[i] * n_out..rows {
+            jacobian[r * n_pert + i] = (outs[i][r] - nominal[r]) / hi;
         }
     }
-    Ok(Sensitivity {
-        nominal: std::mem::take(&mut outs[0]),
-        jacobian,
-    })
+    Ok(Sensitivity { nominal, jacobian })
 }

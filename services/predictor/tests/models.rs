@@ -237,3 +237,54 @@ fn rollout_sensitivities_match_separate_rollouts() {
         assert_eq!(s.jacobian[r * n_cols + 3], 0.0, "row {r} is causal");
     }
 }
+
+#[test]
+fn every_sensitivity_column_is_the_difference_of_its_own_perturbed_rollout() {
+    // The lockstep batch lets a perturbed rollout join only where its block starts; each column must
+    // still be exactly what a separate rollout perturbed by the same step gives, on both tasks.
+    use bvip_predictor::rollout::{FD_STEP, exogenous_channels, sensitivity_window};
+    for (file, task, controls) in [
+        ("hmp_cnn.batch.onnx", Task::Hmp, vec![0, 1]),
+        ("rdm_cnn.batch.onnx", Task::Rdm, vec![0, 1, 2]),
+    ] {
+        let model = WindowModel::load(&models_dir().join(file), task).unwrap();
+        let c = task.inputs().len();
+        let n_exo = exogenous_channels(task).len();
+        let window: Vec<f32> = (0..model.window() * c)
+            .map(|i| ((i as f32) * 0.37).sin() * if i % c < 2 { 1.0 } else { 4.0 })
+            .collect();
+        let steps = 12;
+        let exo: Vec<f32> = (0..(steps - 1) * n_exo)
+            .map(|i| 1.5 + ((i as f32) * 0.21).cos())
+            .collect();
+        let blocks = [0..2, 2..5, 5..11, 11..20];
+        let s = sensitivity_window(&model, &window, &exo, steps, &controls, &blocks).unwrap();
+        let nominal = rollout_window(&model, &window, &exo, steps).unwrap();
+        let n_cols = blocks.len() * controls.len();
+        let n_out = task.outputs().len();
+        for (b, block) in blocks.iter().enumerate() {
+            let rows: Vec<usize> = block.clone().filter(|&r| r < steps - 1).collect();
+            for (k, &ctrl) in controls.iter().enumerate() {
+                let col = b * controls.len() + k;
+                let base = rows
+                    .iter()
+                    .map(|&r| exo[r * n_exo + ctrl].abs())
+                    .fold(0.0f32, f32::max);
+                let h = FD_STEP * base.max(1.0);
+                let mut moved = exo.clone();
+                for &r in &rows {
+                    moved[r * n_exo + ctrl] += h;
+                }
+                let perturbed = rollout_window(&model, &window, &moved, steps).unwrap();
+                for r in 0..steps * n_out {
+                    let expected = (perturbed[r] - nominal[r]) / h;
+                    let found = s.jacobian[r * n_cols + col];
+                    assert!(
+                        (found - expected).abs() <= 2e-3 * expected.abs().max(1.0),
+                        "{file}: block {b} control {ctrl}, output {r}: {found} vs {expected}"
+                    );
+                }
+            }
+        }
+    }
+}
