@@ -74,6 +74,8 @@ pub struct Summary {
     pub fallbacks: u64,
     /// MPC periods that commanded a controlled stop.
     pub mpc_stops: u64,
+    /// Times the MPC released a strong pull that did not move the person (outcome "released").
+    pub pull_releases: u64,
     /// Safety-layer interventions of the gateway during the run that overrode or refused the planner:
     /// deadman and e-stop stops, rejected commands (clamps are counted apart, in `clamped_ticks`).
     pub interventions: u64,
@@ -175,6 +177,8 @@ pub struct RunMetrics {
     mpc_solved: u64,
     fallbacks: u64,
     mpc_stops: u64,
+    pull_releases: u64,
+    in_release: bool,
     interventions_first: BTreeMap<String, u64>,
     interventions_last: BTreeMap<String, u64>,
     deadman_status_count: u64,
@@ -319,8 +323,10 @@ impl RunMetrics {
             }
             "fallback" => self.fallbacks += 1,
             "stop" => self.mpc_stops += 1,
+            "released" if !self.in_release => self.pull_releases += 1,
             _ => {}
         }
+        self.in_release = status.outcome == "released";
     }
 
     /// The simulation backend's account (`sim/status`).
@@ -386,6 +392,7 @@ impl RunMetrics {
             mpc_solved: self.mpc_solved,
             fallbacks: self.fallbacks,
             mpc_stops: self.mpc_stops,
+            pull_releases: self.pull_releases,
             interventions: interventions_by_reason
                 .iter()
                 .filter(|(k, _)| !k.ends_with("_CLAMPED"))
@@ -558,7 +565,14 @@ mod tests {
                 ..Default::default()
             });
         }
-        for (outcome, period_s) in [("solved", 0.008), ("solved", 0.012), ("fallback", 0.0)] {
+        for (outcome, period_s) in [
+            ("solved", 0.008),
+            ("released", 0.0),
+            ("released", 0.0),
+            ("solved", 0.012),
+            ("fallback", 0.0),
+            ("released", 0.0),
+        ] {
             m.on_mpc_status(&msgs::MpcStatus {
                 outcome: outcome.into(),
                 period_time_s: period_s,
@@ -570,7 +584,7 @@ mod tests {
         assert_eq!(s.control_latency_samples, 4);
         assert_eq!(s.control_latency_p50_ms, Some(5.0));
         assert_eq!(s.control_latency_p99_ms, Some(30.0));
-        assert_eq!((s.mpc_solved, s.fallbacks), (2, 1));
+        assert_eq!((s.mpc_solved, s.fallbacks, s.pull_releases), (2, 1, 2));
         assert_eq!(s.mpc_solve_p99_ms, Some(12.0));
         assert_eq!((s.interventions, s.clamped_ticks), (2, 7));
         assert_eq!(

@@ -428,12 +428,13 @@ fn print_summary(s: &Summary) {
         s.control_latency_samples
     );
     println!(
-        "  mpc period          p50 {}, p99 {} ({} solved, {} fallbacks, {} stops)",
+        "  mpc period          p50 {}, p99 {} ({} solved, {} fallbacks, {} stops, {} pulls released)",
         opt(s.mpc_solve_p50_ms, "ms"),
         opt(s.mpc_solve_p99_ms, "ms"),
         s.mpc_solved,
         s.fallbacks,
-        s.mpc_stops
+        s.mpc_stops,
+        s.pull_releases
     );
     println!(
         "  safety              {} interventions, {} clamped ticks {:?}, {} restarts {:?}",

@@ -52,9 +52,9 @@ pub struct Limits {
 impl Default for Limits {
     fn default() -> Self {
         Self {
-            max_vx_mps: 1.2,
-            max_vy_mps: 0.5,
-            max_wz_radps: 1.5,
+            max_vx_mps: bvip_msgs::defaults::ROBOT_MAX_TWIST[0],
+            max_vy_mps: bvip_msgs::defaults::ROBOT_MAX_TWIST[1],
+            max_wz_radps: bvip_msgs::defaults::ROBOT_MAX_TWIST[2],
             reject_factor: 2.0,
             max_accel_x_mps2: 1.0,
             max_accel_y_mps2: 0.6,
@@ -62,7 +62,7 @@ impl Default for Limits {
             brake_decel_mps2: 1.0,
             estop_decel_mps2: 2.0,
             brake_decel_wz_radps2: 3.0,
-            max_tension_n: 20.0,
+            max_tension_n: bvip_msgs::defaults::LEASH_MAX_TENSION_N,
             hold_tension_n: 1.0,
             max_tension_rate_nps: 40.0,
             min_length_m: 0.5,

@@ -95,7 +95,7 @@ impl Default for HumanWeights {
             length_ref_m: 1.2,
             pull_off_way_max_rad: 1.0,
             force_min_n: 2.0,
-            force_max_n: 20.0,
+            force_max_n: bvip_msgs::defaults::LEASH_MAX_TENSION_N,
             linearisation_force_min_n: 6.0,
             length_min_m: 0.8,
             length_max_m: 1.8,

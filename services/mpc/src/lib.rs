@@ -4,13 +4,15 @@
 //! data flows: [`human`] (the human motion planner: tension and robot offset so that the HMP-predicted
 //! person tracks the waypoints) → [`robot`] (the robot motion planner: velocity commands so that the
 //! RDM-predicted robot reaches the targets). Each is one convex subproblem per period, built with
-//! [`quad`] and solved by [`qp`] (Clarabel); [`clearance`] gives the map's obstacles; [`service`] runs
-//! both every period with the fallbacks, without a bus.
+//! [`quad`] and solved by [`qp`] (Clarabel); [`clearance`] gives the map's obstacles; [`release`] stops
+//! pulling a person who does not move under a strong pull; [`service`] runs both every period with the
+//! fallbacks, without a bus.
 
 pub mod clearance;
 pub mod human;
 pub mod qp;
 pub mod quad;
+pub mod release;
 pub mod robot;
 pub mod schedule;
 pub mod service;
@@ -22,6 +24,7 @@ use bvip_predictor::contract::Task;
 use serde::{Deserialize, Serialize};
 
 use human::HumanWeights;
+use release::ReleaseConfig;
 use robot::RobotWeights;
 
 /// Name of this service: its liveliness token, heartbeat instance and config table.
@@ -64,6 +67,8 @@ pub struct Config {
     pub human: HumanWeights,
     /// The robot motion planner's weights and bounds.
     pub robot: RobotWeights,
+    /// When a strong pull that moves nobody is released.
+    pub release: ReleaseConfig,
 }
 
 impl Default for Config {
@@ -84,6 +89,7 @@ impl Default for Config {
             solve_time_limit_s: 0.008,
             human: HumanWeights::default(),
             robot: RobotWeights::default(),
+            release: ReleaseConfig::default(),
         }
     }
 }
@@ -112,6 +118,7 @@ impl Config {
                 return Err(format!("{key} = {v}: must be a positive number"));
             }
         }
+        self.release.validate()?;
         if self.horizon_steps < 2 {
             return Err("mpc.horizon_steps must be at least 2".into());
         }

@@ -39,7 +39,7 @@ impl Default for RobotWeights {
             yaw_tracking: 10.0,
             effort: [0.05, 0.2, 0.05],
             command_change: 0.5,
-            command_max: [1.5, 0.5, 1.5],
+            command_max: bvip_msgs::defaults::ROBOT_MAX_TWIST,
             heading_lookahead_m: 0.1,
         }
     }

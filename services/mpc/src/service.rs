@@ -10,7 +10,9 @@
 //! previous plan shifted by the periods since it was made is commanded instead, and after
 //! `max_failures` failures in a row, or with no plan left, a controlled stop (zero velocity, the leash
 //! held at F_min). Without fresh waypoints or while the models fill their history, the robot stands
-//! (outcome "idle").
+//! (outcome "idle"). A strong pull that has not moved the person for a while is released (outcome
+//! "released", see [`crate::release`]): the robot stands and the leash holds F_min, then planning
+//! starts afresh.
 
 use std::ops::Range;
 use std::time::Instant;
@@ -25,6 +27,7 @@ use crate::Config;
 use crate::clearance::ClearanceField;
 use crate::human::{self, Clearance, HumanProblem, OpenSpace, block_ranges, per_step};
 use crate::qp::{ConicQp, SolveLimits, solve_in};
+use crate::release::PullRelease;
 use crate::robot::{self, RobotProblem};
 
 /// What a period commands.
@@ -59,6 +62,8 @@ enum Skip {
     Idle(String),
     /// Something went wrong (fall back).
     Failed(String),
+    /// The release guard holds the pull off (stand still, leash at F_min).
+    Released,
 }
 
 /// The MPC service's state.
@@ -71,6 +76,7 @@ pub struct MpcCore {
     robot_qp: Option<ConicQp>,
     previous: Option<StepPlan>,
     failures_in_row: u32,
+    release: PullRelease,
     periods: u64,
     fallbacks: u64,
     stops: u64,
@@ -138,6 +144,7 @@ impl MpcCore {
             robot_qp: None,
             previous: None,
             failures_in_row: 0,
+            release: PullRelease::default(),
             periods: 0,
             fallbacks: 0,
             stops: 0,
@@ -211,7 +218,17 @@ impl MpcCore {
             .expect("own commands are finite");
         let mut status = msgs::MpcStatus::default();
         let mut source_stamp_ns = 0;
+        let measured = self
+            .models
+            .leash(now_s)
+            .zip(self.models.human(now_s))
+            .map(|(l, h)| {
+                let v = h.velocity.unwrap_or_default();
+                (l.tension_n, v.x.hypot(v.y))
+            });
+        let released = self.release.update(&self.config.release, now_s, measured);
         let outcome = match self.models.sample(now_s) {
+            Ok(_) if released => Err(Skip::Released),
             Ok(sampled) => {
                 source_stamp_ns = sampled.source_stamp_ns;
                 self.plan(now_s, sampled, &mut status)
@@ -225,6 +242,18 @@ impl MpcCore {
                 let commands = self.commands_from(&plan, 0);
                 self.previous = Some(plan);
                 commands
+            }
+            Err(Skip::Released) => {
+                let r = &self.config.release;
+                self.failures_in_row = 0;
+                self.previous = None;
+                status.outcome = "released".into();
+                status.detail = format!(
+                    "the person did not move (under {:.2} m/s) under a pull of {:.1} N or more for {:.1} s: \
+                     the pull is released for {:.1} s",
+                    r.speed_mps, r.tension_n, r.after_s, r.for_s
+                );
+                self.stop_commands(now_s)
             }
             Err(Skip::Idle(why)) => {
                 self.failures_in_row = 0;
@@ -262,6 +291,7 @@ impl MpcCore {
         status.periods = self.periods;
         status.fallbacks = self.fallbacks;
         status.stops = self.stops;
+        status.releases = self.release.releases();
         status.failures_in_row = self.failures_in_row;
         Period {
             velocity,

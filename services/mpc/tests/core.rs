@@ -22,8 +22,13 @@ fn config() -> Config {
 
 /// The robot 1.2 m ahead of a person walking 0.8 m/s along +x on a 6 N leash; waypoints ahead of them.
 fn feed(core: &mut MpcCore, k: usize) {
+    feed_walk(core, k, 0.8, 6.0);
+}
+
+/// As [`feed`], the person walking at `speed_mps` under `tension_n`.
+fn feed_walk(core: &mut MpcCore, k: usize, speed_mps: f64, tension_n: f64) {
     let t = k as f64 * T;
-    let x = 0.8 * t;
+    let x = speed_mps * t;
     core.on_robot(
         &msgs::RobotState {
             pose: Some(msgs::Pose2D {
@@ -32,7 +37,7 @@ fn feed(core: &mut MpcCore, k: usize) {
                 yaw: 0.0,
             }),
             twist: Some(msgs::Twist2D {
-                vx: 0.8,
+                vx: speed_mps,
                 vy: 0.0,
                 wz: 0.0,
             }),
@@ -44,7 +49,10 @@ fn feed(core: &mut MpcCore, k: usize) {
     core.on_human(
         &msgs::HumanState {
             position: Some(msgs::Vec2 { x, y: 0.0 }),
-            velocity: Some(msgs::Vec2 { x: 0.8, y: 0.0 }),
+            velocity: Some(msgs::Vec2 {
+                x: speed_mps,
+                y: 0.0,
+            }),
             ..Default::default()
         },
         t,
@@ -52,7 +60,7 @@ fn feed(core: &mut MpcCore, k: usize) {
     .unwrap();
     core.on_leash(
         &msgs::LeashState {
-            tension_n: 6.0,
+            tension_n,
             length_m: 1.2,
             yaw_rad: std::f64::consts::PI,
             ..Default::default()
@@ -164,4 +172,45 @@ fn stale_waypoints_make_it_stand_and_bad_messages_are_refused() {
         )
         .unwrap_err();
     assert!(e.contains("LeashState.tension_n"), "{e}");
+}
+
+#[test]
+fn a_strong_pull_that_does_not_move_the_person_is_released_then_planning_resumes() {
+    let mut core = MpcCore::new(config()).unwrap();
+    let release = config().release;
+    // Walking: solved. Then the person stands under 18 N (pinned): after `after_s` the pull is
+    // released — the robot stands, the leash at F_min — for `for_s`, then planning resumes.
+    for k in 0..80 {
+        feed(&mut core, k);
+        core.step(k as f64 * T);
+    }
+    let pinned_from = 80;
+    let mut outcomes = Vec::new();
+    for k in pinned_from..pinned_from + 300 {
+        feed_walk(&mut core, k, 0.0, 18.0);
+        let p = core.step(k as f64 * T);
+        if p.status.outcome == "released" {
+            assert_eq!(p.velocity.twist.unwrap(), msgs::Twist2D::default());
+            assert_eq!(p.leash.target_tension_n, config().human.force_min_n);
+            assert!(p.status.detail.contains("released"), "{}", p.status.detail);
+        }
+        outcomes.push((k, p.status.outcome.clone(), p.status.releases));
+    }
+    let first = outcomes
+        .iter()
+        .find(|(_, o, _)| o == "released")
+        .expect("released");
+    let released_after_s = (first.0 - pinned_from) as f64 * T;
+    assert!(
+        (released_after_s - release.after_s).abs() < 2.5 * T,
+        "released after {released_after_s} s"
+    );
+    let held = outcomes.iter().filter(|(_, o, _)| o == "released").count();
+    assert!(
+        (held as f64 * T - release.for_s).abs() < 2.5 * T,
+        "{held} periods"
+    );
+    let (_, after, releases) = outcomes.last().unwrap();
+    assert_ne!(after, "released");
+    assert_eq!(*releases, 1);
 }

@@ -14,3 +14,9 @@ pub const HORIZON_STEPS: usize = 25;
 /// answers a change of pull only after their reaction delay, memory and speed lag — about a second —
 /// so a shorter horizon sees almost no effect of the force it plans; the paper gives no M_h).
 pub const HUMAN_HORIZON_STEPS: usize = 75;
+/// The robot's speed limits — forward m/s, sideways m/s, yaw rad/s: the gateway clamps every command to
+/// them and the robot motion planner plans within them, so that what it plans is what is executed.
+pub const ROBOT_MAX_TWIST: [f64; 3] = [1.2, 0.5, 1.5];
+/// The most tension the leash motor applies, N: the gateway's clamp and the human motion planner's
+/// F_max.
+pub const LEASH_MAX_TENSION_N: f64 = 20.0;
