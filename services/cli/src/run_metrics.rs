@@ -6,6 +6,7 @@
 
 use std::collections::BTreeMap;
 
+use bvip_bench::summarize;
 use bvip_msgs as msgs;
 
 /// Heading change, rad, beyond which a stretch of the path no longer counts as straight (5°).
@@ -145,12 +146,6 @@ fn mean_std(x: &[f64]) -> (f64, f64) {
     let mean = x.iter().sum::<f64>() / n;
     let var = x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
     (mean, var.sqrt())
-}
-
-fn quantile(samples: &[f64], q: f64) -> Option<f64> {
-    let mut sorted: Vec<f64> = samples.iter().copied().filter(|x| x.is_finite()).collect();
-    sorted.sort_by(f64::total_cmp);
-    bvip_bench::quantile(&sorted, q)
 }
 
 /// The accumulators of one run.
@@ -348,7 +343,9 @@ impl RunMetrics {
         let (r0, p0) = self.collisions_at_start.unwrap_or_default();
         let robot_collisions = sim.robot_collisions.saturating_sub(r0);
         let person_collisions = sim.person_collisions.saturating_sub(p0);
-        let straight = quantile(&self.straight_speeds, 0.5);
+        let straight = summarize(&self.straight_speeds).map(|s| s.p50);
+        let latency = summarize(&self.latencies_ms);
+        let period = summarize(&self.mpc_period_ms);
         let interventions_by_reason: BTreeMap<String, u64> = self
             .interventions_last
             .iter()
@@ -383,12 +380,12 @@ impl RunMetrics {
             tension_mean_n: mean_std(&self.tensions).0,
             tension_max_n: self.tensions.iter().copied().fold(0.0, f64::max),
             tension_rate_mean_nps: mean_std(&self.tension_rates).0,
-            tension_rate_p99_nps: quantile(&self.tension_rates, 0.99).unwrap_or(0.0),
-            control_latency_p50_ms: quantile(&self.latencies_ms, 0.5),
-            control_latency_p99_ms: quantile(&self.latencies_ms, 0.99),
+            tension_rate_p99_nps: summarize(&self.tension_rates).map_or(0.0, |s| s.p99),
+            control_latency_p50_ms: latency.map(|s| s.p50),
+            control_latency_p99_ms: latency.map(|s| s.p99),
             control_latency_samples: self.latencies_ms.len(),
-            mpc_solve_p50_ms: quantile(&self.mpc_period_ms, 0.5),
-            mpc_solve_p99_ms: quantile(&self.mpc_period_ms, 0.99),
+            mpc_solve_p50_ms: period.map(|s| s.p50),
+            mpc_solve_p99_ms: period.map(|s| s.p99),
             mpc_solved: self.mpc_solved,
             fallbacks: self.fallbacks,
             mpc_stops: self.mpc_stops,

@@ -1,18 +1,16 @@
 //! `bvip-mpc`: the human and robot motion planners every control period. Subscribes to the waypoints,
 //! the person, the robot, the leash and the map (fetched from `srv/map` at start); publishes
 //! `cmd/velocity` and `cmd/leash` with the planned horizons, and `status/mpc`. A period runs as soon as
-//! a fresh sensor sample has come in (`schedule::PeriodTrigger`). The planners live in the library;
+//! a fresh sensor sample has come in (`schedule::PeriodTrigger`, kept by the core). The planners live in the library;
 //! this file only wires them to the bus.
 
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use bvip_bus::topics;
-use bvip_mpc::schedule::PeriodTrigger;
 use bvip_mpc::service::MpcCore;
 use bvip_mpc::{Config, SERVICE};
 use bvip_msgs::HeaderStamper;
-use bvip_predictor::contract::STEP_S;
 use clap::Parser;
 
 /// Model predictive control: the human motion planner (tension, leash length and angle) and the robot
@@ -63,11 +61,10 @@ async fn run(bus: std::sync::Arc<bvip_bus::Bus>, mut core: MpcCore) -> anyhow::R
     let mut map_pending = true;
     let epoch = Instant::now();
     let now_s = || epoch.elapsed().as_secs_f64();
-    let mut trigger = PeriodTrigger::new(STEP_S);
     let mut last_outcome = String::new();
     loop {
-        let deadline =
-            tokio::time::Instant::from_std(epoch) + Duration::from_secs_f64(trigger.deadline_s());
+        let deadline_s = core.period_deadline_s();
+        let deadline = tokio::time::Instant::from_std(epoch) + Duration::from_secs_f64(deadline_s);
         let outcome: anyhow::Result<()> = tokio::select! {
             r = &mut fetched, if map_pending => {
                 map_pending = false;
@@ -79,39 +76,20 @@ async fn run(bus: std::sync::Arc<bvip_bus::Bus>, mut core: MpcCore) -> anyhow::R
             }
             r = maps.recv() => core.on_map(&r?.message).map_err(anyhow::Error::msg),
             r = waypoints.recv() => core.on_waypoints(&r?.message, now_s()).map_err(anyhow::Error::msg),
-            r = people.recv() => {
-                trigger.on_human();
-                core.on_human(&r?.message, now_s()).map_err(anyhow::Error::msg)
-            }
-            r = robots.recv() => {
-                trigger.on_robot();
-                core.on_robot(&r?.message, now_s()).map_err(anyhow::Error::msg)
-            }
-            r = leashes.recv() => {
-                trigger.on_leash();
-                core.on_leash(&r?.message, now_s()).map_err(anyhow::Error::msg)
-            }
-            _ = tokio::time::sleep_until(deadline), if trigger.deadline_s() > 0.0 => Ok(()),
+            r = people.recv() => core.on_human(&r?.message, now_s()).map_err(anyhow::Error::msg),
+            r = robots.recv() => core.on_robot(&r?.message, now_s()).map_err(anyhow::Error::msg),
+            r = leashes.recv() => core.on_leash(&r?.message, now_s()).map_err(anyhow::Error::msg),
+            _ = tokio::time::sleep_until(deadline), if deadline_s > 0.0 => Ok(()),
         };
         if let Err(e) = outcome {
             tracing::warn!(error = %e, "mpc");
         }
         // Everything already received goes in before a period: a period that takes longer than the
         // samples' interval must not let a backlog build up (the states would go stale in the queue).
-        if let Err(e) = drain(
-            &mut core,
-            &mut trigger,
-            now_s(),
-            &waypoints,
-            &people,
-            &robots,
-            &leashes,
-        ) {
+        if let Err(e) = drain(&mut core, now_s(), &waypoints, &people, &robots, &leashes) {
             tracing::warn!(error = %e, "mpc");
         }
-        let now = now_s();
-        if trigger.due(now) {
-            trigger.ran(now);
+        if core.period_due(now_s()) {
             let outcome: anyhow::Result<()> = async {
                 // Both planners take milliseconds: tell the runtime this worker is busy.
                 let mut period = tokio::task::block_in_place(|| core.step(now_s()));
@@ -155,7 +133,6 @@ async fn run(bus: std::sync::Arc<bvip_bus::Bus>, mut core: MpcCore) -> anyhow::R
 /// Takes every message already waiting on the input topics, newest last.
 fn drain(
     core: &mut MpcCore,
-    trigger: &mut PeriodTrigger,
     now_s: f64,
     waypoints: &bvip_bus::Subscriber<bvip_msgs::Waypoints>,
     people: &bvip_bus::Subscriber<bvip_msgs::HumanState>,
@@ -167,15 +144,12 @@ fn drain(
         errors.extend(core.on_waypoints(&r.message, now_s).err());
     }
     while let Some(r) = people.try_recv()? {
-        trigger.on_human();
         errors.extend(core.on_human(&r.message, now_s).err());
     }
     while let Some(r) = robots.try_recv()? {
-        trigger.on_robot();
         errors.extend(core.on_robot(&r.message, now_s).err());
     }
     while let Some(r) = leashes.try_recv()? {
-        trigger.on_leash();
         errors.extend(core.on_leash(&r.message, now_s).err());
     }
     match errors.pop() {

@@ -29,6 +29,7 @@ use crate::human::{self, Clearance, HumanProblem, OpenSpace, block_ranges, per_s
 use crate::qp::{ConicQp, SolveLimits, solve_in};
 use crate::release::PullRelease;
 use crate::robot::{self, RobotProblem};
+use crate::schedule::PeriodTrigger;
 
 /// What a period commands.
 #[derive(Debug, Clone, PartialEq)]
@@ -77,6 +78,7 @@ pub struct MpcCore {
     previous: Option<StepPlan>,
     failures_in_row: u32,
     release: PullRelease,
+    trigger: PeriodTrigger,
     periods: u64,
     fallbacks: u64,
     stops: u64,
@@ -145,6 +147,7 @@ impl MpcCore {
             previous: None,
             failures_in_row: 0,
             release: PullRelease::default(),
+            trigger: PeriodTrigger::new(STEP_S),
             periods: 0,
             fallbacks: 0,
             stops: 0,
@@ -173,17 +176,34 @@ impl MpcCore {
 
     /// The located person.
     pub fn on_human(&mut self, m: &msgs::HumanState, now_s: f64) -> Result<(), String> {
-        self.models.on_human(m, now_s).map_err(|e| e.to_string())
+        self.models.on_human(m, now_s).map_err(|e| e.to_string())?;
+        self.trigger.on_human();
+        Ok(())
     }
 
     /// The localized robot.
     pub fn on_robot(&mut self, m: &msgs::RobotState, now_s: f64) -> Result<(), String> {
-        self.models.on_robot(m, now_s).map_err(|e| e.to_string())
+        self.models.on_robot(m, now_s).map_err(|e| e.to_string())?;
+        self.trigger.on_robot();
+        Ok(())
     }
 
     /// The leash.
     pub fn on_leash(&mut self, m: &msgs::LeashState, now_s: f64) -> Result<(), String> {
-        self.models.on_leash(m, now_s).map_err(|e| e.to_string())
+        self.models.on_leash(m, now_s).map_err(|e| e.to_string())?;
+        self.trigger.on_leash();
+        Ok(())
+    }
+
+    /// Whether a period is due at `now_s` (see [`PeriodTrigger::due`]): fresh robot, person and
+    /// leash samples since the last [`MpcCore::step`], or its deadline passed.
+    pub fn period_due(&self, now_s: f64) -> bool {
+        self.trigger.due(now_s)
+    }
+
+    /// The latest the next period may start, s on the caller's clock (0 before the first).
+    pub fn period_deadline_s(&self) -> f64 {
+        self.trigger.deadline_s()
     }
 
     /// Changes the solver's iteration and time limits from the next period on.
@@ -202,6 +222,7 @@ impl MpcCore {
     /// One control period at `now_s`.
     pub fn step(&mut self, now_s: f64) -> Period {
         let started = Instant::now();
+        self.trigger.ran(now_s);
         self.periods += 1;
         // The RDM's history holds the command being executed: the one this core sent last.
         let executing = msgs::VelocityCommand {

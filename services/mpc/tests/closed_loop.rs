@@ -1,7 +1,9 @@
 //! Closed loop in process with the simulator as the plant (the planner's, predictor's and MPC's cores;
 //! see `benches/closed_loop`): every plan the MPC returns while guiding simulated people is checked
 //! against the constraints — tension and length bounds, command bounds, finite horizons — rather than
-//! assumed, and failed periods (served by the fallbacks) stay the exception. All figures are simulated.
+//! assumed, failed periods (served by the fallbacks) stay the exception, and five people from the
+//! slowest to the fastest volunteer are led forward along the straight track within a stated
+//! cross-track error. All figures are simulated.
 
 // Shared with the benchmark, which also drives the turning track this test leaves out.
 #[allow(dead_code)]
@@ -10,12 +12,22 @@ mod closed_loop;
 
 use bvip_mpc::Config;
 
+/// The stated tracking error on the straight track: the person's distance from the path, RMS and
+/// largest, m. Measured (simulated, this loop, 20 s each): RMS 0.13–0.66 m, largest 0.24–1.51 m over
+/// the five people — some weave across the 8 m hall — so these bounds say "stays in the hall's middle",
+/// not "walks the line".
+const CROSS_TRACK_RMS_M: f64 = 0.75;
+const CROSS_TRACK_MAX_M: f64 = 1.75;
+
 #[test]
 fn every_plan_in_closed_loop_satisfies_the_constraints() {
     let mut people = bvip_sim::population::volunteers();
     people.sort_by(|a, b| a.comfortable_speed_mps.total_cmp(&b.comfortable_speed_mps));
     let track = closed_loop::straight();
-    for person in [&people[0], &people[people.len() - 1]] {
+    // Five people spanning the volunteers' comfortable speeds, slowest to fastest.
+    let n = people.len();
+    let mut off_track = Vec::new();
+    for person in [0, n / 4, n / 2, 3 * n / 4, n - 1].map(|i| &people[i]) {
         // A generous solver time limit: this debug build on a shared machine must not turn timing
         // into failures (the release timing is the benchmark's business).
         let config = Config {
@@ -24,10 +36,19 @@ fn every_plan_in_closed_loop_satisfies_the_constraints() {
         };
         let o = closed_loop::run(&track, person, config, 20.0);
         let periods = o.period_us.len() as u64;
+        // The straight track's path is the line y = goal y: the person's distance from it.
+        let cross: Vec<f64> = o
+            .person_track
+            .iter()
+            .map(|p| (p.1 - track.goal.1).abs())
+            .collect();
+        let cross_rms_m = (cross.iter().map(|e| e * e).sum::<f64>() / cross.len() as f64).sqrt();
+        let cross_max_m = cross.iter().copied().fold(0.0, f64::max);
         eprintln!(
-            "[simulated] {} {}: {} periods, {} solved, {} fallback, {} stop, person at ({:.2}, {:.2})",
+            "[simulated] {} {} (comfortable {:.2} m/s): {} periods, {} solved, {} fallback, {} stop, person at ({:.2}, {:.2}), cross-track RMS {cross_rms_m:.3} m, max {cross_max_m:.3} m",
             track.name,
             person.id,
+            person.comfortable_speed_mps,
             periods,
             o.solved,
             o.fallbacks,
@@ -56,5 +77,16 @@ fn every_plan_in_closed_loop_satisfies_the_constraints() {
             "{}: the person was led forward",
             person.id
         );
+        // Checked after every person has run, so that one failure shows all five.
+        if !(cross_rms_m <= CROSS_TRACK_RMS_M && cross_max_m <= CROSS_TRACK_MAX_M) {
+            off_track.push(format!(
+                "{}: cross-track RMS {cross_rms_m:.3} m, max {cross_max_m:.3} m",
+                person.id
+            ));
+        }
     }
+    assert!(
+        off_track.is_empty(),
+        "off the path beyond RMS {CROSS_TRACK_RMS_M} m / max {CROSS_TRACK_MAX_M} m: {off_track:?}"
+    );
 }

@@ -120,6 +120,8 @@ pub struct Outcome {
     pub violations: Vec<String>,
     /// Where the person ended, m.
     pub final_person: (f64, f64),
+    /// Where the person was at every step, m.
+    pub person_track: Vec<(f64, f64)>,
     /// One line per simulated second: time, person, robot, tension, command, first and last waypoint.
     pub trace: Vec<String>,
 }
@@ -192,6 +194,7 @@ pub fn run(
         let (robot, human, leash) = states(&truth);
         let (px, py) = truth.person_position_m;
         out.final_person = (px, py);
+        out.person_track.push((px, py));
         out.speed_mps.push(
             truth
                 .person_velocity_mps
