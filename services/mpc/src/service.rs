@@ -249,7 +249,10 @@ impl MpcCore {
             });
         let released = self.release.update(&self.config.release, now_s, measured);
         let outcome = match self.models.sample(now_s) {
-            Ok(_) if released => Err(Skip::Released),
+            Ok(sampled) if released => {
+                source_stamp_ns = sampled.source_stamp_ns;
+                Err(Skip::Released)
+            }
             Ok(sampled) => {
                 source_stamp_ns = sampled.source_stamp_ns;
                 self.plan(now_s, sampled, &mut status)
