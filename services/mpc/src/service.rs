@@ -20,6 +20,7 @@ use std::time::Instant;
 use bvip_msgs as msgs;
 use bvip_predictor::contract::STEP_S;
 use bvip_predictor::features;
+use bvip_predictor::rollout::sensitivity_window;
 use bvip_predictor::service::PredictorCore;
 use bvip_predictor::sidecar::ModelError;
 
@@ -467,11 +468,49 @@ impl MpcCore {
             .iter()
             .flat_map(|f| [f[0] as f32, f[1] as f32])
             .collect();
-        let sens_h = self
+        // The RDM's linearisation depends only on the previous plan, not on the human plan: it runs
+        // on a second thread beside the HMP's, the two largest costs of a period.
+        let m_r = cfg.robot_horizon_steps;
+        let ranges_r = block_ranges(m_r - 1, cfg.robot_blocks);
+        let nominal_cmd = nominal(
+            previous.map(|p| &p.commands[..]),
+            self.command_now,
+            &ranges_r,
+        );
+        let (frx, fry) = features::force_on_robot_body(leash);
+        let exo_r: Vec<f32> = per_step(&nominal_cmd, &ranges_r, m_r - 1)
+            .iter()
+            .flat_map(|u| {
+                [
+                    u[0] as f32,
+                    u[1] as f32,
+                    u[2] as f32,
+                    frx as f32,
+                    fry as f32,
+                ]
+            })
+            .collect();
+        let rdm_inputs = self
             .models
-            .hmp()
-            .sensitivity(&exo_h, m, &[0, 1], &ranges_h)
-            .map_err(|e| Skip::Failed(format!("HMP: {e}")))?;
+            .rdm()
+            .window_inputs()
+            .map_err(|e| Skip::Failed(format!("RDM: {e}")))?;
+        let Some((rdm_model, rdm_window)) = rdm_inputs else {
+            return Err(Skip::Failed("RDM: the planner needs a window model".into()));
+        };
+        let hmp = self.models.hmp();
+        let (sens_h, sens_r) = std::thread::scope(|scope| {
+            let rdm_job = scope.spawn(|| {
+                sensitivity_window(&rdm_model, &rdm_window, &exo_r, m_r, &[0, 1, 2], &ranges_r)
+            });
+            let sens_h = hmp.sensitivity(&exo_h, m, &[0, 1], &ranges_h);
+            let sens_r = rdm_job
+                .join()
+                .map_err(|_| Skip::Failed("RDM: its linearisation thread panicked".into()));
+            (sens_h, sens_r)
+        });
+        let sens_h = sens_h.map_err(|e| Skip::Failed(format!("HMP: {e}")))?;
+        let sens_r = sens_r?.map_err(|e| Skip::Failed(format!("RDM: {e}")))?;
         let problem = HumanProblem {
             position: [x0.x, x0.y],
             waypoints: &targets,
@@ -496,31 +535,6 @@ impl MpcCore {
         status.clearance_slack_m = hplan.slack_m;
 
         // Robot motion planner, over the first M_r steps of the human plan's targets.
-        let m_r = cfg.robot_horizon_steps;
-        let ranges_r = block_ranges(m_r - 1, cfg.robot_blocks);
-        let nominal_cmd = nominal(
-            previous.map(|p| &p.commands[..]),
-            self.command_now,
-            &ranges_r,
-        );
-        let (frx, fry) = features::force_on_robot_body(leash);
-        let exo_r: Vec<f32> = per_step(&nominal_cmd, &ranges_r, m_r - 1)
-            .iter()
-            .flat_map(|u| {
-                [
-                    u[0] as f32,
-                    u[1] as f32,
-                    u[2] as f32,
-                    frx as f32,
-                    fry as f32,
-                ]
-            })
-            .collect();
-        let sens_r = self
-            .models
-            .rdm()
-            .sensitivity(&exo_r, m_r, &[0, 1, 2], &ranges_r)
-            .map_err(|e| Skip::Failed(format!("RDM: {e}")))?;
         let rproblem = RobotProblem {
             pose: [pose.x, pose.y, pose.yaw],
             targets: &hplan.robot_targets[..m_r],

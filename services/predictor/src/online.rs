@@ -335,6 +335,19 @@ impl OnlinePredictor {
         self.rollout(&future, steps)
     }
 
+    /// A window model's model and current window (W rows, row-major), to run [`sensitivity_window`]
+    /// or a rollout on another thread (the predictor itself is not `Sync`: a stream state is not).
+    /// `None` for the streamed TCN.
+    pub fn window_inputs(&self) -> Result<Option<(WindowModel, Vec<f32>)>, PredictError> {
+        if !self.ready() {
+            return Err(self.not_ready());
+        }
+        match &self.engine {
+            Engine::Window(model) => Ok(Some((model.clone(), self.history.window(self.needed)?))),
+            Engine::Stream { .. } => Ok(None),
+        }
+    }
+
     /// A rollout under `exogenous` and its sensitivity to blocked changes of the exogenous `controls`
     /// (see [`sensitivity_window`]). Window models run it batched in lockstep; the streamed TCN has no
     /// batched state, so it is refused here: an MPC on the TCN uses [`OnlinePredictor::linearise`].
