@@ -112,13 +112,16 @@ impl Config {
                 "mpc.robot.heading_lookahead_m",
                 self.robot.heading_lookahead_m,
             ),
+            ("mpc.release.tension_n", self.release.tension_n),
+            ("mpc.release.speed_mps", self.release.speed_mps),
+            ("mpc.release.after_s", self.release.after_s),
+            ("mpc.release.for_s", self.release.for_s),
         ];
         for (key, v) in positive {
             if !(v.is_finite() && v > 0.0) {
                 return Err(format!("{key} = {v}: must be a positive number"));
             }
         }
-        self.release.validate()?;
         if self.horizon_steps < 2 {
             return Err("mpc.horizon_steps must be at least 2".into());
         }

@@ -36,23 +36,6 @@ impl Default for ReleaseConfig {
     }
 }
 
-impl ReleaseConfig {
-    /// Refuses values the guard cannot use, naming the key.
-    pub fn validate(&self) -> Result<(), String> {
-        for (key, v) in [
-            ("mpc.release.tension_n", self.tension_n),
-            ("mpc.release.speed_mps", self.speed_mps),
-            ("mpc.release.after_s", self.after_s),
-            ("mpc.release.for_s", self.for_s),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(format!("{key} = {v}: must be a positive number"));
-            }
-        }
-        Ok(())
-    }
-}
-
 /// The guard's state.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct PullRelease {
@@ -135,6 +118,11 @@ mod tests {
             assert!(!g.update(&c, k as f64 * 0.02, measured));
         }
         assert_eq!(g.releases(), 0);
-        assert!(ReleaseConfig { for_s: 0.0, ..c }.validate().is_err());
+        let bad = crate::Config {
+            release: ReleaseConfig { for_s: 0.0, ..c },
+            ..crate::Config::default()
+        };
+        let e = bad.validate().unwrap_err();
+        assert!(e.contains("mpc.release.for_s"), "{e}");
     }
 }

@@ -501,7 +501,7 @@ impl MpcCore {
         let hmp = self.models.hmp();
         let (sens_h, sens_r) = std::thread::scope(|scope| {
             let rdm_job = scope.spawn(|| {
-                sensitivity_window(&rdm_model, &rdm_window, &exo_r, m_r, &[0, 1, 2], &ranges_r)
+                sensitivity_window(rdm_model, &rdm_window, &exo_r, m_r, &[0, 1, 2], &ranges_r)
             });
             let sens_h = hmp.sensitivity(&exo_h, m, &[0, 1], &ranges_h);
             let sens_r = rdm_job

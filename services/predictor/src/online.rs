@@ -338,12 +338,12 @@ impl OnlinePredictor {
     /// A window model's model and current window (W rows, row-major), to run [`sensitivity_window`]
     /// or a rollout on another thread (the predictor itself is not `Sync`: a stream state is not).
     /// `None` for the streamed TCN.
-    pub fn window_inputs(&self) -> Result<Option<(WindowModel, Vec<f32>)>, PredictError> {
+    pub fn window_inputs(&self) -> Result<Option<(&WindowModel, Vec<f32>)>, PredictError> {
         if !self.ready() {
             return Err(self.not_ready());
         }
         match &self.engine {
-            Engine::Window(model) => Ok(Some((model.clone(), self.history.window(self.needed)?))),
+            Engine::Window(model) => Ok(Some((model, self.history.window(self.needed)?))),
             Engine::Stream { .. } => Ok(None),
         }
     }
@@ -358,19 +358,11 @@ impl OnlinePredictor {
         controls: &[usize],
         blocks: &[std::ops::Range<usize>],
     ) -> Result<Sensitivity, PredictError> {
-        if !self.ready() {
-            return Err(self.not_ready());
-        }
-        match &self.engine {
-            Engine::Window(model) => sensitivity_window(
-                model,
-                &self.history.window(self.needed)?,
-                exogenous,
-                steps,
-                controls,
-                blocks,
-            ),
-            Engine::Stream { .. } => Err(PredictError::Run(format!(
+        match self.window_inputs()? {
+            Some((model, window)) => {
+                sensitivity_window(model, &window, exogenous, steps, controls, blocks)
+            }
+            None => Err(PredictError::Run(format!(
                 "{}: rollout sensitivities need a batched window model (tcn streams one branch at a \
                  time: {} rollouts of {steps} steps would not fit a control period)",
                 self.path.display(),

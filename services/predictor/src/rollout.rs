@@ -236,24 +236,24 @@ pub fn sensitivity_window(
     let mut outs = vec![Vec::with_capacity(steps * n_out); n_pert];
     let mut batch = Vec::with_capacity((1 + n_pert) * wlen);
     for k in 0..steps {
-        let active: Vec<usize> = (0..n_pert).filter(|&i| first_step[i] <= k).collect();
+        // The batch: the nominal window, then every perturbed rollout that has joined, in order.
         batch.clear();
         batch.extend_from_slice(&nominal_window);
-        for &i in &active {
+        let mut joined = 0;
+        for i in (0..n_pert).filter(|&i| first_step[i] <= k) {
             batch.extend_from_slice(&windows[i]);
+            joined += 1;
         }
-        let v = model.predict_batch(&batch, 1 + active.len())?;
+        let v = model.predict_batch(&batch, 1 + joined)?;
         let v0 = &v[..n_out];
         nominal.extend_from_slice(v0);
-        let mut next = active.iter().enumerate();
-        let mut upcoming = next.next();
+        let mut slot = 0;
         for i in 0..n_pert {
-            let vi = match upcoming {
-                Some((j, &a)) if a == i => {
-                    upcoming = next.next();
-                    &v[(1 + j) * n_out..(2 + j) * n_out]
-                }
-                _ => v0,
+            let vi = if first_step[i] <= k {
+                slot += 1;
+                &v[slot * n_out..(slot + 1) * n_out]
+            } else {
+                v0
             };
             outs[i].extend_from_slice(vi);
             if k + 1 < steps && first_step[i] <= k + 1 {
