@@ -93,6 +93,43 @@ fn onnxruntime(dir: &Path) -> Option<serde_json::Value> {
     }
 }
 
+/// The same LSTM file through tract's own lowering (a `Scan` per layer, its body run once per
+/// timestep), timed in the same run as the whole-sequence op the predictor uses.
+fn scan_lowering_peer(
+    path: &std::path::Path,
+    window: &[f32],
+    c: usize,
+    ours_p50: f64,
+    report: &mut Report,
+    key: &str,
+) {
+    use tract_onnx::prelude::*;
+    let w = window.len() / c;
+    let plan = tract_onnx::onnx()
+        .model_for_path(path)
+        .and_then(|m| m.with_input_fact(0, f32::fact([1, w, c]).into()))
+        .and_then(|m| m.into_optimized())
+        .and_then(|m| m.into_runnable())
+        .expect("the LSTM through tract's Scan lowering");
+    let x = Tensor::from_shape(&[1, w, c], window).unwrap();
+    let run = || {
+        plan.run(tvec![x.clone().into_tvalue()]).unwrap();
+    };
+    let probe = time_us(5, run);
+    let s = time_us(repeats(probe.p50), run);
+    report.set_summary(&format!("{key}_scan_lowering_window_us"), &s);
+    report.set(
+        &format!("{key}_sequence_op_over_scan_p50"),
+        ours_p50 / s.p50,
+    );
+    println!(
+        "{key:12}   peer: tract's Scan lowering p50 {:8.1} p99 {:8.1} | sequence op / Scan {:5.2}x",
+        s.p50,
+        s.p99,
+        ours_p50 / s.p50
+    );
+}
+
 fn main() {
     let dir = models_dir();
     let mut report = Report::new("predictor");
@@ -152,6 +189,9 @@ fn main() {
                     );
                 }
                 println!("{line}");
+                if sidecar.architecture == "lstm" {
+                    scan_lowering_peer(path, &window, c, s.p50, &mut report, &key);
+                }
             }
             "batch" => {
                 let model = WindowModel::load(path, task).expect("model");
