@@ -4,18 +4,21 @@
 //! The Human Motion Predictor (HMP) and the Robot Dynamics Model (RDM) as ONNX models run with tract, in
 //! the order data flows: [`contract`] (what a model must take and give) → [`sidecar`] (each model's JSON
 //! sidecar, checked against it) → [`history`] (the ring buffer of past inputs) → [`model`] (window models,
-//! and streaming models pulsed one step at a time with a cloneable state; both loaded through [`lstm`]'s
-//! framework, which runs the ONNX LSTM as one whole-sequence op) → [`rollout`] (rollouts over a horizon
-//! with given future tensions or commands, and local linearisations for the MPC) → [`online`] (one
-//! task's model fed a row per step: what the MPC and the service use). [`features`] turns bus messages
-//! into rows as the datasets derive them; [`service`] is the service without a bus.
+//! and streaming models pulsed one step at a time with a cloneable state; both loaded through
+//! [`framework`], tract's ONNX framework with faster lowerings of the [`lstm`] and [`prelu`] operators)
+//! → [`rollout`] (rollouts over a horizon with given future tensions or commands, and local
+//! linearisations for the MPC) → [`online`] (one task's model fed a row per step: what the MPC and the
+//! service use). [`features`] turns bus messages into rows as the datasets derive them; [`service`] is
+//! the service without a bus.
 
 pub mod contract;
 pub mod features;
+pub mod framework;
 pub mod history;
 pub mod lstm;
 pub mod model;
 pub mod online;
+pub mod prelu;
 pub mod rollout;
 pub mod service;
 pub mod sidecar;

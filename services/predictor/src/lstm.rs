@@ -4,33 +4,24 @@
 //! bias, the fused gate epilogue and a few axis ops) is dispatched once per timestep: for our 3 × 16
 //! LSTM over a 50-step window that is 150 body runs and about ten times onnxruntime's latency. tract
 //! already fuses the GRU into one op (`GruSeq`), but its fused path excludes cells with an extra state,
-//! so the LSTM keeps the `Scan`. [`onnx`] is tract's ONNX framework with the `LSTM` builder replaced:
+//! so the LSTM keeps the `Scan`. [`build`] replaces tract's `LSTM` builder (see [`crate::framework`]):
 //! the standard forward cell (sigmoid/tanh, no peepholes, no clip, no sequence lengths, constant
 //! weights) becomes [`LstmSequence`], which takes the input projection for every timestep in one pass
 //! and then runs the recurrence in a tight loop with tract's own sigmoid and tanh fits. Anything
 //! else goes to tract's own lowering, unchanged. The model is still loaded, optimised and run by tract.
 
-use tract_onnx::model::{OnnxOpRegister, ParsingContext};
+use tract_onnx::model::ParsingContext;
 use tract_onnx::ops::rec::common::CommonRec;
 use tract_onnx::ops::rec::lstm::LSTM;
 use tract_onnx::pb::NodeProto;
 use tract_onnx::tract_hir::internal::*;
 use tract_onnx::tract_hir::tract_core::tract_linalg::generic::{sigmoid::ssigmoid, tanh::stanh};
 
-/// tract's ONNX framework, with the `LSTM` operator run as one [`LstmSequence`] where it can be.
-pub fn onnx() -> tract_onnx::Onnx {
-    let mut onnx = tract_onnx::onnx();
-    register(&mut onnx.op_register);
-    onnx
-}
-
-/// Replaces the `LSTM` builder of `register` by the whole-sequence one.
-pub fn register(register: &mut OnnxOpRegister) {
-    register.insert("LSTM", build);
-}
-
-/// The `LSTM` builder: tract's own lowering for what [`LstmSequence`] does not express.
-fn build(ctx: &ParsingContext, pb: &NodeProto) -> TractResult<(Box<dyn InferenceOp>, Vec<String>)> {
+/// The `LSTM` builder: [`LstmSequence`] where it can be, tract's own lowering for the rest.
+pub fn build(
+    ctx: &ParsingContext,
+    pb: &NodeProto,
+) -> TractResult<(Box<dyn InferenceOp>, Vec<String>)> {
     let standard_activations = match pb.get_attr_opt_tvec::<String>("activations")? {
         None => true,
         Some(names) => names
@@ -638,7 +629,7 @@ mod tests {
     #[test]
     fn the_committed_lstms_run_as_sequence_ops_and_agree_with_tracts_scan_lowering() {
         for (file, c, n) in [("hmp_lstm.onnx", 4, 1), ("rdm_lstm.batch.onnx", 8, 5)] {
-            let ours = plan(&onnx(), file, n, c);
+            let ours = plan(&crate::framework::onnx(), file, n, c);
             let names: Vec<String> = ours
                 .nodes()
                 .iter()

@@ -98,7 +98,7 @@ fn load_plan(
     c: usize,
 ) -> Result<Arc<TypedRunnableModel>, ModelError> {
     let err = onnx_err(path);
-    crate::lstm::onnx()
+    crate::framework::onnx()
         .model_for_path(path)
         .and_then(|m| m.with_input_fact(0, f32::fact([n, w, c]).into()))
         .and_then(|m| m.into_optimized())
@@ -226,7 +226,9 @@ impl StreamModel {
         let sidecar = read_sidecar(path, task, &["stream"])?;
         let c = task.inputs().len();
         let err = onnx_err(path);
-        let mut model = crate::lstm::onnx().model_for_path(path).map_err(&err)?;
+        let mut model = crate::framework::onnx()
+            .model_for_path(path)
+            .map_err(&err)?;
         let t = model.symbols.sym("time");
         model
             .set_input_fact(
