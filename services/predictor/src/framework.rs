@@ -18,3 +18,19 @@ pub fn onnx() -> tract_onnx::Onnx {
     onnx.op_register.insert("PRelu", crate::prelu::build);
     onnx
 }
+
+/// Whether two weight vectors are the same bits: the equality tract's ops need (`Eq`, so reflexive even
+/// for NaN), which our ops holding f32 weights implement with this.
+pub(crate) fn same_bits(a: &[f32], b: &[f32]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
+}
+
+/// The f32 values of a tensor output, for tests.
+#[cfg(test)]
+pub(crate) fn floats(v: &tract_onnx::prelude::TValue) -> Vec<f32> {
+    v.try_as_plain_ram()
+        .unwrap()
+        .as_slice::<f32>()
+        .unwrap()
+        .to_vec()
+}

@@ -11,6 +11,8 @@
 //! else goes to tract's own lowering, unchanged. The model is still loaded, optimised and run by tract.
 
 use tract_onnx::model::ParsingContext;
+
+use crate::framework::same_bits;
 use tract_onnx::ops::rec::common::CommonRec;
 use tract_onnx::ops::rec::lstm::LSTM;
 use tract_onnx::pb::NodeProto;
@@ -140,16 +142,6 @@ impl SequenceLstmExpansion {
                 *v = b[j] + b[4 * hidden + j];
             }
         }
-        // Transposed so that each product is a run of contiguous multiply-adds over the 4H gates.
-        let transpose = |m: &[f32], cols: usize| {
-            let mut t = vec![0f32; m.len()];
-            for g in 0..4 * hidden {
-                for k in 0..cols {
-                    t[k * 4 * hidden + g] = m[g * cols + k];
-                }
-            }
-            t
-        };
         let mut op_inputs = tvec![inputs[0]];
         let initial_h = c.optional_initial_h_input.map(|slot| inputs[slot]);
         let initial_c = c.optional_initial_c_input.map(|slot| inputs[slot]);
@@ -160,8 +152,8 @@ impl SequenceLstmExpansion {
                 hidden,
                 input,
                 batch_first: c.batch_first,
-                w_t: transpose(w, input),
-                r_t: transpose(r, hidden),
+                w_t: transposed(w, input),
+                r_t: transposed(r, hidden),
                 bias: bias_4h,
                 has_initial_h: initial_h.is_some(),
                 has_initial_c: initial_c.is_some(),
@@ -208,7 +200,6 @@ pub struct LstmSequence {
 /// Ops are compared by their weights' bits, which makes equality reflexive, as tract's `Eq` needs.
 impl PartialEq for LstmSequence {
     fn eq(&self, other: &Self) -> bool {
-        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         (
             self.hidden,
             self.input,
@@ -223,9 +214,9 @@ impl PartialEq for LstmSequence {
             other.has_initial_h,
             other.has_initial_c,
             other.emit,
-        ) && bits(&self.w_t) == bits(&other.w_t)
-            && bits(&self.r_t) == bits(&other.r_t)
-            && bits(&self.bias) == bits(&other.bias)
+        ) && same_bits(&self.w_t, &other.w_t)
+            && same_bits(&self.r_t, &other.r_t)
+            && same_bits(&self.bias, &other.bias)
     }
 }
 
@@ -396,6 +387,19 @@ impl LstmSequence {
     }
 }
 
+/// A `[rows, cols]` weight matrix as `[cols, rows]`, so that each product with it is a run of contiguous
+/// multiply-adds over the 4H gates.
+fn transposed(m: &[f32], cols: usize) -> Vec<f32> {
+    let rows = m.len() / cols.max(1);
+    let mut t = vec![0f32; m.len()];
+    for g in 0..rows {
+        for k in 0..cols {
+            t[k * rows + g] = m[g * cols + k];
+        }
+    }
+    t
+}
+
 /// `out += a · v`, element by element (the compiler vectorises it).
 #[inline(always)]
 fn axpy(out: &mut [f32], a: f32, v: &[f32]) {
@@ -440,6 +444,7 @@ impl TypedOp for LstmSequence {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::framework::floats;
 
     /// A small deterministic pseudo-random sequence in [-1, 1).
     fn values(n: usize, seed: u32) -> Vec<f32> {
@@ -507,15 +512,6 @@ mod tests {
         let x = values(batch * seq * input, 4);
         let h0 = values(batch * hid, 5);
         let c0 = values(batch * hid, 6);
-        let transpose = |m: &[f32], cols: usize| {
-            let mut t = vec![0f32; m.len()];
-            for g in 0..4 * hid {
-                for k in 0..cols {
-                    t[k * 4 * hid + g] = m[g * cols + k];
-                }
-            }
-            t
-        };
         let bias: Vec<f32> = (0..4 * hid).map(|g| b[g] + b[4 * hid + g]).collect();
         for batch_first in [false, true] {
             for with_states in [false, true] {
@@ -523,22 +519,25 @@ mod tests {
                     hidden: hid,
                     input,
                     batch_first,
-                    w_t: transpose(&w, input),
-                    r_t: transpose(&r, hid),
+                    w_t: transposed(&w, input),
+                    r_t: transposed(&r, hid),
                     bias: bias.clone(),
                     has_initial_h: with_states,
                     has_initial_c: with_states,
                     emit: [true, true, true],
                 };
-                // X in the op's layout.
+                // Rows of X and Y in the op's layout.
+                let op_row = |bi: usize, t: usize| {
+                    if batch_first {
+                        bi * seq + t
+                    } else {
+                        t * batch + bi
+                    }
+                };
                 let mut x_in = vec![0f32; x.len()];
                 for bi in 0..batch {
                     for t in 0..seq {
-                        let to = if batch_first {
-                            bi * seq + t
-                        } else {
-                            t * batch + bi
-                        };
+                        let to = op_row(bi, t);
                         x_in[to * input..][..input]
                             .copy_from_slice(&x[(bi * seq + t) * input..][..input]);
                     }
@@ -567,32 +566,13 @@ mod tests {
                 let (y_ref, c_ref) =
                     reference(&x, &w, &r, &b, h_init, c_init, (batch, seq, input, hid));
                 let out = op.eval(&EvalContext::out_of_plan(), inputs).unwrap();
-                let y = out[0]
-                    .try_as_plain_ram()
-                    .unwrap()
-                    .as_slice::<f32>()
-                    .unwrap()
-                    .to_vec();
-                let h_last = out[1]
-                    .try_as_plain_ram()
-                    .unwrap()
-                    .as_slice::<f32>()
-                    .unwrap()
-                    .to_vec();
-                let c_last = out[2]
-                    .try_as_plain_ram()
-                    .unwrap()
-                    .as_slice::<f32>()
-                    .unwrap()
-                    .to_vec();
+                let y = floats(&out[0]);
+                let h_last = floats(&out[1]);
+                let c_last = floats(&out[2]);
                 let case = format!("batch_first {batch_first}, initial states {with_states}");
                 for bi in 0..batch {
                     for t in 0..seq {
-                        let at = if batch_first {
-                            bi * seq + t
-                        } else {
-                            t * batch + bi
-                        };
+                        let at = op_row(bi, t);
                         for j in 0..hid {
                             let (got, want) = (y[at * hid + j], y_ref[(bi * seq + t) * hid + j]);
                             assert!(
@@ -654,12 +634,7 @@ mod tests {
                         Tensor::from_shape(&[n, 50, c], &x).unwrap().into_tvalue()
                     ])
                     .unwrap();
-                out[0]
-                    .try_as_plain_ram()
-                    .unwrap()
-                    .as_slice::<f32>()
-                    .unwrap()
-                    .to_vec()
+                floats(&out[0])
             };
             let (a, b) = (run(ours), run(tracts));
             assert_eq!(a.len(), b.len());

@@ -127,13 +127,7 @@ pub struct ChannelPrelu {
 /// Compared by the slopes' bits, which keeps equality reflexive, as tract's `Eq` needs.
 impl PartialEq for ChannelPrelu {
     fn eq(&self, other: &Self) -> bool {
-        self.axis == other.axis
-            && self.slopes.len() == other.slopes.len()
-            && self
-                .slopes
-                .iter()
-                .zip(&other.slopes)
-                .all(|(a, b)| a.to_bits() == b.to_bits())
+        self.axis == other.axis && crate::framework::same_bits(&self.slopes, &other.slopes)
     }
 }
 
@@ -253,12 +247,7 @@ mod tests {
                 Tensor::from_shape(&[1, 3, 4], x).unwrap().into_tvalue()
             ])
             .unwrap();
-        let values = result[0]
-            .try_as_plain_ram()
-            .unwrap()
-            .as_slice::<f32>()
-            .unwrap()
-            .to_vec();
+        let values = crate::framework::floats(&result[0]);
         (values, ops)
     }
 
