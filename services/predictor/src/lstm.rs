@@ -7,8 +7,10 @@
 //! so the LSTM keeps the `Scan`. [`build`] replaces tract's `LSTM` builder (see [`crate::framework`]):
 //! the standard forward cell (sigmoid/tanh, no peepholes, no clip, no sequence lengths, constant
 //! weights) becomes [`LstmSequence`], which takes the input projection for every timestep in one pass
-//! and then runs the recurrence in a tight loop with tract's own sigmoid and tanh fits. Anything
-//! else goes to tract's own lowering, unchanged. The model is still loaded, optimised and run by tract.
+//! and then runs the recurrence in a tight loop with tract's own sigmoid and tanh fits. A bidirectional
+//! LSTM goes to tract's own lowering; attributes that lowering would ignore (reverse direction, other
+//! activations, clip, input_forget) are refused at load. The model is still loaded, optimised and run by
+//! tract.
 
 use tract_onnx::model::ParsingContext;
 
@@ -19,33 +21,72 @@ use tract_onnx::pb::NodeProto;
 use tract_onnx::tract_hir::internal::*;
 use tract_onnx::tract_hir::tract_core::tract_linalg::generic::{sigmoid::ssigmoid, tanh::stanh};
 
-/// The `LSTM` builder: [`LstmSequence`] where it can be, tract's own lowering for the rest.
+/// The `LSTM` builder: [`LstmSequence`] where it can be, tract's own lowering for a bidirectional LSTM,
+/// and an error naming the node and the attribute for what neither computes.
 pub fn build(
     ctx: &ParsingContext,
     pb: &NodeProto,
 ) -> TractResult<(Box<dyn InferenceOp>, Vec<String>)> {
-    let standard_activations = match pb.get_attr_opt_tvec::<String>("activations")? {
-        None => true,
-        Some(names) => names
-            .iter()
-            .map(|n| n.to_ascii_lowercase())
-            .eq(["sigmoid", "tanh", "tanh"]),
-    };
-    let forward = pb
+    let direction = pb
         .get_attr_opt::<String>("direction")?
-        .is_none_or(|d| d == "forward");
-    let plain = pb.get_attr_opt::<f32>("clip")?.is_none()
-        && pb.get_attr_opt::<i64>("input_forget")?.unwrap_or(0) == 0;
-    if !(standard_activations && forward && plain) {
+        .unwrap_or_else(|| "forward".into());
+    let activations = pb.get_attr_opt_tvec::<String>("activations")?;
+    let clipped = pb.get_attr_opt::<f32>("clip")?.is_some();
+    let input_forget = pb.get_attr_opt::<i64>("input_forget")?.unwrap_or(0);
+    if let Some(why) = unsupported(&direction, activations.as_deref(), clipped, input_forget) {
+        bail!("LSTM node {:?}: {why}", pb.name);
+    }
+    if direction == "bidirectional" {
+        // tract's lowering runs the second direction backwards (from W's shape).
         return tract_onnx::ops::rec::lstm::lstm(ctx, pb);
     }
+    let hidden_size = pb.get_attr_opt::<usize>("hidden_size")?;
     let cell = LSTM {
         f: Box::new(tract_onnx::tract_hir::ops::nn::sigmoid()),
         g: Box::new(tract_onnx::tract_hir::ops::math::tanh()),
         h: Box::new(tract_onnx::tract_hir::ops::math::tanh()),
     };
     let common = CommonRec::from_node_and_options(pb, 3, 0, Box::new(cell))?;
-    Ok((expand(SequenceLstmExpansion { common }), vec![]))
+    Ok((
+        expand(SequenceLstmExpansion {
+            common,
+            hidden_size,
+        }),
+        vec![],
+    ))
+}
+
+/// Why an LSTM with these attributes cannot be run, if it cannot: tract's lowering reads none of them,
+/// so it would silently compute a forward, unclipped LSTM with the standard activations instead.
+fn unsupported(
+    direction: &str,
+    activations: Option<&[String]>,
+    clipped: bool,
+    input_forget: i64,
+) -> Option<String> {
+    let standard = |names: &[String]| {
+        names.len().is_multiple_of(3)
+            && names.chunks(3).all(|cell| {
+                cell.iter()
+                    .map(|n| n.to_ascii_lowercase())
+                    .eq(["sigmoid", "tanh", "tanh"])
+            })
+    };
+    if !matches!(direction, "forward" | "bidirectional") {
+        Some(format!(
+            "direction {direction:?} is not supported (forward or bidirectional)"
+        ))
+    } else if let Some(names) = activations.filter(|n| !standard(n)) {
+        Some(format!(
+            "activations {names:?} are not supported (Sigmoid, Tanh, Tanh per direction)"
+        ))
+    } else if clipped {
+        Some("clip is not supported".into())
+    } else if input_forget != 0 {
+        Some("input_forget is not supported".into())
+    } else {
+        None
+    }
 }
 
 /// The ONNX LSTM at inference time: tract's shape rules, wired as [`LstmSequence`] when the weights
@@ -53,6 +94,8 @@ pub fn build(
 #[derive(Debug, Clone)]
 struct SequenceLstmExpansion {
     common: CommonRec,
+    /// The node's `hidden_size` attribute, checked against R.
+    hidden_size: Option<usize>,
 }
 
 impl Expansion for SequenceLstmExpansion {
@@ -124,6 +167,13 @@ impl SequenceLstmExpansion {
             return Ok(None);
         }
         let hidden = r.shape()[2];
+        if let Some(attr) = self.hidden_size {
+            ensure!(
+                attr == hidden,
+                "LSTM: hidden_size {attr} disagrees with R's shape {:?}",
+                r.shape()
+            );
+        }
         let input = w.shape()[2];
         if w.shape()[1] != 4 * hidden || r.shape()[1] != 4 * hidden {
             return Ok(None);
@@ -281,6 +331,14 @@ impl EvalOp for LstmSequence {
         let mut y = vec![0f32; if self.emit[0] { seq * batch * hid } else { 0 }];
         let dims = Dims { seq, batch };
         #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU has the features the function is compiled for (checked just above).
+            unsafe { self.run_avx512(dims, x, &mut h, &mut c, &mut y) };
+            return self.outputs(dims, y, h, c);
+        }
+        #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
         {
             // SAFETY: the CPU has the features the function is compiled for (checked just above).
@@ -313,6 +371,13 @@ impl LstmSequence {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
     unsafe fn run_avx2(&self, d: Dims, x: &[f32], h: &mut [f32], c: &mut [f32], y: &mut [f32]) {
+        self.run(d, x, h, c, y)
+    }
+
+    /// [`LstmSequence::run`] compiled for AVX-512 and FMA (16 lanes).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,fma")]
+    unsafe fn run_avx512(&self, d: Dims, x: &[f32], h: &mut [f32], c: &mut [f32], y: &mut [f32]) {
         self.run(d, x, h, c, y)
     }
 
@@ -501,6 +566,30 @@ mod tests {
             c_out[bi * hid..][..hid].copy_from_slice(&c);
         }
         (y, c_out)
+    }
+
+    #[test]
+    fn attributes_tract_would_ignore_are_refused_by_name() {
+        let names = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        let standard = names(&["Sigmoid", "Tanh", "Tanh"]);
+        assert_eq!(unsupported("forward", None, false, 0), None);
+        assert_eq!(unsupported("forward", Some(&standard), false, 0), None);
+        let both = names(&["Sigmoid", "Tanh", "Tanh", "sigmoid", "tanh", "tanh"]);
+        assert_eq!(unsupported("bidirectional", Some(&both), false, 0), None);
+        let reverse = unsupported("reverse", None, false, 0).unwrap();
+        assert!(reverse.contains("direction \"reverse\""), "{reverse}");
+        let relu = unsupported("forward", Some(&names(&["Relu", "Tanh", "Tanh"])), false, 0);
+        assert!(relu.unwrap().contains("Relu"));
+        assert!(
+            unsupported("forward", None, true, 0)
+                .unwrap()
+                .contains("clip")
+        );
+        assert!(
+            unsupported("forward", None, false, 1)
+                .unwrap()
+                .contains("input_forget")
+        );
     }
 
     #[test]

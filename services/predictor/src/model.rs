@@ -109,7 +109,8 @@ fn load_plan(
 /// A window model: the next velocity from the last W input rows.
 ///
 /// A `batch` model is pinned to each batch size it is asked for (one plan per size, made on first use
-/// and kept): concrete shapes optimise best, and tract's LSTM (a Scan) does not run a symbolic batch.
+/// and kept): concrete shapes optimise best, and tract's own LSTM lowering (a Scan, still used for a
+/// bidirectional LSTM) does not run a symbolic batch.
 #[derive(Clone)]
 pub struct WindowModel {
     plan: Arc<TypedRunnableModel>,

@@ -162,6 +162,9 @@ impl EvalOp for ChannelPrelu {
             self.slopes.len()
         );
         let inner: usize = shape[self.axis + 1..].iter().product();
+        if x.len() == 0 {
+            return Ok(tvec![x.into_tvalue()]);
+        }
         let mut view = x.try_as_plain_ram_mut()?;
         let values = view.as_slice_mut::<f32>()?;
         let prelu = |v: &mut f32, slope: f32| *v = if *v > 0.0 { *v } else { slope * *v };
@@ -186,17 +189,36 @@ impl TypedOp for ChannelPrelu {
     as_op!();
 
     fn output_facts(&self, inputs: &[&TypedFact]) -> TractResult<TVec<TypedFact>> {
-        Ok(tvec![inputs[0].datum_type.fact(inputs[0].shape.clone())])
+        let shape = &inputs[0].shape;
+        ensure!(
+            self.axis < shape.rank()
+                && shape[self.axis]
+                    .to_usize()
+                    .ok()
+                    .is_none_or(|n| n == self.slopes.len()),
+            "ChannelPrelu: X {shape:?} has no axis {} of {} channels",
+            self.axis,
+            self.slopes.len()
+        );
+        Ok(tvec![inputs[0].datum_type.fact(shape.clone())])
     }
 
-    // Element-wise: every axis maps to itself, which lets tract track a streaming (pulsed) axis
-    // through the op.
+    // Every axis maps to itself but the channel axis, which carries the slopes: an optimisation that
+    // slices or resamples along an axis (tract-pulse's streaming among them) may do so along any other.
     fn axes_mapping(
         &self,
         inputs: &[&TypedFact],
-        outputs: &[&TypedFact],
+        _outputs: &[&TypedFact],
     ) -> TractResult<AxesMapping> {
-        AxesMapping::natural(inputs, outputs)
+        let labels: String = ('a'..='z').take(inputs[0].rank()).collect();
+        let mark = |label: char| -> String {
+            labels
+                .chars()
+                .enumerate()
+                .map(|(i, c)| if i == self.axis { label } else { c })
+                .collect()
+        };
+        AxesMapping::from_strs(&[mark('X')], &[mark('Y')])
     }
 
     // An axis change passes through, the channel axis following it.
