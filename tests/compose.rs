@@ -317,12 +317,12 @@ fn the_predictor_replaced_mid_run_by_another_model_still_guides_the_person_to_th
     };
     project.run(&["up", "--detach", "--no-color"]);
     project.wait_until_guided_for(8.0);
-    // The CNN predictor stopped and removed; an LSTM one started in its place.
+    // The CNN predictor stopped and removed; a TCN one (streaming) started in its place.
     let swapped = Instant::now();
     project.run(&["rm", "--stop", "--force", "predictor"]);
     let out = project
         .compose(&["up", "--detach", "--no-deps", "--no-color", "predictor"])
-        .env("BVIP_HMP_MODEL", "lstm")
+        .env("BVIP_HMP_MODEL", "tcn")
         .output()
         .expect("docker-compose up predictor");
     assert!(out.status.success(), "{}", tail(&out));
@@ -334,8 +334,8 @@ fn the_predictor_replaced_mid_run_by_another_model_still_guides_the_person_to_th
     project.guide_summary(&log);
     let predictor = project.run(&["logs", "--no-color", "predictor"]);
     assert!(
-        predictor.contains("task=\"hmp\" model=lstm"),
-        "the new predictor runs the LSTM HMP:\n{}",
+        predictor.contains("task=\"hmp\" model=tcn"),
+        "the new predictor runs the TCN HMP:\n{}",
         last_lines(&predictor)
     );
 }
