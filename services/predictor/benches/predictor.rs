@@ -105,11 +105,7 @@ fn scan_lowering_peer(
 ) {
     use tract_onnx::prelude::*;
     let w = window.len() / c;
-    let plan = tract_onnx::onnx()
-        .model_for_path(path)
-        .and_then(|m| m.with_input_fact(0, f32::fact([1, w, c]).into()))
-        .and_then(|m| m.into_optimized())
-        .and_then(|m| m.into_runnable())
+    let plan = bvip_predictor::model::load_plan(&tract_onnx::onnx(), path, 1, w, c)
         .expect("the LSTM through tract's Scan lowering");
     let x = Tensor::from_shape(&[1, w, c], window).unwrap();
     let run = || {

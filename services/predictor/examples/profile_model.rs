@@ -6,7 +6,6 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::Instant;
 
-use anyhow::Context;
 use clap::Parser;
 use tract_onnx::prelude::*;
 
@@ -48,12 +47,7 @@ fn main() -> anyhow::Result<()> {
     } else {
         bvip_predictor::framework::onnx()
     };
-    let plan = framework
-        .model_for_path(&args.model)
-        .and_then(|m| m.with_input_fact(0, f32::fact([1, w, c]).into()))
-        .and_then(|m| m.into_optimized())
-        .and_then(|m| m.into_runnable())
-        .with_context(|| format!("loading {}", args.model.display()))?;
+    let plan = bvip_predictor::model::load_plan(&framework, &args.model, 1, w, c)?;
     let x = Tensor::from_shape(&[1, w, c], &vec![0.1f32; w * c])?;
     let mut per_node: BTreeMap<String, (f64, usize)> = BTreeMap::new();
     let mut total_us = 0.0;

@@ -683,23 +683,16 @@ mod tests {
         }
     }
 
-    /// The committed LSTM models, optimised through `framework` with the input pinned to [n, 50, c].
-    fn plan(framework: &tract_onnx::Onnx, file: &str, n: usize, c: usize) -> TypedModel {
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../onnx/models")
-            .join(file);
-        framework
-            .model_for_path(&path)
-            .and_then(|m| m.with_input_fact(0, f32::fact([n, 50, c]).into()))
-            .and_then(|m| m.into_optimized())
-            .unwrap()
-    }
-
     #[test]
     fn the_committed_lstms_run_as_sequence_ops_and_agree_with_tracts_scan_lowering() {
+        let models = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../onnx/models");
+        let plan = |framework: &tract_onnx::Onnx, file: &str, n: usize, c: usize| {
+            crate::model::load_plan(framework, &models.join(file), n, 50, c).unwrap()
+        };
         for (file, c, n) in [("hmp_lstm.onnx", 4, 1), ("rdm_lstm.batch.onnx", 8, 5)] {
             let ours = plan(&crate::framework::onnx(), file, n, c);
             let names: Vec<String> = ours
+                .model()
                 .nodes()
                 .iter()
                 .map(|node| node.op().name().to_string())
@@ -715,17 +708,11 @@ mod tests {
             );
             let tracts = plan(&tract_onnx::onnx(), file, n, c);
             let x = values(n * 50 * c, 11);
-            let run = |m: TypedModel| {
-                let out = m
-                    .into_runnable()
-                    .unwrap()
-                    .run(tvec![
-                        Tensor::from_shape(&[n, 50, c], &x).unwrap().into_tvalue()
-                    ])
-                    .unwrap();
-                floats(&out[0])
+            let run = |m: &std::sync::Arc<TypedRunnableModel>| {
+                let input = Tensor::from_shape(&[n, 50, c], &x).unwrap();
+                floats(&m.run(tvec![input.into_tvalue()]).unwrap()[0])
             };
-            let (a, b) = (run(ours), run(tracts));
+            let (a, b) = (run(&ours), run(&tracts));
             assert_eq!(a.len(), b.len());
             for (i, (p, q)) in a.iter().zip(&b).enumerate() {
                 assert!(

@@ -90,15 +90,17 @@ fn read_sidecar(path: &Path, task: Task, variants: &[&str]) -> Result<Sidecar, M
 /// Plans of a batched model by batch size.
 type PlanCache = Arc<std::sync::Mutex<std::collections::HashMap<usize, Arc<TypedRunnableModel>>>>;
 
-/// Loads `path` with the input pinned to [n, w, c], optimised and runnable.
-fn load_plan(
+/// Loads `path` through `framework` (the predictor's is [`crate::framework::onnx`]) with the input pinned
+/// to [n, w, c], optimised and runnable.
+pub fn load_plan(
+    framework: &tract_onnx::Onnx,
     path: &Path,
     n: usize,
     w: usize,
     c: usize,
 ) -> Result<Arc<TypedRunnableModel>, ModelError> {
     let err = onnx_err(path);
-    crate::framework::onnx()
+    framework
         .model_for_path(path)
         .and_then(|m| m.with_input_fact(0, f32::fact([n, w, c]).into()))
         .and_then(|m| m.into_optimized())
@@ -129,7 +131,7 @@ impl WindowModel {
         let sidecar = read_sidecar(path, task, &["fixed", "batch"])?;
         let (w, c) = (sidecar.window, task.inputs().len());
         let batched = sidecar.variant == "batch";
-        let plan = load_plan(path, 1, w, c)?;
+        let plan = load_plan(&crate::framework::onnx(), path, 1, w, c)?;
         Ok(Self {
             plan,
             batch_plans: PlanCache::default(),
@@ -204,8 +206,14 @@ impl WindowModel {
         if let Some(plan) = cache.get(&n) {
             return Ok(plan.clone());
         }
-        let plan = load_plan(&self.path, n, self.window, self.task.inputs().len())
-            .map_err(|e| PredictError::Run(e.to_string()))?;
+        let plan = load_plan(
+            &crate::framework::onnx(),
+            &self.path,
+            n,
+            self.window,
+            self.task.inputs().len(),
+        )
+        .map_err(|e| PredictError::Run(e.to_string()))?;
         cache.insert(n, plan.clone());
         Ok(plan)
     }
