@@ -1,10 +1,12 @@
 //! `cargo bench --bench predictor`: every committed model through tract — full-window latency, streaming
 //! step, batched throughput, one local linearisation (next velocity and its Jacobian) and one forecast
 //! over the default horizon — and onnxruntime's full-window latency on the same files in the same run
-//! (`python3 -m bvip_models.ort_latency`, single-threaded sessions, as tract runs), with the ratios.
+//! (`python3 -m bvip_models.ort_latency --serve`, single-threaded sessions, as tract runs), its batches
+//! of calls interleaved with tract's round by round, with the ratios.
 
+use std::io::{BufRead, BufReader, Read, Write};
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
 use std::time::Instant;
 
 use bvip_bench::{Report, Summary, summarize};
@@ -69,28 +71,135 @@ fn task_of(sidecar: &Sidecar) -> Task {
     }
 }
 
-fn onnxruntime(dir: &Path) -> Option<serde_json::Value> {
-    let onnx = dir.join("../");
-    let out = Command::new("python3")
-        .args(["-m", "bvip_models.ort_latency", "--models"])
-        .arg(dir)
-        .args(["--repeats", "300", "--threads", "1"])
-        .current_dir(&onnx)
-        .output();
-    match out {
-        Ok(o) if o.status.success() => serde_json::from_slice(&o.stdout).ok(),
-        Ok(o) => {
-            eprintln!(
-                "!! onnxruntime comparison SKIPPED: {}",
-                String::from_utf8_lossy(&o.stderr).trim()
-            );
-            None
-        }
-        Err(e) => {
-            eprintln!("!! onnxruntime comparison SKIPPED: cannot run python3: {e}");
-            None
+/// onnxruntime's timing server (`python3 -m bvip_models.ort_latency --serve`): one process for the
+/// whole run, its sessions single-threaded, asked for a batch of timed calls at a time so that its
+/// batches interleave with tract's.
+struct OrtServer {
+    child: Child,
+    requests: ChildStdin,
+    replies: BufReader<ChildStdout>,
+}
+
+impl OrtServer {
+    /// Starts the server on `dir`, or says loudly why the comparison is skipped.
+    fn start(dir: &Path) -> Option<Self> {
+        let spawned = Command::new("python3")
+            .args([
+                "-m",
+                "bvip_models.ort_latency",
+                "--threads",
+                "1",
+                "--serve",
+                "--models",
+            ])
+            .arg(dir)
+            .current_dir(dir.join("../"))
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn();
+        let mut child = match spawned {
+            Ok(c) => c,
+            Err(e) => {
+                eprintln!("!! onnxruntime comparison SKIPPED: cannot run python3: {e}");
+                return None;
+            }
+        };
+        let requests = child.stdin.take()?;
+        let replies = BufReader::new(child.stdout.take()?);
+        let mut server = Self {
+            child,
+            requests,
+            replies,
+        };
+        // A first request tells whether onnxruntime is there at all.
+        match server.samples_us("hmp_cnn.onnx", 1) {
+            Ok(_) => Some(server),
+            Err(e) => {
+                let mut stderr = String::new();
+                if let Some(mut err) = server.child.stderr.take() {
+                    let _ = err.read_to_string(&mut stderr);
+                }
+                eprintln!("!! onnxruntime comparison SKIPPED: {e} {}", stderr.trim());
+                None
+            }
         }
     }
+
+    /// `repeats` timed full-window calls of the model file `name`, µs each.
+    fn samples_us(&mut self, name: &str, repeats: usize) -> Result<Vec<f64>, String> {
+        let request = serde_json::json!({ "model": name, "repeats": repeats });
+        writeln!(self.requests, "{request}").map_err(|e| format!("writing to the server: {e}"))?;
+        self.requests
+            .flush()
+            .map_err(|e| format!("writing to the server: {e}"))?;
+        let mut line = String::new();
+        match self.replies.read_line(&mut line) {
+            Ok(0) | Err(_) => return Err("the server closed its output".into()),
+            Ok(_) => {}
+        }
+        let reply: serde_json::Value =
+            serde_json::from_str(&line).map_err(|e| format!("reply {line:?}: {e}"))?;
+        if let Some(error) = reply["error"].as_str() {
+            return Err(error.to_owned());
+        }
+        serde_json::from_value(reply["samples_us"].clone())
+            .map_err(|e| format!("reply {line:?}: {e}"))
+    }
+}
+
+impl Drop for OrtServer {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Rounds of the interleaved comparison: onnxruntime's batch, then tract's, this many times.
+const ROUNDS: usize = 7;
+
+/// tract against onnxruntime on one fixed-window model, in [`ROUNDS`] interleaved rounds; the ratio
+/// is the median of the rounds' p50 ratios, so a slow moment of the machine hits both sides alike.
+fn against_onnxruntime(
+    server: &mut OrtServer,
+    name: &str,
+    mut tract_call: impl FnMut(),
+    n: usize,
+    report: &mut Report,
+    key: &str,
+) -> Result<String, String> {
+    let (mut ort_all, mut tract_all, mut ratios) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..ROUNDS {
+        let ort = server.samples_us(name, n)?;
+        let tract: Vec<f64> = (0..n)
+            .map(|_| {
+                let t = Instant::now();
+                tract_call();
+                t.elapsed().as_secs_f64() * 1e6
+            })
+            .collect();
+        let (o, t) = (summarize(&ort).unwrap(), summarize(&tract).unwrap());
+        ratios.push(t.p50 / o.p50);
+        ort_all.extend(ort);
+        tract_all.extend(tract);
+    }
+    ratios.sort_by(f64::total_cmp);
+    let (o, t) = (summarize(&ort_all).unwrap(), summarize(&tract_all).unwrap());
+    let ratio = ratios[ROUNDS / 2];
+    report.set(&format!("{key}_ort_window_us_p50"), o.p50);
+    report.set(&format!("{key}_ort_window_us_p99"), o.p99);
+    report.set(&format!("{key}_interleaved_tract_window_us_p50"), t.p50);
+    report.set(&format!("{key}_tract_over_ort_p50"), ratio);
+    report.set(&format!("{key}_tract_over_ort_p50_min"), ratios[0]);
+    report.set(&format!("{key}_tract_over_ort_p50_max"), ratios[ROUNDS - 1]);
+    Ok(format!(
+        "{key:12}   interleaved, {ROUNDS} rounds of {n}: tract p50 {:8.1} | onnxruntime p50 {:8.1} p99 {:8.1} | tract/ort {ratio:5.2}x (rounds {:.2}..{:.2})",
+        t.p50,
+        o.p50,
+        o.p99,
+        ratios[0],
+        ratios[ROUNDS - 1]
+    ))
 }
 
 /// The same LSTM file through tract's own lowering (a `Scan` per layer, its body run once per
@@ -148,7 +257,7 @@ fn main() {
         .collect();
     sidecars.sort_by(|a, b| a.0.cmp(&b.0));
 
-    let ort = onnxruntime(&dir);
+    let mut ort = OrtServer::start(&dir);
     println!(
         "predictor benchmark (tract, one thread; times in µs; inputs are smooth random walks)"
     );
@@ -167,24 +276,25 @@ fn main() {
                     model.predict(&window).unwrap();
                 });
                 report.set_summary(&format!("{key}_window_us"), &s);
-                let mut line = format!(
+                let line = format!(
                     "{key:12} full window (W={:3})    p50 {:8.1} p99 {:8.1}",
                     model.window(),
                     s.p50,
                     s.p99
                 );
-                let name = path.file_name().unwrap().to_str().unwrap();
-                if let Some(o) = ort.as_ref().and_then(|o| o["models"].get(name)) {
-                    let (p50, p99) = (o["p50_us"].as_f64().unwrap(), o["p99_us"].as_f64().unwrap());
-                    report.set(&format!("{key}_ort_window_us_p50"), p50);
-                    report.set(&format!("{key}_ort_window_us_p99"), p99);
-                    report.set(&format!("{key}_tract_over_ort_p50"), s.p50 / p50);
-                    line += &format!(
-                        " | onnxruntime p50 {p50:8.1} p99 {p99:8.1} | tract/ort {:5.2}x",
-                        s.p50 / p50
-                    );
-                }
+                // The interleaved rounds take about as long as this figure's own timing.
+                let n = (repeats(probe.p50) / ROUNDS).max(20);
                 println!("{line}");
+                let name = path.file_name().unwrap().to_str().unwrap();
+                if let Some(server) = ort.as_mut() {
+                    let call = || {
+                        model.predict(&window).unwrap();
+                    };
+                    match against_onnxruntime(server, name, call, n, &mut report, &key) {
+                        Ok(text) => println!("{text}"),
+                        Err(e) => eprintln!("!! {name}: onnxruntime comparison failed: {e}"),
+                    }
+                }
                 if sidecar.architecture == "lstm" {
                     scan_lowering_peer(path, &window, c, s.p50, &mut report, &key);
                 }
@@ -255,8 +365,8 @@ fn main() {
             other => panic!("{}: unknown variant {other}", path.display()),
         }
     }
-    if let Some(o) = &ort {
-        report.set("ort_threads", o["threads"].clone());
+    if ort.is_some() {
+        report.set("ort_threads", 1);
     }
     report.set("tract_threads", 1);
     let path = report.write().expect("report");

@@ -13,6 +13,7 @@
 
 pub mod contract;
 pub mod features;
+pub mod fit;
 pub mod framework;
 pub mod history;
 pub mod lstm;

@@ -7,19 +7,20 @@
 //! so the LSTM keeps the `Scan`. [`build`] replaces tract's `LSTM` builder (see [`crate::framework`]):
 //! the standard forward cell (sigmoid/tanh, no peepholes, no clip, no sequence lengths, constant
 //! weights) becomes [`LstmSequence`], which takes the input projection for every timestep in one pass
-//! and then runs the recurrence in a tight loop with tract's own sigmoid and tanh fits. A bidirectional
+//! and then runs the recurrence in a tight loop with tract's own sigmoid and tanh fits (inlinable copies,
+//! [`crate::fit`], so that the loop vectorises). A bidirectional
 //! LSTM goes to tract's own lowering; attributes that lowering would ignore (reverse direction, other
 //! activations, clip, input_forget) are refused at load. The model is still loaded, optimised and run by
 //! tract.
 
 use tract_onnx::model::ParsingContext;
 
+use crate::fit::{sigmoid, tanh};
 use crate::framework::same_bits;
 use tract_onnx::ops::rec::common::CommonRec;
 use tract_onnx::ops::rec::lstm::LSTM;
 use tract_onnx::pb::NodeProto;
 use tract_onnx::tract_hir::internal::*;
-use tract_onnx::tract_hir::tract_core::tract_linalg::generic::{sigmoid::ssigmoid, tanh::stanh};
 
 /// The `LSTM` builder: [`LstmSequence`] where it can be, tract's own lowering for a bidirectional LSTM,
 /// and an error naming the node and the attribute for what neither computes.
@@ -408,15 +409,19 @@ impl LstmSequence {
                 // Element by element in plain loops rather than through tract's kernel objects: at 16
                 // units a kernel call (an aligned copy in and out) costs more than the arithmetic.
                 for v in &mut g[..3 * hid] {
-                    *v = ssigmoid(*v);
+                    *v = sigmoid(*v);
                 }
                 for v in &mut g[3 * hid..] {
-                    *v = stanh(*v);
+                    *v = tanh(*v);
                 }
+                // ONNX's gate order is i, o, f, c.
+                let (gi, rest) = g.split_at(hid);
+                let (go, rest) = rest.split_at(hid);
+                let (gf, gc) = rest.split_at(hid);
                 let cb = &mut c[b * hid..][..hid];
-                for j in 0..hid {
-                    cb[j] = g[2 * hid + j] * cb[j] + g[j] * g[3 * hid + j];
-                    hb[j] = g[hid + j] * stanh(cb[j]);
+                for (j, (cj, hj)) in cb.iter_mut().zip(hb.iter_mut()).enumerate() {
+                    *cj = gf[j] * *cj + gi[j] * gc[j];
+                    *hj = go[j] * tanh(*cj);
                 }
                 if self.emit[0] {
                     y[self.row(d, t, b) * hid..][..hid].copy_from_slice(hb);
