@@ -46,6 +46,9 @@ pub struct Config {
     pub min_speed_mps: f64,
     /// A person farther than this from the path gets a new path from where they are, m.
     pub replan_off_path_m: f64,
+    /// Return time τ of a person off the path: target k keeps e^(−t_k/τ) of their distance from it, s;
+    /// 0 puts every target on the path, as the paper's selector does.
+    pub return_to_path_s: f64,
 }
 
 impl Default for Config {
@@ -62,6 +65,7 @@ impl Default for Config {
             forecast_timeout_s: 0.5,
             min_speed_mps: 0.3,
             replan_off_path_m: 1.5,
+            return_to_path_s: 1.0,
         }
     }
 }
@@ -85,6 +89,7 @@ impl Config {
             ("planner.robot_radius_m", self.robot_radius_m),
             ("planner.clearance_weight", self.clearance_weight),
             ("planner.min_speed_mps", self.min_speed_mps),
+            ("planner.return_to_path_s", self.return_to_path_s),
         ];
         for (key, v) in positive {
             if !(v.is_finite() && v > 0.0) {

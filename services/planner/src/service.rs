@@ -92,6 +92,7 @@ fn finite_xy(v: Option<msgs::Vec2>, what: &str) -> Result<(f64, f64), CoreError>
 impl PlannerCore {
     /// A core with no map yet.
     pub fn new(config: Config) -> Self {
+        let selector = WaypointSelector::with_return_time(config.return_to_path_s);
         Self {
             config,
             map: None,
@@ -99,7 +100,7 @@ impl PlannerCore {
             goal: None,
             plan: None,
             path_changed: false,
-            selector: WaypointSelector::default(),
+            selector,
             person: None,
             forecast: None,
         }

@@ -5,6 +5,12 @@
 //!
 //! Spacing is measured along the path (arc length), which equals the straight distance on straight
 //! stretches and keeps targets on the path in turns.
+//!
+//! A person off the path is led back to it gradually (beyond the paper, which puts every target on the
+//! path): with a return time τ > 0, target k keeps e^(−t_k/τ) of the person's signed distance from the
+//! path, along the path's normal at that target. Targets all on the path would ask a person standing
+//! 0.5 m beside it to be on it within the first step: the human motion planner then pulls hard sideways,
+//! the person (who turns with a lag) overshoots, and the next correction pulls the other way.
 
 use crate::spline::Spline;
 
@@ -115,20 +121,37 @@ pub struct WaypointSelector {
     ahead_m: f64,
     /// Beyond this distance from the path within the window, search the whole path, m.
     lost_m: f64,
+    /// Return time τ to the path, s; 0 puts every target on the path (the paper's selector).
+    return_time_s: f64,
 }
 
 impl Default for WaypointSelector {
+    /// The paper's selector: every target on the path.
     fn default() -> Self {
         Self {
             last_s_m: None,
             back_m: 1.0,
             ahead_m: 3.0,
             lost_m: 1.0,
+            return_time_s: 0.0,
         }
     }
 }
 
 impl WaypointSelector {
+    /// A selector leading a person off the path back to it with return time `return_time_s` (0: every
+    /// target on the path; negative or not finite is taken as 0).
+    pub fn with_return_time(return_time_s: f64) -> Self {
+        Self {
+            return_time_s: if return_time_s.is_finite() {
+                return_time_s.max(0.0)
+            } else {
+                0.0
+            },
+            ..Self::default()
+        }
+    }
+
     /// Forgets the last projection (a new path).
     pub fn reset(&mut self) {
         self.last_s_m = None;
@@ -170,18 +193,28 @@ impl WaypointSelector {
         let (s0, off_path_m) = found.unwrap_or_else(|| project(path, person_m, None));
         self.last_s_m = Some(s0);
         let length = path.length();
+        // The person's signed distance from the path, left of its direction positive.
+        let at = path.sample(s0);
+        let lateral_m =
+            (person_m.1 - at.y) * at.heading_rad.cos() - (person_m.0 - at.x) * at.heading_rad.sin();
         let mut s = s0;
         let targets = speeds_mps
             .iter()
             .enumerate()
             .map(|(k, v)| {
                 s = (s + v * step_s).min(length);
+                let t_s = (k + 1) as f64 * step_s;
                 let p = path.sample(s);
+                let kept_m = if self.return_time_s > 0.0 {
+                    lateral_m * (-t_s / self.return_time_s).exp()
+                } else {
+                    0.0
+                };
                 Target {
-                    x_m: p.x,
-                    y_m: p.y,
+                    x_m: p.x - kept_m * p.heading_rad.sin(),
+                    y_m: p.y + kept_m * p.heading_rad.cos(),
                     s_m: s,
-                    t_s: (k + 1) as f64 * step_s,
+                    t_s,
                 }
             })
             .collect::<Vec<_>>();
@@ -229,6 +262,37 @@ mod tests {
             "{s:?}"
         );
         assert!((got.targets[2].t_s - 1.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_person_off_the_path_is_led_back_to_it_with_the_return_time() {
+        let path = line(20.0);
+        let mut sel = WaypointSelector::with_return_time(1.0);
+        // 0.5 m left of the path: each target keeps e^(−t/τ) of that, ahead along the path.
+        let got = sel.select(&path, (2.0, 0.5), &[1.0; 20], 0.1).unwrap();
+        for t in &got.targets {
+            assert!((t.y_m - 0.5 * (-t.t_s).exp()).abs() < 1e-9, "{t:?}");
+            assert!((t.x_m - (2.0 + t.t_s)).abs() < 1e-9, "{t:?}");
+        }
+        // Right of the path, on a path heading north: the offset is kept along its normal.
+        let north = Spline::through(&[(0.0, 0.0), (0.0, 20.0)]).unwrap();
+        let got = sel.select(&north, (0.4, 3.0), &[1.0; 5], 0.1).unwrap();
+        let first = got.targets[0];
+        assert!(
+            (first.x_m - 0.4 * (-0.1f64).exp()).abs() < 1e-9,
+            "{first:?}"
+        );
+        assert!((first.y_m - 3.1).abs() < 1e-9, "{first:?}");
+        // A person on the path, or the paper's selector: every target on the path.
+        let on = sel.select(&path, (2.0, 0.0), &[1.0; 5], 0.1).unwrap();
+        assert!(on.targets.iter().all(|t| t.y_m.abs() < 1e-12));
+        let mut paper = WaypointSelector::default();
+        let got = paper.select(&path, (2.0, 0.5), &[1.0; 5], 0.1).unwrap();
+        assert!(got.targets.iter().all(|t| t.y_m.abs() < 1e-12));
+        assert_eq!(
+            WaypointSelector::with_return_time(f64::NAN).return_time_s,
+            0.0
+        );
     }
 
     #[test]
