@@ -322,7 +322,7 @@ fn the_predictor_replaced_mid_run_by_another_model_still_guides_the_person_to_th
     project.run(&["rm", "--stop", "--force", "predictor"]);
     let out = project
         .compose(&["up", "--detach", "--no-deps", "--no-color", "predictor"])
-        .env("BVIP_HMP_MODEL", "lstm")
+        .env("BVIP_HMP_MODEL", "tcn")
         .output()
         .expect("docker-compose up predictor");
     assert!(out.status.success(), "{}", tail(&out));
