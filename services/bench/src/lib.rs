@@ -55,6 +55,25 @@ pub fn summarize(samples: &[f64]) -> Option<Summary> {
     })
 }
 
+/// The time of each of `n` calls of `f`, µs (no warm-up: see [`time_us`]).
+pub fn samples_us(n: usize, mut f: impl FnMut()) -> Vec<f64> {
+    (0..n)
+        .map(|_| {
+            let t = std::time::Instant::now();
+            f();
+            t.elapsed().as_secs_f64() * 1e6
+        })
+        .collect()
+}
+
+/// [`summarize`] of `n` timed calls of `f` after up to 10 warm-up calls, µs. `n` must be at least 1.
+pub fn time_us(n: usize, mut f: impl FnMut()) -> Summary {
+    for _ in 0..n.min(10) {
+        f();
+    }
+    summarize(&samples_us(n, f)).expect("at least one timed call")
+}
+
 /// A benchmark's figures: flat `name -> number`, printed and written as JSON.
 #[derive(Debug, Default)]
 pub struct Report {

@@ -8,9 +8,8 @@ mod closed_loop;
 
 use std::ops::Range;
 use std::path::Path;
-use std::time::Instant;
 
-use bvip_bench::{Report, Summary, summarize};
+use bvip_bench::{Report, summarize, time_us};
 use bvip_mpc::human::{HumanProblem, HumanWeights, OpenSpace, block_ranges, build, plan_from};
 use bvip_mpc::qp::{SolveLimits, solve_in};
 use bvip_predictor::contract::Task;
@@ -20,20 +19,6 @@ const M: usize = bvip_msgs::defaults::HUMAN_HORIZON_STEPS;
 const BLOCKS: usize = 5;
 /// Longest closed-loop run, simulated s (the straight track is 17 m: the slowest volunteer needs more).
 const CLOSED_LOOP_S: f64 = 40.0;
-
-fn time_us(n: usize, mut f: impl FnMut()) -> Summary {
-    for _ in 0..10 {
-        f();
-    }
-    let s: Vec<f64> = (0..n)
-        .map(|_| {
-            let t = Instant::now();
-            f();
-            t.elapsed().as_secs_f64() * 1e6
-        })
-        .collect();
-    summarize(&s).expect("samples")
-}
 
 fn warmed(arch: Architecture) -> OnlinePredictor {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../onnx/models");

@@ -7,9 +7,8 @@
 use std::io::{BufRead, BufReader, Read, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
-use std::time::Instant;
 
-use bvip_bench::{Report, Summary, summarize};
+use bvip_bench::{Report, samples_us, summarize, time_us};
 use bvip_predictor::contract::Task;
 use bvip_predictor::model::{StreamModel, WindowModel};
 use bvip_predictor::rollout::{
@@ -23,21 +22,6 @@ const HORIZON: usize = bvip_msgs::defaults::HORIZON_STEPS;
 
 fn models_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../onnx/models")
-}
-
-/// Times `f` `n` times after a few warm-up calls; microseconds.
-fn time_us(n: usize, mut f: impl FnMut()) -> Summary {
-    for _ in 0..n.min(10) {
-        f();
-    }
-    let samples: Vec<f64> = (0..n)
-        .map(|_| {
-            let t = Instant::now();
-            f();
-            t.elapsed().as_secs_f64() * 1e6
-        })
-        .collect();
-    summarize(&samples).expect("samples")
 }
 
 /// A smooth random-walk input, as the reference cases use (deterministic LCG noise).
@@ -171,13 +155,7 @@ fn against_onnxruntime(
     let (mut ort_all, mut tract_all, mut ratios) = (Vec::new(), Vec::new(), Vec::new());
     for _ in 0..ROUNDS {
         let ort = server.samples_us(name, n)?;
-        let tract: Vec<f64> = (0..n)
-            .map(|_| {
-                let t = Instant::now();
-                tract_call();
-                t.elapsed().as_secs_f64() * 1e6
-            })
-            .collect();
+        let tract = samples_us(n, &mut tract_call);
         let (o, t) = (summarize(&ort).unwrap(), summarize(&tract).unwrap());
         ratios.push(t.p50 / o.p50);
         ort_all.extend(ort);
