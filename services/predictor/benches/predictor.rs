@@ -4,7 +4,7 @@
 //! (`python3 -m bvip_models.ort_latency --serve`, single-threaded sessions, as tract runs), its batches
 //! of calls interleaved with tract's round by round, with the ratios.
 
-use std::io::{BufRead, BufReader, Read, Write};
+use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
 
@@ -80,7 +80,8 @@ impl OrtServer {
             .current_dir(dir.join("../"))
             .stdin(Stdio::piped())
             .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
+            // Its errors go straight to the terminal: a pipe nobody reads during the run could fill.
+            .stderr(Stdio::inherit())
             .spawn();
         let mut child = match spawned {
             Ok(c) => c,
@@ -100,11 +101,9 @@ impl OrtServer {
         match server.samples_us("hmp_cnn.onnx", 1) {
             Ok(_) => Some(server),
             Err(e) => {
-                let mut stderr = String::new();
-                if let Some(mut err) = server.child.stderr.take() {
-                    let _ = err.read_to_string(&mut stderr);
-                }
-                eprintln!("!! onnxruntime comparison SKIPPED: {e} {}", stderr.trim());
+                eprintln!(
+                    "!! onnxruntime comparison SKIPPED: {e} (its own error is printed above)"
+                );
                 None
             }
         }
