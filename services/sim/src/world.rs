@@ -45,11 +45,12 @@ pub struct Truth {
     pub person_position_m: (f64, f64),
     /// Person velocity, m/s (map frame).
     pub person_velocity_mps: (f64, f64),
-    /// Line tension, N.
+    /// Line tension over the step, N.
     pub tension_n: f64,
-    /// Reeled length, m.
+    /// Reeled length at the end of the step, m.
     pub leash_length_m: f64,
-    /// Unit vector from the attachment point towards the person (map frame x, y, z).
+    /// Unit vector from the attachment point towards the person's hand at the end of the step (map frame
+    /// x, y, z); under an external force, the force's direction.
     pub leash_direction: (f64, f64, f64),
     /// True when the line is slack.
     pub slack: bool,
@@ -258,6 +259,24 @@ impl World {
                 }
             }
             self.person_in_contact = blocked;
+        }
+
+        // The leash's sensors read the line where it is at the end of the step: aimed at the hand's new
+        // place and paid out as far as the person has pulled it. The force above acted along the line as it
+        // was at the start of the step (explicit Euler); read there, the leash would be one step older than
+        // the robot's pose it is combined with. Paying out here is what the next step would do first, so
+        // the motion is the same either way.
+        if let (Some(person), None) = (&self.person, self.external_force_n) {
+            let attach = self.attachment_point();
+            let dx = person.position_m.0 - attach.0;
+            let dy = person.position_m.1 - attach.1;
+            let dz = p.leash.hand_height_m - p.leash.attach_height_m;
+            let distance = (dx * dx + dy * dy + dz * dz).sqrt();
+            self.leash.pay_out(&p.leash, length_m, distance);
+            let e = (dx / distance, dy / distance, dz / distance);
+            if e.0.is_finite() && e.1.is_finite() && e.2.is_finite() {
+                direction = e;
+            }
         }
 
         self.t_s += dt;
