@@ -1,4 +1,4 @@
-"""`python -m bvip_models {train,export,evaluate}`: the model pipeline's commands (see onnx/README.md)."""
+"""`python -m bvip_models {train,export,evaluate,reference,reexport}`: the model pipeline's commands (see onnx/README.md)."""
 
 import argparse
 import sys
@@ -6,6 +6,7 @@ import sys
 import torch
 
 from . import data, pipeline, spec
+from .reexport import ReexportError
 
 
 def main(argv=None):
@@ -37,6 +38,10 @@ def main(argv=None):
     r = sub.add_parser("reference", help="onnxruntime outputs on fixed inputs for every model (for the Rust parity test)")
     r.add_argument("--models", default="models")
 
+    x = sub.add_parser("reexport", help="export the committed TCN window models again from their own weights (checked against the old files)")
+    x.add_argument("--models", default="models")
+    x.add_argument("--task", choices=["hmp", "rdm", "all"], default="all")
+
     p.add_argument("--threads", type=int, default=2, help="torch CPU threads")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
@@ -51,6 +56,16 @@ def main(argv=None):
             from . import reference
 
             print(reference.write(args.models))
+        elif args.command == "reexport":
+            import numpy as np
+
+            from . import reexport
+
+            rng = np.random.default_rng(2026)
+            for task in ("hmp", "rdm") if args.task == "all" else (args.task,):
+                for path, diff in reexport.reexport(args.models, task, rng):
+                    print(f"{path}: re-exported, outputs within {diff:.2g} of the old file")
+            print("now run: python -m bvip_models reference --models " + args.models)
         elif args.command == "export":
             for path in pipeline.export_all(args.task, args.runs, args.heldout, args.out, args.stride):
                 print(path)
@@ -61,7 +76,7 @@ def main(argv=None):
             if mismatches:
                 return 1
             print(f"{args.results}/{args.task}.md")
-    except data.DatasetError as err:
+    except (data.DatasetError, ReexportError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     return 0

@@ -82,6 +82,12 @@ class CausalConv(nn.Module):
     def forward(self, x):
         return self.conv(F.pad(x, (self.pad, 0)))
 
+    def strided(self, x, stride):
+        """This convolution at every `stride`-th step of `x` from its first, where `x` is its input taken
+        every `dilation / stride`-th step."""
+        k = self.conv.kernel_size[0]
+        return F.conv1d(F.pad(x, ((k - 1) * stride, 0)), self.conv.weight, self.conv.bias, stride=stride, dilation=stride)
+
 
 class TemporalBlock(nn.Module):
     """RoNIN-TCN's block: two weight-normalised causal dilated convolutions with PReLU and dropout,
@@ -103,11 +109,23 @@ class TemporalBlock(nn.Module):
         h = self.drop2(self.act2(self.conv2(h)))
         return self.act(h + self.residual(x))
 
+    def strided(self, x, stride):
+        """The block's output at every `stride`-th step of `x` counting back from the last, where `x` is
+        its input taken every `dilation / stride`-th step."""
+        x = x[:, :, (x.shape[-1] - 1) % stride :]
+        h = self.drop1(self.act1(self.conv1.strided(x, stride)))
+        h = self.drop2(self.act2(self.conv2.strided(h, 1)))
+        if isinstance(self.residual, nn.Conv1d):
+            r = F.conv1d(x, self.residual.weight, self.residual.bias, stride=stride)
+        else:
+            r = F.max_pool1d(x, 1, stride=stride)
+        return self.act(h + r)
+
 
 class Tcn(nn.Module):
     """RoNIN-TCN: six temporal blocks (channels 32 ... 36, kernel 3, dilations 1 ... 32), a 1x1 conv
-    head. `forward` gives the last step [N, C_out] (the window contract); `sequence` gives every step
-    [N, T, C_out] (training, and the streamable export)."""
+    head. `forward` gives the last step [N, C_out] (the window contract), computing only what that step
+    reads; `sequence` gives every step [N, T, C_out] (training, and the streamable export)."""
 
     def __init__(self, c_in, c_out, channels=spec.TCN_CHANNELS, kernel=spec.TCN_KERNEL, dropout=0.2, norm=True):
         super().__init__()
@@ -123,7 +141,16 @@ class Tcn(nn.Module):
         return self.head(self.blocks(x.transpose(1, 2))).transpose(1, 2)
 
     def forward(self, x):
-        return self.sequence(x)[:, -1, :]
+        # The last step only, each block computed at the stride its output is read at. Block i (dilation
+        # 2^i) reads its input only at steps T-1 - m 2^i, and its output is read at every 2^(i+1)-th step;
+        # so block i > 0 runs at stride 2 on the block before, whose output is at stride 2^(i-1). The same
+        # products as `sequence(x)[:, -1, :]`, about a sixth of the work at the receptive field (the window
+        # models are exported in this form; the sequence form streams). Strided convolutions, not strided
+        # slices: tract 0.23.10's optimiser miscomputes the latter in this graph.
+        h = x.transpose(1, 2)
+        for i, block in enumerate(self.blocks):
+            h = block.strided(h, 1 if i == 0 else 2)
+        return self.head(h[:, :, -1:])[:, :, 0]
 
 
 def without_weight_norm(model, task):

@@ -83,7 +83,8 @@ def _variants(arch):
     return ("fixed", "batch")
 
 
-def _file_name(task, arch, variant):
+def file_name(task, arch, variant):
+    """The ONNX file name of one exported variant ("hmp_tcn.onnx", "hmp_tcn.stream.onnx", ...)."""
     return f"{task}_{arch}" + ("" if variant == "fixed" else f".{variant}") + ".onnx"
 
 
@@ -159,7 +160,7 @@ def export_all(task_name, runs, heldout_dir, out_dir, stride):
         model = torch.load(run / "final.pt", weights_only=False)
         summary = json.loads((run / "cv.json").read_text())
         for variant in tqdm(_variants(arch), desc=f"export {task_name} {arch}", unit="file"):
-            path = out_dir / _file_name(task_name, arch, variant)
+            path = out_dir / file_name(task_name, arch, variant)
             export_model(model, arch, task, variant, path)
             window = spec.window_of(arch)
             sidecar = {

@@ -15,7 +15,8 @@ STREAM_STEPS = spec.TCN_RECEPTIVE_FIELD + 20
 SCALE = {"m/s": 1.2, "N": 15.0, "rad/s": 0.8}
 
 
-def _inputs(rng, shape, sidecar):
+def random_inputs(rng, shape, sidecar):
+    """Inputs of `shape` in each channel's plausible range (by the sidecar's units)."""
     scale = np.array([SCALE[c["unit"]] for c in sidecar["inputs"]], dtype=np.float32)
     # A smooth random walk, closer to real sequences than white noise.
     x = np.cumsum(rng.normal(size=shape).astype(np.float32), axis=-2) * 0.1
@@ -38,11 +39,11 @@ def write(models_dir, out=None):
         session = ort.InferenceSession(str(onnx_path), opts, providers=["CPUExecutionProvider"])
         c = len(sidecar["inputs"])
         if sidecar["variant"] == "stream":
-            x = _inputs(rng, (1, STREAM_STEPS, c), sidecar)
+            x = random_inputs(rng, (1, STREAM_STEPS, c), sidecar)
         elif sidecar["variant"] == "batch":
-            x = _inputs(rng, (WINDOWS, sidecar["window"], c), sidecar)
+            x = random_inputs(rng, (WINDOWS, sidecar["window"], c), sidecar)
         else:
-            x = _inputs(rng, (1, sidecar["window"], c), sidecar)
+            x = random_inputs(rng, (1, sidecar["window"], c), sidecar)
         y = session.run(None, {"inputs": x})[0]
         cases.append({
             "model": onnx_path.name,

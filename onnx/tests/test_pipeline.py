@@ -39,7 +39,7 @@ def test_train_export_matches_torch(request, tmp_path, task, arch):
         want = model(torch.from_numpy(x)).numpy()
     assert np.isfinite(want).all()
     for variant in pipeline._variants(arch):
-        path = tmp_path / pipeline._file_name(task, arch, variant)
+        path = tmp_path / pipeline.file_name(task, arch, variant)
         pipeline.export_model(model, arch, ds.task, variant, path)
         sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
         if variant == "fixed":

@@ -1,0 +1,99 @@
+"""Exports the committed TCN window models (`fixed` and `batch`) again in the current export form, from
+their own weights: no checkpoint and no retraining are needed. The weights are read back from the
+model's `stream` file (the sequence form, which keeps every parameter under its module's name; the
+PReLU slopes under their node's name). A re-exported file replaces the old one only if onnxruntime gives
+the old file's outputs within `TOLERANCE` on random windows; its sidecar is kept, the function being the
+same."""
+
+import copy
+import json
+from pathlib import Path
+
+import numpy as np
+import onnx
+import onnx.numpy_helper
+import torch
+
+from . import nets, pipeline, reference, spec
+
+#: Largest output difference, in output units, between the old and the re-exported file.
+TOLERANCE = 1e-5
+#: Random windows each comparison runs.
+CHECK_WINDOWS = 8
+
+
+class ReexportError(Exception):
+    """A model that cannot be exported again faithfully, with the file and the reason."""
+
+
+def weights_of(stream_path):
+    """The parameters of the normalised TCN in `stream_path`, keyed by their names in `nets.Normalized`."""
+    graph = onnx.load(str(stream_path)).graph
+    init = {i.name: onnx.numpy_helper.to_array(i) for i in graph.initializer}
+    weights = {}
+    for name, value in init.items():
+        # The stream file wraps the model in `nets.Sequence`, whose attribute is `n`.
+        if name.startswith("n."):
+            weights[name[2:]] = value
+    for node in graph.node:
+        if node.op_type == "PRelu" and node.input[1] in init:
+            # "/blocks/blocks.0/act1/PRelu" (scopes under the core) -> "core.blocks.0.act1.weight"
+            parts = [p for p in node.name.split("/") if p and p not in ("n", "core")][:-1]
+            dotted = ".".join(parts).replace("blocks.blocks.", "blocks.")
+            weights["core." + dotted + ".weight"] = init[node.input[1]].reshape(-1)
+    return weights
+
+
+def tcn_from(stream_path, task):
+    """A `nets.Normalized` TCN with the weights of `stream_path`; every parameter must be found."""
+    w = weights_of(stream_path)
+    model = nets.Normalized(
+        nets.Tcn(len(task.inputs), len(task.outputs), norm=False),
+        *[w[k] for k in ("in_mean", "in_std", "out_mean", "out_std")],
+    )
+    state = model.state_dict()
+    missing = [k for k in state if k not in w]
+    if missing:
+        raise ReexportError(f"{stream_path}: no weights for {missing[:4]} ({len(missing)} missing)")
+    for k in state:
+        if tuple(state[k].shape) != w[k].shape:
+            raise ReexportError(f"{stream_path}: {k} has shape {w[k].shape}, the TCN needs {tuple(state[k].shape)}")
+    model.load_state_dict({k: torch.from_numpy(np.ascontiguousarray(w[k])) for k in state})
+    return model.eval()
+
+
+def _session(path):
+    import onnxruntime as ort
+
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = 1
+    return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+
+
+def reexport(models_dir, task_name, rng):
+    """Re-exports `task_name`'s TCN window files in `models_dir`; returns (path, largest difference) per file."""
+    models_dir = Path(models_dir)
+    task = spec.TASKS[task_name]
+    stream = models_dir / pipeline.file_name(task_name, "tcn", "stream")
+    if not stream.exists():
+        raise ReexportError(f"{stream}: missing (the weights are read from it)")
+    model = tcn_from(stream, task)
+    done = []
+    for variant in ("fixed", "batch"):
+        path = models_dir / pipeline.file_name(task_name, "tcn", variant)
+        sidecar = json.loads(path.with_suffix(".json").read_text())
+        batch = 1 if variant == "fixed" else 3
+        x = np.concatenate(
+            [reference.random_inputs(rng, (batch, sidecar["window"], len(task.inputs)), sidecar) for _ in range(CHECK_WINDOWS)]
+        )
+        old = np.concatenate([_session(path).run(None, {"inputs": x[i : i + batch]})[0] for i in range(0, len(x), batch)])
+        fresh = path.with_suffix(".new.onnx")
+        pipeline.export_model(copy.deepcopy(model), "tcn", task, variant, fresh)
+        new = np.concatenate([_session(fresh).run(None, {"inputs": x[i : i + batch]})[0] for i in range(0, len(x), batch)])
+        diff = float(np.max(np.abs(new - old)))
+        if not diff <= TOLERANCE:
+            fresh.unlink()
+            raise ReexportError(f"{path}: the re-exported model differs from it by {diff:.3g} (> {TOLERANCE})")
+        fresh.replace(path)
+        done.append((path, diff))
+    return done
