@@ -1,6 +1,7 @@
 //! Where a model's time goes, node by node: a window model of the contract run as the predictor loads
 //! it (or through tract's own lowering, `--tract`), its nodes timed over many calls, the costliest
-//! first. `cargo run --release -p bvip-predictor --example profile_model -- onnx/models/hmp_tcn.onnx`
+//! first. A `stream` model (its sidecar says) is timed one pulse at a time, its state kept across calls.
+//! `cargo run --release -p bvip-predictor --example profile_model -- onnx/models/hmp_tcn.onnx`
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -17,7 +18,7 @@ use bvip_predictor::sidecar::Sidecar;
 struct Args {
     /// The ONNX file (its sidecar `<file>.json` gives the window and the task).
     model: PathBuf,
-    /// Load it with tract's own ONNX framework instead of the predictor's.
+    /// Load it with tract's own ONNX framework instead of the predictor's (window models only).
     #[arg(long)]
     tract: bool,
     /// Timed calls (after 20 untimed ones).
@@ -42,19 +43,31 @@ fn main() -> anyhow::Result<()> {
     };
     let sidecar = Sidecar::load(&Sidecar::path_for(&args.model), task)?;
     let (w, c) = (sidecar.window, task.inputs().len());
-    let framework = if args.tract {
-        tract_onnx::onnx()
+    // A stream model is profiled one pulse (one new row) at a time, its state carried across calls as the
+    // predictor carries it; a window model one full window per call, each from a fresh state.
+    let stream = sidecar.variant == "stream";
+    let (plan, x) = if stream {
+        let model = bvip_predictor::model::StreamModel::load(&args.model, task)?;
+        let x = Tensor::from_shape(&[1, 1, c], &vec![0.1f32; c])?;
+        (model.plan().clone(), x)
     } else {
-        bvip_predictor::framework::onnx()
+        let framework = if args.tract {
+            tract_onnx::onnx()
+        } else {
+            bvip_predictor::framework::onnx()
+        };
+        let plan = bvip_predictor::model::load_plan(&framework, &args.model, 1, w, c)?;
+        (plan, Tensor::from_shape(&[1, w, c], &vec![0.1f32; w * c])?)
     };
-    let plan = bvip_predictor::model::load_plan(&framework, &args.model, 1, w, c)?;
-    let x = Tensor::from_shape(&[1, w, c], &vec![0.1f32; w * c])?;
     let mut per_node: BTreeMap<String, (f64, usize)> = BTreeMap::new();
     let mut total_us = 0.0;
     const WARMUP: usize = 20;
+    let mut state = TypedSimpleState::new(&plan)?;
     for call in 0..WARMUP + args.calls {
         let timed = call >= WARMUP;
-        let mut state = TypedSimpleState::new(&plan)?;
+        if !stream {
+            state = TypedSimpleState::new(&plan)?;
+        }
         let start = Instant::now();
         state.run_plan_with_eval(
             tvec![x.clone().into_tvalue()],
@@ -82,11 +95,16 @@ fn main() -> anyhow::Result<()> {
     let mut rows: Vec<_> = per_node.into_iter().collect();
     rows.sort_by(|a, b| b.1.0.total_cmp(&a.1.0));
     println!(
-        "{}: {:.1} µs per call (mean of {}; W = {w}, {} framework)",
+        "{}: {:.1} µs per call (mean of {}; {}, {} framework)",
         args.model.display(),
         total_us / calls,
         args.calls,
-        if args.tract {
+        if stream {
+            "one pulse of 1 step".to_string()
+        } else {
+            format!("W = {w}")
+        },
+        if args.tract && !stream {
             "tract's"
         } else {
             "the predictor's"

@@ -290,6 +290,11 @@ impl StreamModel {
         &self.sidecar
     }
 
+    /// The pulsed plan tract runs for one step (for profiling its nodes).
+    pub fn plan(&self) -> &Arc<TypedRunnableModel> {
+        &self.plan
+    }
+
     /// A fresh state (as if preceded by zeros, the causal padding).
     pub fn start(&self) -> Result<StreamState, PredictError> {
         Ok(StreamState {
