@@ -5,6 +5,8 @@
 set -euo pipefail
 cd "$(dirname "$0")"
 BVIP=${BVIP_BIN:-../target/release/bvip}
+# BVIP_* variables are the binary's configuration overrides, and BIN is no table of it.
+unset BVIP_BIN
 if [ ! -x "$BVIP" ]; then
   cargo build --release -p bvip-cli
 fi

@@ -31,7 +31,9 @@ def make_dataset(out, protocol, people, minutes, seed=1, held_out=False):
            "--minutes", str(minutes), "--out", str(out), "--seed", str(seed)]
     if held_out:
         cmd.append("--held-out")
-    done = subprocess.run(cmd, capture_output=True, text=True)
+    # BVIP_* variables are the binary's configuration overrides: BVIP_BIN names the binary, not a table.
+    env = {k: v for k, v in os.environ.items() if k != "BVIP_BIN"}
+    done = subprocess.run(cmd, capture_output=True, text=True, env=env)
     if done.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)} failed ({done.returncode}): {done.stderr}")
     return out
