@@ -167,6 +167,18 @@ impl World {
             .transform(self.params.leash.attach_x_m, self.params.leash.attach_y_m)
     }
 
+    /// The line from the attachment point to `person`'s hand: its unit direction (map frame x, y, z) and
+    /// its length, m.
+    fn line_to(&self, person: &Person) -> ((f64, f64, f64), f64) {
+        let attach = self.attachment_point();
+        let leash = &self.params.leash;
+        let dx = person.position_m.0 - attach.0;
+        let dy = person.position_m.1 - attach.1;
+        let dz = leash.hand_height_m - leash.attach_height_m;
+        let distance = (dx * dx + dy * dy + dz * dz).sqrt();
+        ((dx / distance, dy / distance, dz / distance), distance)
+    }
+
     /// Advances one step with body twist `command` and leash target `leash`. Non-finite command fields
     /// count as zero (the gateway rejects them before this; the simulator must not be poisoned).
     pub fn step(&mut self, command: Twist, leash: LeashTarget) -> Truth {
@@ -190,7 +202,6 @@ impl World {
         };
 
         // The leash: geometry, then the motor and the line.
-        let attach = self.attachment_point();
         let (mut direction, force_on_robot, force_on_person) =
             match (&self.person, self.external_force_n) {
                 (_, Some(f)) => {
@@ -205,12 +216,8 @@ impl World {
                     (dir, f, (0.0, 0.0))
                 }
                 (Some(person), None) => {
-                    let dx = person.position_m.0 - attach.0;
-                    let dy = person.position_m.1 - attach.1;
-                    let dz = p.leash.hand_height_m - p.leash.attach_height_m;
-                    let distance = (dx * dx + dy * dy + dz * dz).sqrt();
+                    let (e, distance) = self.line_to(person);
                     self.leash.step(&p.leash, dt, drive, length_m, distance);
-                    let e = (dx / distance, dy / distance, dz / distance);
                     let t = self.leash.tension_n;
                     (e, (t * e.0, t * e.1), (-t * e.0, -t * e.1))
                 }
@@ -267,13 +274,8 @@ impl World {
         // the robot's pose it is combined with. Paying out here is what the next step would do first, so
         // the motion is the same either way.
         if let (Some(person), None) = (&self.person, self.external_force_n) {
-            let attach = self.attachment_point();
-            let dx = person.position_m.0 - attach.0;
-            let dy = person.position_m.1 - attach.1;
-            let dz = p.leash.hand_height_m - p.leash.attach_height_m;
-            let distance = (dx * dx + dy * dy + dz * dz).sqrt();
+            let (e, distance) = self.line_to(person);
             self.leash.pay_out(&p.leash, length_m, distance);
-            let e = (dx / distance, dy / distance, dz / distance);
             if e.0.is_finite() && e.1.is_finite() && e.2.is_finite() {
                 direction = e;
             }
