@@ -39,8 +39,8 @@ def main(argv=None):
     r.add_argument("--models", default="models")
 
     x = sub.add_parser("reexport", help="export the committed TCN window models again from their own weights (checked against the old files)")
-    x.add_argument("--models", default="models")
-    x.add_argument("--task", choices=["hmp", "rdm", "all"], default="all")
+    x.add_argument("--models", default="models", help="folder of the committed models (each TCN's stream file gives the weights)")
+    x.add_argument("--task", choices=["hmp", "rdm", "all"], default="all", help="which task's TCN to re-export")
 
     p.add_argument("--threads", type=int, default=2, help="torch CPU threads")
     args = p.parse_args(argv)
