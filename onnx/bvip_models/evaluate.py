@@ -68,13 +68,18 @@ def predict_persistence(task, segments, targets):
     return np.stack([segments[i].inputs[k, cols] for i, k in targets])
 
 
-def predict_onnx(path, sidecar, segments, targets):
-    """Predictions of an exported file through onnxruntime, following its sidecar's variant."""
+def ort_session(path):
+    """An onnxruntime session of `path` on the CPU, one intra-op thread (as the Rust side runs)."""
     import onnxruntime as ort
 
     opts = ort.SessionOptions()
     opts.intra_op_num_threads = 1
-    session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+    return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+
+
+def predict_onnx(path, sidecar, segments, targets):
+    """Predictions of an exported file through onnxruntime, following its sidecar's variant."""
+    session = ort_session(path)
     name = session.get_inputs()[0].name
     window, variant = sidecar["window"], sidecar["variant"]
     out = np.zeros((len(targets), len(sidecar["outputs"])), dtype=np.float32)

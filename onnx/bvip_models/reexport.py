@@ -14,7 +14,7 @@ import onnx
 import onnx.numpy_helper
 import torch
 
-from . import nets, pipeline, reference, spec
+from . import evaluate, nets, pipeline, reference, spec
 
 #: Largest output difference, in output units, between the old and the re-exported file.
 TOLERANCE = 1e-5
@@ -62,12 +62,10 @@ def tcn_from(stream_path, task):
     return model.eval()
 
 
-def _session(path):
-    import onnxruntime as ort
-
-    opts = ort.SessionOptions()
-    opts.intra_op_num_threads = 1
-    return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+def _outputs(path, x, batch):
+    """onnxruntime's outputs of `path` on `x`, `batch` windows per call (one session)."""
+    session = evaluate.ort_session(path)
+    return np.concatenate([session.run(None, {"inputs": x[i : i + batch]})[0] for i in range(0, len(x), batch)])
 
 
 def reexport(models_dir, task_name, rng):
@@ -86,10 +84,10 @@ def reexport(models_dir, task_name, rng):
         x = np.concatenate(
             [reference.random_inputs(rng, (batch, sidecar["window"], len(task.inputs)), sidecar) for _ in range(CHECK_WINDOWS)]
         )
-        old = np.concatenate([_session(path).run(None, {"inputs": x[i : i + batch]})[0] for i in range(0, len(x), batch)])
+        old = _outputs(path, x, batch)
         fresh = path.with_suffix(".new.onnx")
         pipeline.export_model(copy.deepcopy(model), "tcn", task, variant, fresh)
-        new = np.concatenate([_session(fresh).run(None, {"inputs": x[i : i + batch]})[0] for i in range(0, len(x), batch)])
+        new = _outputs(fresh, x, batch)
         diff = float(np.max(np.abs(new - old)))
         if not diff <= TOLERANCE:
             fresh.unlink()

@@ -24,7 +24,7 @@ def random_inputs(rng, shape, sidecar):
 
 
 def write(models_dir, out=None):
-    import onnxruntime as ort
+    from .evaluate import ort_session
 
     models_dir = Path(models_dir)
     rng = np.random.default_rng(12345)
@@ -34,9 +34,7 @@ def write(models_dir, out=None):
             continue
         sidecar = json.loads(side_path.read_text())
         onnx_path = side_path.with_suffix(".onnx")
-        opts = ort.SessionOptions()
-        opts.intra_op_num_threads = 1
-        session = ort.InferenceSession(str(onnx_path), opts, providers=["CPUExecutionProvider"])
+        session = ort_session(onnx_path)
         c = len(sidecar["inputs"])
         if sidecar["variant"] == "stream":
             x = random_inputs(rng, (1, STREAM_STEPS, c), sidecar)
