@@ -46,6 +46,12 @@ fn main() -> anyhow::Result<()> {
     // A stream model is profiled one pulse (one new row) at a time, its state carried across calls as the
     // predictor carries it; a window model one full window per call, each from a fresh state.
     let stream = sidecar.variant == "stream";
+    if stream && args.tract {
+        anyhow::bail!(
+            "{}: --tract applies to window models only (a stream model is pulsed by the predictor)",
+            args.model.display()
+        );
+    }
     let (plan, x) = if stream {
         let model = bvip_predictor::model::StreamModel::load(&args.model, task)?;
         let x = Tensor::from_shape(&[1, 1, c], &vec![0.1f32; c])?;
@@ -104,7 +110,7 @@ fn main() -> anyhow::Result<()> {
         } else {
             format!("W = {w}")
         },
-        if args.tract && !stream {
+        if args.tract {
             "tract's"
         } else {
             "the predictor's"
