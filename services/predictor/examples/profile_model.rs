@@ -24,6 +24,9 @@ struct Args {
     /// Timed calls (after 20 untimed ones).
     #[arg(long, default_value_t = 200)]
     calls: usize,
+    /// Streams side by side in one pulse (stream models only; the linearisation runs C + 1).
+    #[arg(long, default_value_t = 1)]
+    lanes: usize,
     /// How many of the costliest nodes to print.
     #[arg(long, default_value_t = 25)]
     top: usize,
@@ -52,9 +55,15 @@ fn main() -> anyhow::Result<()> {
             args.model.display()
         );
     }
+    if !stream && args.lanes != 1 {
+        anyhow::bail!(
+            "{}: --lanes applies to stream models only",
+            args.model.display()
+        );
+    }
     let (plan, x) = if stream {
-        let model = bvip_predictor::model::StreamModel::load(&args.model, task)?;
-        let x = Tensor::from_shape(&[1, 1, c], &vec![0.1f32; c])?;
+        let model = bvip_predictor::model::StreamModel::load_lanes(&args.model, task, args.lanes)?;
+        let x = Tensor::from_shape(&[args.lanes, 1, c], &vec![0.1f32; args.lanes * c])?;
         (model.plan().clone(), x)
     } else {
         let framework = if args.tract {
@@ -106,7 +115,7 @@ fn main() -> anyhow::Result<()> {
         total_us / calls,
         args.calls,
         if stream {
-            "one pulse of 1 step".to_string()
+            format!("one pulse of 1 step in {} lane(s)", args.lanes)
         } else {
             format!("W = {w}")
         },
