@@ -34,7 +34,7 @@ fn warmed(arch: Architecture) -> OnlinePredictor {
 fn main() {
     let mut report = Report::new("mpc");
     let cnn = warmed(Architecture::Cnn);
-    let mut tcn = warmed(Architecture::Tcn);
+    let tcn = warmed(Architecture::Tcn);
     let ranges: Vec<Range<usize>> = block_ranges(M - 1, BLOCKS);
     let exo: Vec<f32> = std::iter::repeat_n([-6.0f32, 0.5], M - 1)
         .flatten()
@@ -54,7 +54,6 @@ fn main() {
         tcn.rollout(&exo, M).unwrap();
     });
     report.set_summary("hmp_tcn_forecast_us", &tcn_forecast);
-    tcn.linearise().unwrap(); // the first call fills the linearisation's lanes from the history
     let tcn_lin = time_us(200, || {
         tcn.linearise().unwrap();
     });

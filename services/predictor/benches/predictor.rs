@@ -323,32 +323,11 @@ fn main() {
                     last = state.step(feed.next().unwrap()).unwrap();
                 });
                 report.set_summary(&format!("{key}_stream_step_us"), &s);
-                // A linearisation per control period as the online predictor makes it: the C + 1
-                // lanes step with the previous row (their upkeep), then one batched pulse branches
-                // them with the newest row and its C perturbations. Both are timed together.
-                let lanes = StreamModel::load_lanes(path, task, c + 1).expect("model");
-                let mut before = lanes.start().unwrap();
-                let mut lane_feed = rows.chunks(c).cycle();
-                for row in lane_feed.by_ref().take(rf) {
-                    before.step(row).unwrap();
-                }
-                let lanes_step = time_us(300, || {
-                    before.step(lane_feed.next().unwrap()).unwrap();
-                });
-                report.set_summary(&format!("{key}_stream_lanes_step_us"), &lanes_step);
+                let row = feed.next().unwrap().to_vec();
                 let lin = time_us(300, || {
-                    let row = lane_feed.next().unwrap();
-                    linearise_stream(&before, row).unwrap();
-                    before.step(row).unwrap();
+                    linearise_stream(&state, &row).unwrap();
                 });
                 report.set_summary(&format!("{key}_stream_linearise_us"), &lin);
-                println!(
-                    "{key:12} stream step in {} lanes p50 {:8.1} p99 {:8.1} | over one lane {:5.2}x",
-                    c + 1,
-                    lanes_step.p50,
-                    lanes_step.p99,
-                    lanes_step.p50 / s.p50
-                );
                 let n_exo = exogenous_channels(task).len();
                 let exo = vec![0.3f32; (HORIZON - 1) * n_exo];
                 let f = time_us(100, || {

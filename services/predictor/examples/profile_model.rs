@@ -24,9 +24,6 @@ struct Args {
     /// Timed calls (after 20 untimed ones).
     #[arg(long, default_value_t = 200)]
     calls: usize,
-    /// Streams side by side in one pulse (stream models only; the linearisation runs C + 1).
-    #[arg(long, default_value_t = 1)]
-    lanes: usize,
     /// How many of the costliest nodes to print.
     #[arg(long, default_value_t = 25)]
     top: usize,
@@ -55,15 +52,9 @@ fn main() -> anyhow::Result<()> {
             args.model.display()
         );
     }
-    if !stream && args.lanes != 1 {
-        anyhow::bail!(
-            "{}: --lanes applies to stream models only",
-            args.model.display()
-        );
-    }
     let (plan, x) = if stream {
-        let model = bvip_predictor::model::StreamModel::load_lanes(&args.model, task, args.lanes)?;
-        let x = Tensor::from_shape(&[args.lanes, 1, c], &vec![0.1f32; args.lanes * c])?;
+        let model = bvip_predictor::model::StreamModel::load(&args.model, task)?;
+        let x = Tensor::from_shape(&[1, 1, c], &vec![0.1f32; c])?;
         (model.plan().clone(), x)
     } else {
         let framework = if args.tract {
@@ -115,7 +106,7 @@ fn main() -> anyhow::Result<()> {
         total_us / calls,
         args.calls,
         if stream {
-            format!("one pulse of 1 step in {} lane(s)", args.lanes)
+            "one pulse of 1 step".to_string()
         } else {
             format!("W = {w}")
         },

@@ -219,14 +219,11 @@ impl WindowModel {
     }
 }
 
-/// A streaming model: one input row per step, its receptive field kept in the state. It runs `lanes`
-/// streams side by side in one batched pulse (the batch axis of the stream file), which costs little
-/// more than one: a pulse is bound by reading the weights, and every lane reads them at once.
+/// A streaming model: one input row per step, its receptive field kept in the state.
 #[derive(Clone)]
 pub struct StreamModel {
     plan: Arc<TypedRunnableModel>,
     task: Task,
-    lanes: usize,
     receptive_field: usize,
     sidecar: Arc<Sidecar>,
 }
@@ -235,19 +232,6 @@ impl StreamModel {
     /// Loads a `stream` model (dynamic time axis) and pulses it one step at a time; a model whose
     /// pulsed output lags its input (non-causal padding) is refused.
     pub fn load(path: &Path, task: Task) -> Result<Self, ModelError> {
-        Self::load_lanes(path, task, 1)
-    }
-
-    /// As [`StreamModel::load`], with `lanes` (≥ 1) streams side by side.
-    pub fn load_lanes(path: &Path, task: Task, lanes: usize) -> Result<Self, ModelError> {
-        if lanes == 0 {
-            return Err(ModelError::Mismatch {
-                path: path.to_path_buf(),
-                field: "lanes".into(),
-                expected: "at least 1".into(),
-                found: "0".into(),
-            });
-        }
         let sidecar = read_sidecar(path, task, &["stream"])?;
         let c = task.inputs().len();
         let err = onnx_err(path);
@@ -259,7 +243,7 @@ impl StreamModel {
             .set_input_fact(
                 0,
                 f32::fact(ShapeFact::from(&[
-                    lanes.to_dim(),
+                    1.to_dim(),
                     TDim::from(t.clone()),
                     c.to_dim(),
                 ]))
@@ -291,7 +275,6 @@ impl StreamModel {
         Ok(Self {
             plan,
             task,
-            lanes,
             receptive_field: sidecar.receptive_field,
             sidecar: Arc::new(sidecar),
         })
@@ -307,11 +290,6 @@ impl StreamModel {
         &self.sidecar
     }
 
-    /// Streams run side by side.
-    pub fn lanes(&self) -> usize {
-        self.lanes
-    }
-
     /// The pulsed plan tract runs for one step (for profiling its nodes).
     pub fn plan(&self) -> &Arc<TypedRunnableModel> {
         &self.plan
@@ -322,7 +300,6 @@ impl StreamModel {
         Ok(StreamState {
             state: TypedSimpleState::new(&self.plan).map_err(run_err)?,
             task: self.task,
-            lanes: self.lanes,
             steps: 0,
         })
     }
@@ -334,12 +311,11 @@ impl StreamModel {
 pub struct StreamState {
     state: TypedSimpleState,
     task: Task,
-    lanes: usize,
     steps: usize,
 }
 
 impl StreamState {
-    /// Feeds one input row to every lane (they stay in step); returns lane 0's predicted next velocity.
+    /// Feeds one input row; returns the predicted next velocity.
     pub fn step(&mut self, row: &[f32]) -> Result<Vec<f32>, PredictError> {
         let c = self.task.inputs().len();
         if row.len() != c {
@@ -348,32 +324,11 @@ impl StreamState {
                 found: row.len(),
             });
         }
-        let rows = row.repeat(self.lanes);
-        let mut out = self.step_lanes(&rows)?;
-        out.truncate(self.task.outputs().len());
-        Ok(out)
-    }
-
-    /// Feeds one input row per lane (row-major [lanes, inputs]); returns each lane's predicted next
-    /// velocity (row-major [lanes, outputs]).
-    pub fn step_lanes(&mut self, rows: &[f32]) -> Result<Vec<f32>, PredictError> {
-        let c = self.task.inputs().len();
-        if rows.len() != self.lanes * c {
-            return Err(PredictError::WrongLength {
-                expected: self.lanes * c,
-                found: rows.len(),
-            });
-        }
-        check_finite(self.task, rows)?;
-        let x = Tensor::from_shape(&[self.lanes, 1, c], rows).map_err(run_err)?;
+        check_finite(self.task, row)?;
+        let x = Tensor::from_shape(&[1, 1, c], row).map_err(run_err)?;
         let out = self.state.run(tvec!(x.into_tvalue())).map_err(run_err)?;
         self.steps += 1;
         output_values(&out[0])
-    }
-
-    /// Streams run side by side.
-    pub fn lanes(&self) -> usize {
-        self.lanes
     }
 
     /// Rows fed so far.

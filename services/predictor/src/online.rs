@@ -110,14 +110,10 @@ enum Engine {
         model: StreamModel,
         /// The state after every row received.
         state: StreamState,
+        /// The state before the last row (what a linearisation with respect to that row branches).
+        before: StreamState,
         /// The model's output after the last row.
         next: Option<Vec<f32>>,
-        /// The same file in C + 1 lanes, for the linearisations.
-        lanes: StreamModel,
-        /// Its state before the last row (what a linearisation with respect to that row branches),
-        /// kept in step from the first [`OnlinePredictor::linearise`] on: a predictor that never
-        /// linearises never pays for its pulses.
-        lanes_before: Option<StreamState>,
     },
 }
 
@@ -168,9 +164,6 @@ impl OnlinePredictor {
         let version = file_version(&path)?;
         let (engine, needed) = if architecture.streams() {
             let model = StreamModel::load(&path, task)?;
-            // Loaded with the model, from the same file: a file swapped on disk meanwhile would
-            // otherwise linearise another model than the one predicting.
-            let lanes = StreamModel::load_lanes(&path, task, task.inputs().len() + 1)?;
             let state = model.start().map_err(|e| ModelError::Onnx {
                 path: path.clone(),
                 message: e.to_string(),
@@ -178,10 +171,9 @@ impl OnlinePredictor {
             let needed = model.receptive_field();
             let engine = Engine::Stream {
                 model,
+                before: state.clone(),
                 state,
                 next: None,
-                lanes,
-                lanes_before: None,
             };
             (engine, needed)
         } else {
@@ -259,14 +251,13 @@ impl OnlinePredictor {
         if let Engine::Stream {
             model,
             state,
+            before,
             next,
-            lanes_before,
-            ..
         } = &mut self.engine
         {
             *state = model.start()?;
+            *before = state.clone();
             *next = None;
-            *lanes_before = None;
         }
         Ok(())
     }
@@ -276,22 +267,15 @@ impl OnlinePredictor {
     pub fn push(&mut self, row: &[f32]) -> Result<(), PredictError> {
         if let Engine::Stream {
             state,
+            before,
             next,
-            lanes_before,
             ..
         } = &mut self.engine
         {
             let mut advanced = state.clone();
             let out = advanced.step(row)?;
-            *state = advanced;
+            *before = std::mem::replace(state, advanced);
             *next = Some(out);
-            if let (Some(before), Some(previous)) = (lanes_before.as_mut(), self.history.last()) {
-                // The previous row was accepted already, so only the runtime can fail here; the lanes
-                // are then dropped and rebuilt from the history by the next linearisation.
-                if before.step(previous).is_err() {
-                    *lanes_before = None;
-                }
-            }
         }
         self.history.push(row)
     }
@@ -387,32 +371,15 @@ impl OnlinePredictor {
         }
     }
 
-    /// The next velocity and its Jacobian with respect to the last row received. On the streamed TCN
-    /// the first call replays the receptive field into the C + 1 lanes (once, tens of ms); from then
-    /// on every [`OnlinePredictor::push`] keeps them in step, and a call is one batched pulse.
-    pub fn linearise(&mut self) -> Result<Linearisation, PredictError> {
+    /// The next velocity and its Jacobian with respect to the last row received.
+    pub fn linearise(&self) -> Result<Linearisation, PredictError> {
         if !self.ready() {
             return Err(self.not_ready());
         }
-        let needed = self.needed;
-        match &mut self.engine {
-            Engine::Window(model) => linearise_window(model, &self.history.window(needed)?),
-            Engine::Stream {
-                lanes,
-                lanes_before,
-                ..
-            } => {
-                if lanes_before.is_none() {
-                    let c = self.task.inputs().len();
-                    let window = self.history.window(needed)?;
-                    let mut before = lanes.start()?;
-                    for row in window[..window.len() - c].chunks(c) {
-                        before.step(row)?;
-                    }
-                    *lanes_before = Some(before);
-                }
-                let before = lanes_before.as_ref().expect("made just above");
-                let last = self.history.last().expect("ready, so a row was received");
+        match &self.engine {
+            Engine::Window(model) => linearise_window(model, &self.history.window(self.needed)?),
+            Engine::Stream { before, .. } => {
+                let last = self.history.last().ok_or_else(|| self.not_ready())?;
                 linearise_stream(before, last)
             }
         }

@@ -4,8 +4,8 @@
 //! inputs (the HMP's tension, the RDM's command and force) given for every future step — the MPC's
 //! "future tension = the decision variables". A linearisation is the next velocity and its Jacobian
 //! with respect to the latest input row (a local linear model, as real-time neural MPC uses), by forward
-//! differences: C + 1 evaluations, run as one batch on a batched window model and as C + 1 lanes of
-//! one batched pulse of the stream state on the TCN. Forward rather than central differences halve the cost; the nets are
+//! differences: C + 1 evaluations, run as one batch on a batched window model and as C + 1 branches of
+//! the stream state on the TCN. Forward rather than central differences halve the cost; the nets are
 //! piecewise linear (ReLU, PReLU), where forward differences are exact within a linear region.
 
 use crate::contract::Task;
@@ -154,28 +154,17 @@ pub fn linearise_window(
     })
 }
 
-/// Linearises a stream model: `before` has consumed the history up to the row before `row`, in
-/// C + 1 lanes (see [`StreamModel::load_lanes`](crate::model::StreamModel::load_lanes)); the C + 1
-/// evaluations run as one batched pulse on a branch of it, so the weights are read once.
+/// Linearises a stream model: `before` has consumed the history up to the row before `row`; each of
+/// the C + 1 evaluations runs on its own branch of it.
 pub fn linearise_stream(before: &StreamState, row: &[f32]) -> Result<Linearisation, PredictError> {
-    let c = row.len();
-    if before.lanes() != c + 1 {
-        return Err(PredictError::Run(format!(
-            "linearising with respect to a row of {c} inputs needs a stream state of {} lanes (the \
-             row and one perturbation per input), this one has {}",
-            c + 1,
-            before.lanes()
-        )));
-    }
+    let base = before.clone().step(row)?;
     let steps = perturbations(row);
-    let mut rows = row.repeat(c + 1);
+    let mut perturbed = Vec::with_capacity(row.len());
     for (i, h) in steps.iter().enumerate() {
-        rows[(i + 1) * c + i] += h;
+        let mut r = row.to_vec();
+        r[i] += h;
+        perturbed.push(before.clone().step(&r)?);
     }
-    let all = before.clone().step_lanes(&rows)?;
-    let n_out = all.len() / (c + 1);
-    let base = all[..n_out].to_vec();
-    let perturbed: Vec<Vec<f32>> = all[n_out..].chunks(n_out).map(<[f32]>::to_vec).collect();
     Ok(Linearisation {
         jacobian: jacobian_from(&base, &perturbed, &steps),
         value: base,

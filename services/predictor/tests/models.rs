@@ -8,7 +8,6 @@ use bvip_predictor::contract::Task;
 use bvip_predictor::model::{PredictError, StreamModel, WindowModel};
 use bvip_predictor::rollout::{linearise_stream, linearise_window, rollout_stream, rollout_window};
 use bvip_predictor::sidecar::ModelError;
-use bvip_predictor::{Architecture, OnlinePredictor};
 
 fn models_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../onnx/models")
@@ -91,20 +90,10 @@ fn streaming_equals_the_full_window_and_rollouts_agree() {
             .flat_map(|k| (0..c).map(move |i| (0.05 * k as f32 + i as f32).sin() * 0.8))
             .collect();
         let mut state = stream.start().unwrap();
-        // The linearisation's C + 1 lanes, fed every row but the last.
-        let lanes = StreamModel::load_lanes(
-            &dir.join(format!("{}_tcn.stream.onnx", task.name())),
-            task,
-            c + 1,
-        )
-        .unwrap();
-        let mut before = lanes.start().unwrap();
+        let mut before = state.clone();
         let mut last = Vec::new();
         for k in 0..2 * w {
-            if k > 0 {
-                let lane0 = before.step(&rows[(k - 1) * c..k * c]).unwrap();
-                close(&lane0, &last, "lane 0 vs the single stream");
-            }
+            before = state.clone();
             last = state.step(&rows[k * c..(k + 1) * c]).unwrap();
             if k + 1 >= w {
                 let window = &rows[(k + 1 - w) * c..(k + 1) * c];
@@ -126,64 +115,12 @@ fn streaming_equals_the_full_window_and_rollouts_agree() {
         let lw = linearise_window(&fixed, window).unwrap();
         let ls = linearise_stream(&before, &rows[(2 * w - 1) * c..]).unwrap();
         close(&ls.value, &lw.value, "linearisation value");
-        close_jacobian(&ls.jacobian, &lw.jacobian, "stream linearisation");
-        // A single-lane state cannot hold the perturbations: refused, saying what it needs.
-        let err = linearise_stream(&state, &rows[..c])
-            .unwrap_err()
-            .to_string();
-        assert!(err.contains(&format!("{} lanes", c + 1)), "{err}");
-    }
-}
-
-fn close_jacobian(a: &[f32], b: &[f32], what: &str) {
-    assert_eq!(a.len(), b.len(), "{what}: lengths");
-    for (x, y) in a.iter().zip(b) {
-        assert!(
-            (x - y).abs() < 1e-3 * y.abs().max(1.0),
-            "{what}: jacobian {x} vs {y}"
-        );
-    }
-}
-
-#[test]
-fn the_online_tcn_linearisation_keeps_its_lanes_in_step_with_the_history() {
-    for task in [Task::Hmp, Task::Rdm] {
-        let dir = models_dir();
-        let fixed =
-            WindowModel::load(&dir.join(format!("{}_tcn.onnx", task.name())), task).unwrap();
-        let mut online = OnlinePredictor::load(&dir, task, Architecture::Tcn).unwrap();
-        let (w, c) = (fixed.window(), task.inputs().len());
-        let rows: Vec<f32> = (0..w + 40)
-            .flat_map(|k| (0..c).map(move |i| (0.07 * k as f32 + 2.0 * i as f32).cos() * 0.6))
-            .collect();
-        for k in 0..w + 40 {
-            online.push(&rows[k * c..(k + 1) * c]).unwrap();
-            if k + 1 < w {
-                assert!(matches!(
-                    online.linearise(),
-                    Err(PredictError::NotReady { .. })
-                ));
-            } else if (k + 1 - w) % 13 == 0 || k + 1 == w + 40 {
-                // The first call builds the lanes from the history; later ones use the lanes that
-                // every push since has stepped.
-                let window = &rows[(k + 1 - w) * c..(k + 1) * c];
-                let got = online.linearise().unwrap();
-                let want = linearise_window(&fixed, window).unwrap();
-                close(&got.value, &want.value, "online linearisation value");
-                close(
-                    &got.value,
-                    &online.next().unwrap(),
-                    "linearisation value vs next",
-                );
-                close_jacobian(&got.jacobian, &want.jacobian, "online linearisation");
-            }
+        for (x, y) in ls.jacobian.iter().zip(&lw.jacobian) {
+            assert!(
+                (x - y).abs() < 1e-3 * y.abs().max(1.0),
+                "jacobian {x} vs {y}"
+            );
         }
-        // A reset forgets the lanes with the history.
-        online.reset().unwrap();
-        assert!(matches!(
-            online.linearise(),
-            Err(PredictError::NotReady { .. })
-        ));
     }
 }
 
