@@ -130,11 +130,11 @@ fn position_and_velocity_track_the_simulated_person() {
             e.slack_velocity_mps
         );
         // Bounds a little above what this filter achieves (see the mapping issue's note). The issue's
-        // 0.05 m/s holds on a taut leash for everyone; the frames with a slack leash (the person caught
-        // up, nothing measures their velocity but the tag's positions) carry most of the rest. The
-        // simulator reads the leash before the step's motion, one step older than the robot's pose.
+        // 0.05 m/s holds on a taut leash for everyone, with a margin; the frames with a slack leash (the
+        // person caught up, nothing measures their velocity but the tag's positions) carry most of the
+        // rest, and take the fastest walker just over it.
         assert!(e.position_m < 0.015, "{}", e.position_m);
-        assert!(e.taut_velocity_mps < 0.055, "{}", e.taut_velocity_mps);
-        assert!(e.velocity_mps < 0.07, "{}", e.velocity_mps);
+        assert!(e.taut_velocity_mps < 0.040, "{}", e.taut_velocity_mps);
+        assert!(e.velocity_mps < 0.060, "{}", e.velocity_mps);
     }
 }

@@ -82,14 +82,9 @@ impl Leash {
             }
         }
 
-        let cap = if target_length_m.is_finite() && target_length_m > 0.0 {
-            target_length_m.clamp(p.min_length_m, p.max_length_m)
-        } else {
-            p.max_length_m
-        };
+        let cap = length_cap(p, target_length_m);
         if distance_m >= self.length_m {
-            // The person pulls line out against the motor, up to the cap.
-            self.length_m = distance_m.min(cap).max(self.length_m.min(cap));
+            self.pull_out(cap, distance_m);
         } else {
             // Slack: the motor reels in, as fast as its torque allows.
             let reel = p.reel_speed_mps * (self.motor_tension_n / 2.0).min(1.0) * dt_s;
@@ -106,5 +101,28 @@ impl Leash {
             // The clutch slips at the current limit: the line never pulls harder than the motor can.
             (self.motor_tension_n + p.end_stop_stiffness_npm * stretch).min(max_tension)
         };
+    }
+
+    /// Pays out line to a far end now `distance_m` away if the person has pulled it further than the
+    /// reeled length (the length capped by `target_length_m` as in [`Leash::step`]); tension and slack stay
+    /// those of the last step. The line's length at the end of a step, as its encoder reads it.
+    pub fn pay_out(&mut self, p: &LeashParams, target_length_m: f64, distance_m: f64) {
+        if distance_m >= self.length_m {
+            self.pull_out(length_cap(p, target_length_m), distance_m);
+        }
+    }
+
+    /// The person pulls line out against the motor, up to the cap.
+    fn pull_out(&mut self, cap_m: f64, distance_m: f64) {
+        self.length_m = distance_m.min(cap_m).max(self.length_m.min(cap_m));
+    }
+}
+
+/// The longest length the motor lets out for a target of `target_length_m` (0 or less: the maximum).
+fn length_cap(p: &LeashParams, target_length_m: f64) -> f64 {
+    if target_length_m.is_finite() && target_length_m > 0.0 {
+        target_length_m.clamp(p.min_length_m, p.max_length_m)
+    } else {
+        p.max_length_m
     }
 }

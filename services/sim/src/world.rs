@@ -45,11 +45,12 @@ pub struct Truth {
     pub person_position_m: (f64, f64),
     /// Person velocity, m/s (map frame).
     pub person_velocity_mps: (f64, f64),
-    /// Line tension, N.
+    /// Line tension over the step, N.
     pub tension_n: f64,
-    /// Reeled length, m.
+    /// Reeled length at the end of the step, m.
     pub leash_length_m: f64,
-    /// Unit vector from the attachment point towards the person (map frame x, y, z).
+    /// Unit vector from the attachment point towards the person's hand at the end of the step (map frame
+    /// x, y, z); under an external force, the force's direction.
     pub leash_direction: (f64, f64, f64),
     /// True when the line is slack.
     pub slack: bool,
@@ -166,6 +167,18 @@ impl World {
             .transform(self.params.leash.attach_x_m, self.params.leash.attach_y_m)
     }
 
+    /// The line from the attachment point to `person`'s hand: its unit direction (map frame x, y, z) and
+    /// its length, m.
+    fn line_to(&self, person: &Person) -> ((f64, f64, f64), f64) {
+        let attach = self.attachment_point();
+        let leash = &self.params.leash;
+        let dx = person.position_m.0 - attach.0;
+        let dy = person.position_m.1 - attach.1;
+        let dz = leash.hand_height_m - leash.attach_height_m;
+        let distance = (dx * dx + dy * dy + dz * dz).sqrt();
+        ((dx / distance, dy / distance, dz / distance), distance)
+    }
+
     /// Advances one step with body twist `command` and leash target `leash`. Non-finite command fields
     /// count as zero (the gateway rejects them before this; the simulator must not be poisoned).
     pub fn step(&mut self, command: Twist, leash: LeashTarget) -> Truth {
@@ -189,7 +202,6 @@ impl World {
         };
 
         // The leash: geometry, then the motor and the line.
-        let attach = self.attachment_point();
         let (mut direction, force_on_robot, force_on_person) =
             match (&self.person, self.external_force_n) {
                 (_, Some(f)) => {
@@ -204,12 +216,8 @@ impl World {
                     (dir, f, (0.0, 0.0))
                 }
                 (Some(person), None) => {
-                    let dx = person.position_m.0 - attach.0;
-                    let dy = person.position_m.1 - attach.1;
-                    let dz = p.leash.hand_height_m - p.leash.attach_height_m;
-                    let distance = (dx * dx + dy * dy + dz * dz).sqrt();
+                    let (e, distance) = self.line_to(person);
                     self.leash.step(&p.leash, dt, drive, length_m, distance);
-                    let e = (dx / distance, dy / distance, dz / distance);
                     let t = self.leash.tension_n;
                     (e, (t * e.0, t * e.1), (-t * e.0, -t * e.1))
                 }
@@ -258,6 +266,19 @@ impl World {
                 }
             }
             self.person_in_contact = blocked;
+        }
+
+        // The leash's sensors read the line where it is at the end of the step: aimed at the hand's new
+        // place and paid out as far as the person has pulled it. The force above acted along the line as it
+        // was at the start of the step (explicit Euler); read there, the leash would be one step older than
+        // the robot's pose it is combined with. Paying out here is what the next step would do first, so
+        // the motion is the same either way.
+        if let (Some(person), None) = (&self.person, self.external_force_n) {
+            let (e, distance) = self.line_to(person);
+            self.leash.pay_out(&p.leash, length_m, distance);
+            if e.0.is_finite() && e.1.is_finite() && e.2.is_finite() {
+                direction = e;
+            }
         }
 
         self.t_s += dt;

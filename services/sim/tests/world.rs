@@ -187,6 +187,55 @@ fn the_leash_never_pulls_beyond_the_motor_and_is_slack_when_the_person_is_close(
     }
 }
 
+#[test]
+fn the_leash_reads_the_line_where_it_is_at_the_end_of_the_step() {
+    // The robot turns and walks off while the person is pulled after it, so the line moves every step;
+    // its sensors must see it where the robot's pose and the person are after the step, not before.
+    let params = SimParams::default();
+    let mut w = guided(5);
+    let truths = run(
+        &mut w,
+        300,
+        Twist {
+            vx: 0.8,
+            vy: 0.0,
+            wz: 0.4,
+        },
+        LeashTarget {
+            tension_n: 12.0,
+            length_m: 0.0,
+        },
+    );
+    let dz = params.leash.hand_height_m - params.leash.attach_height_m;
+    let mut moved = 0;
+    for pair in truths.windows(2) {
+        let t = &pair[1];
+        let (ax, ay) = t
+            .robot_pose
+            .transform(params.leash.attach_x_m, params.leash.attach_y_m);
+        let (dx, dy) = (t.person_position_m.0 - ax, t.person_position_m.1 - ay);
+        let distance = (dx * dx + dy * dy + dz * dz).sqrt();
+        let e = t.leash_direction;
+        let off = (e.0 - dx / distance).hypot(e.1 - dy / distance);
+        assert!(
+            off < 1e-12,
+            "direction {off} off the line's end-of-step geometry: {t:?}"
+        );
+        // Taut or not, the line is never shorter than the person's distance from the attachment point.
+        assert!(
+            t.leash_length_m >= distance.min(params.leash.max_length_m) - 1e-12,
+            "reeled {} m, the hand {distance} m away: {t:?}",
+            t.leash_length_m
+        );
+        let turned =
+            (e.1.atan2(e.0) - pair[0].leash_direction.1.atan2(pair[0].leash_direction.0)).abs();
+        if turned > 1e-3 {
+            moved += 1;
+        }
+    }
+    assert!(moved > 100, "the line turned in only {moved} steps");
+}
+
 /// The person's mean speed over the last `window` steps of a steady pull in a straight line.
 fn steady_speed(person: &bvip_sim::PersonParams, tension_n: f64) -> f64 {
     let params = SimParams {
