@@ -191,24 +191,14 @@ impl Locator {
             length_rate_mps: leash.length_rate_mps,
             yaw_rate_radps: leash.direction_yaw_rate_radps,
         };
-        let fixed = person::fix_from_leash(
+        let fixed = person::fold_leash(
+            &mut self.filter,
             &robot,
+            &twist,
             &self.config.leash_mount(),
             &reading,
             &self.config.noise,
-        )
-        .is_some_and(|fix| self.filter.update(&fix));
-        if fixed
-            && let Some(v) = person::velocity_from_leash(
-                &robot,
-                &twist,
-                &self.config.leash_mount(),
-                &reading,
-                &self.config.noise,
-            )
-        {
-            self.filter.update_velocity(&v);
-        }
+        );
         let source = if fixed {
             HumanSource::Leash
         } else {

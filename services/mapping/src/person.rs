@@ -211,6 +211,24 @@ pub fn velocity_from_leash(
     })
 }
 
+/// Folds one leash reading into `filter`: the position fix, then, if it was accepted, the velocity
+/// from the leash's rates. True when the position fix was accepted; a slack or broken reading folds in
+/// nothing (the filter only predicts).
+pub fn fold_leash(
+    filter: &mut PersonFilter,
+    robot: &Pose,
+    twist: &BodyTwist,
+    mount: &LeashMount,
+    leash: &LeashReading,
+    noise: &FixNoise,
+) -> bool {
+    let fixed = fix_from_leash(robot, mount, leash, noise).is_some_and(|fix| filter.update(&fix));
+    if fixed && let Some(v) = velocity_from_leash(robot, twist, mount, leash, noise) {
+        filter.update_velocity(&v);
+    }
+    fixed
+}
+
 /// The torso tag's position (robot body frame) in the map frame.
 pub fn fix_from_tag(robot: &Pose, tag_body_m: (f64, f64), noise: &FixNoise) -> Option<Fix> {
     if !(tag_body_m.0.is_finite() && tag_body_m.1.is_finite()) {

@@ -4,9 +4,7 @@ use std::sync::Arc;
 
 use bvip_grid::{FREE, Grid, Origin};
 use bvip_mapping::Config;
-use bvip_mapping::person::{
-    BodyTwist, LeashReading, PersonFilter, Pose, fix_from_leash, fix_from_tag, velocity_from_leash,
-};
+use bvip_mapping::person::{BodyTwist, LeashReading, PersonFilter, Pose, fix_from_tag, fold_leash};
 use bvip_sim::population::volunteers;
 use bvip_sim::{LeashTarget, SimParams, Twist, World};
 
@@ -22,8 +20,9 @@ struct Errors {
     slack_share: f64,
 }
 
-/// Guides a volunteer around a large open floor for `seconds` and runs the locator on the sensor frames.
-fn run(person_index: usize, seconds: f64, use_tag: bool) -> Errors {
+/// Guides a volunteer around a large open floor for `seconds`, the robot no faster than
+/// `robot_max_mps`, and runs the locator on the sensor frames.
+fn run(person_index: usize, seconds: f64, use_tag: bool, robot_max_mps: f64) -> Errors {
     let config = Config::default();
     let person = volunteers()[person_index].clone();
     let params = SimParams {
@@ -49,7 +48,7 @@ fn run(person_index: usize, seconds: f64, use_tag: bool) -> Errors {
         let tension = [6.0, 10.0, 4.0, 14.0, 8.0][(t / 10.0) as usize % 5];
         let out = world.truth().map_or(1.6, |tr| tr.leash_length_m);
         let command = Twist {
-            vx: (0.4 + 1.5 * (1.6 - out)).clamp(0.0, 1.0),
+            vx: (0.4 + 1.5 * (1.6 - out)).clamp(0.0, robot_max_mps),
             vy: 0.0,
             wz: 0.3 * (t / 6.0).sin(),
         };
@@ -82,12 +81,7 @@ fn run(person_index: usize, seconds: f64, use_tag: bool) -> Errors {
             yaw_rate_radps: f.leash.yaw_rate_radps,
         };
         let (mount, noise) = (config.leash_mount(), config.noise);
-        if let Some(fix) = fix_from_leash(&robot, &mount, &leash, &noise)
-            && filter.update(&fix)
-            && let Some(v) = velocity_from_leash(&robot, &twist, &mount, &leash, &noise)
-        {
-            filter.update_velocity(&v);
-        }
+        fold_leash(&mut filter, &robot, &twist, &mount, &leash, &noise);
         if use_tag && let Some(tag) = f.tag_body_m.and_then(|t| fix_from_tag(&robot, t, &noise)) {
             filter.update(&tag);
         }
@@ -114,25 +108,43 @@ fn run(person_index: usize, seconds: f64, use_tag: bool) -> Errors {
     }
 }
 
+fn report(label: &str, person_index: usize, use_tag: bool, e: &Errors) {
+    eprintln!(
+        "{label}: v{:02} tag {use_tag}: position RMS {:.3} m, velocity RMS {:.3} m/s; taut leash {:.3} \
+         m/s, slack leash ({:.1} % of frames) {:.3} m/s (simulated, 50 Hz)",
+        person_index + 1,
+        e.position_m,
+        e.velocity_mps,
+        e.taut_velocity_mps,
+        100.0 * e.slack_share,
+        e.slack_velocity_mps
+    );
+}
+
+/// The slowest, a medium and the fastest volunteer, and the medium one without the tag.
+const CASES: [(usize, bool); 4] = [(0, true), (5, true), (9, true), (5, false)];
+
 #[test]
 fn position_and_velocity_track_the_simulated_person() {
-    // The slowest, a medium and the fastest volunteer, and the medium one without the tag.
-    for (i, use_tag) in [(0, true), (5, true), (9, true), (5, false)] {
-        let e = run(i, 120.0, use_tag);
-        eprintln!(
-            "v{:02} tag {use_tag}: position RMS {:.3} m, velocity RMS {:.3} m/s; taut leash {:.3} m/s, \
-             slack leash ({:.1} % of frames) {:.3} m/s (simulated, 50 Hz)",
-            i + 1,
-            e.position_m,
-            e.velocity_mps,
-            e.taut_velocity_mps,
-            100.0 * e.slack_share,
-            e.slack_velocity_mps
-        );
-        // Bounds a little above what this filter achieves (see the mapping issue's note). The issue's
-        // 0.05 m/s holds on a taut leash for everyone, with a margin; the frames with a slack leash (the
-        // person caught up, nothing measures their velocity but the tag's positions) carry most of the
-        // rest, and take the fastest walker just over it.
+    // The guide keeps ahead of the person within the robot's own forward limit, as the guiding loop
+    // does: the issue's 0.05 m/s holds for every case.
+    for (i, use_tag) in CASES {
+        let e = run(i, 120.0, use_tag, bvip_msgs::defaults::ROBOT_MAX_TWIST[0]);
+        report("guide within the robot's limit", i, use_tag, &e);
+        assert!(e.position_m < 0.010, "{}", e.position_m);
+        assert!(e.taut_velocity_mps < 0.045, "{}", e.taut_velocity_mps);
+        assert!(e.velocity_mps < 0.050, "{}", e.velocity_mps);
+    }
+}
+
+#[test]
+fn a_person_who_catches_up_with_a_slower_robot_is_still_tracked() {
+    // The robot capped at 1.0 m/s, below the fastest walker's pace: they walk up to it and the leash
+    // goes slack while nothing but the tag measures them. The estimate coasts and degrades there, and
+    // recovers once the leash is taut again.
+    for (i, use_tag) in CASES {
+        let e = run(i, 120.0, use_tag, 1.0);
+        report("robot capped at 1.0 m/s", i, use_tag, &e);
         assert!(e.position_m < 0.015, "{}", e.position_m);
         assert!(e.taut_velocity_mps < 0.040, "{}", e.taut_velocity_mps);
         assert!(e.velocity_mps < 0.060, "{}", e.velocity_mps);
