@@ -112,6 +112,15 @@ impl Config {
                 "mpc.robot.heading_lookahead_m",
                 self.robot.heading_lookahead_m,
             ),
+            (
+                "mpc.robot.obstacle_clearance_m",
+                self.robot.obstacle_clearance_m,
+            ),
+            (
+                "mpc.robot.obstacle_horizon_m",
+                self.robot.obstacle_horizon_m,
+            ),
+            ("mpc.robot.slack_penalty", self.robot.slack_penalty),
             ("mpc.release.tension_n", self.release.tension_n),
             ("mpc.release.speed_mps", self.release.speed_mps),
             ("mpc.release.after_s", self.release.after_s),

@@ -10,9 +10,18 @@
 //! - Cost: ω6 Σ‖x_k − x*_k‖² + ω6_yaw Σ(ψ_k − ψ*_k)² (ψ* along the person's path, [`path_headings`])
 //!   plus ω7 Σ‖u_b‖² (per component) and a smoothness term on the command changes (from the command
 //!   now): the paper's J_r plus what keeps the quadruped's gait steady.
-//! - Constraints: |u_x| ≤ u_xmax, |u_y| ≤ u_ymax, |u_ω| ≤ u_ωmax (the paper's infinity-norm bounds).
+//! - Constraints: |u_x| ≤ u_xmax, |u_y| ≤ u_ymax, |u_ω| ≤ u_ωmax (the paper's infinity-norm bounds);
+//!   and, beyond the paper, the predicted robot keeps r_robot from the nearest obstacle: a half-plane
+//!   through it at the nominal position every [`CLEARANCE_STRIDE`] steps, softened by one slack σ ≥ 0
+//!   (cost ρσ + ρσ²). The human planner keeps the robot's *target* clear too, but a target the robot
+//!   reaches late or overshoots is no guarantee: in a 1.3 m corridor of the Willow Garage map the
+//!   robot, tracking a target pulled diagonally by the leash, drove into the wall at 1.1 m/s.
 
+use crate::human::Clearance;
 use crate::quad::{Cost, Rows};
+
+/// Steps between the robot's clearance half-planes (and the last step always has one).
+pub const CLEARANCE_STRIDE: usize = 5;
 
 /// The robot motion planner's weights and bounds.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -30,6 +39,12 @@ pub struct RobotWeights {
     pub command_max: [f64; 3],
     /// The heading target looks this far along the waypoints, m ([`path_headings`]).
     pub heading_lookahead_m: f64,
+    /// r_robot: clearance of the predicted robot centre from obstacles, m (its radius and a margin).
+    pub obstacle_clearance_m: f64,
+    /// Obstacles farther than this from a nominal position get no half-plane, m.
+    pub obstacle_horizon_m: f64,
+    /// ρ: penalty of the clearance slack, per m (and per m²).
+    pub slack_penalty: f64,
 }
 
 impl Default for RobotWeights {
@@ -41,6 +56,11 @@ impl Default for RobotWeights {
             command_change: 0.5,
             command_max: bvip_msgs::defaults::ROBOT_MAX_TWIST,
             heading_lookahead_m: 0.1,
+            obstacle_clearance_m: bvip_msgs::defaults::ROBOT_RADIUS_M + 0.1,
+            obstacle_horizon_m: 1.0,
+            // Ten times the human planner's: a slack the tracking term would buy at 1e3 (about
+            // 0.1 m with the target 0.5 m off) is a collision here.
+            slack_penalty: 1e4,
         }
     }
 }
@@ -73,6 +93,8 @@ pub struct RobotPlan {
     pub commands: Vec<[f64; 3]>,
     /// Predicted poses (x, y, yaw) at steps 1 .. M under the planned commands.
     pub poses: Vec<[f64; 3]>,
+    /// The obstacle slack used, m (0 when every clearance holds).
+    pub slack_m: f64,
 }
 
 /// Headings along the person's waypoints: at each, the direction to the first later waypoint at least
@@ -160,12 +182,17 @@ fn linearise(problem: &RobotProblem<'_>) -> Linearised {
     Linearised { poses, grads }
 }
 
-/// Builds the robot subproblem on z = [u_0 .. u_{B−1}].
-pub fn build(problem: &RobotProblem<'_>, w: &RobotWeights) -> (Cost, Rows) {
+/// Builds the robot subproblem on z = [u_0 .. u_{B−1}, σ].
+pub fn build(
+    problem: &RobotProblem<'_>,
+    w: &RobotWeights,
+    clearance: &dyn Clearance,
+) -> (Cost, Rows) {
     let b = problem.nominal.len();
     let n = 3 * b;
-    let mut cost = Cost::new(n);
-    let mut rows = Rows::new(n);
+    let sigma = n;
+    let mut cost = Cost::new(n + 1);
+    let mut rows = Rows::new(n + 1);
     let lin = linearise(problem);
     let yaw_targets = unwrap_from(problem.pose[2], problem.headings);
     let nominal = |i: usize| problem.nominal[i / 3][i % 3];
@@ -192,6 +219,33 @@ pub fn build(problem: &RobotProblem<'_>, w: &RobotWeights) -> (Cost, Rows) {
             rows.at_least(&[(i, 1.0)], -w.command_max[j]);
         }
     }
+    rows.at_least(&[(sigma, 1.0)], 0.0);
+    cost.linear(sigma, w.slack_penalty);
+    cost.square(w.slack_penalty, 0.0, &[(sigma, 1.0)]);
+    // A row with no obstacle near is kept (zero coefficients) so the problem's shape is fixed.
+    let m = lin.poses.len();
+    let last = m.checked_sub(1).filter(|_| !m.is_multiple_of(CLEARANCE_STRIDE));
+    for k in (CLEARANCE_STRIDE - 1..m)
+        .step_by(CLEARANCE_STRIDE)
+        .chain(last)
+    {
+        let (pose, grad) = (&lin.poses[k], &lin.grads[k]);
+        match clearance
+            .nearest([pose[0], pose[1]])
+            .filter(|(dist, _)| *dist < w.obstacle_horizon_m)
+        {
+            Some((dist, nrm)) => {
+                // n·(x̄ + G (u − ū)) ≥ n·x̄ − dist + r_robot − σ.
+                let mut coeffs: Vec<(usize, f64)> = (0..n)
+                    .map(|i| (i, nrm[0] * grad[0][i] + nrm[1] * grad[1][i]))
+                    .collect();
+                let offset: f64 = coeffs.iter().map(|&(i, c)| c * nominal(i)).sum();
+                coeffs.push((sigma, 1.0));
+                rows.at_least(&coeffs, w.obstacle_clearance_m - dist + offset);
+            }
+            None => rows.at_least(&[], -1.0),
+        }
+    }
     (cost, rows)
 }
 
@@ -216,7 +270,11 @@ pub fn plan_from(problem: &RobotProblem<'_>, z: &[f64]) -> RobotPlan {
             p
         })
         .collect();
-    RobotPlan { commands, poses }
+    RobotPlan {
+        commands,
+        poses,
+        slack_m: z[3 * b].max(0.0),
+    }
 }
 
 #[cfg(test)]
@@ -246,7 +304,15 @@ mod tests {
     }
 
     fn solve(problem: &RobotProblem<'_>, w: &RobotWeights) -> RobotPlan {
-        let (cost, rows) = build(problem, w);
+        solve_near(problem, w, &crate::human::OpenSpace)
+    }
+
+    fn solve_near(
+        problem: &RobotProblem<'_>,
+        w: &RobotWeights,
+        clearance: &dyn Clearance,
+    ) -> RobotPlan {
+        let (cost, rows) = build(problem, w, clearance);
         let limits = SolveLimits {
             max_iter: 100,
             time_limit_s: 1.0,
@@ -288,6 +354,59 @@ mod tests {
             end[0] > 0.15,
             "the robot moves towards the targets: {end:?}"
         );
+    }
+
+    /// A wall along y = 0.6, the robot below it.
+    struct Wall;
+    impl Clearance for Wall {
+        fn nearest(&self, p: [f64; 2]) -> Option<(f64, [f64; 2])> {
+            Some((
+                (0.6 - p[1]).abs(),
+                [0.0, if p[1] < 0.6 { -1.0 } else { 1.0 }],
+            ))
+        }
+    }
+
+    #[test]
+    fn keeps_the_predicted_robot_off_a_wall_its_targets_run_into() {
+        let (m, b) = (25, 5);
+        let nominal = vec![[0.8, 0.0, 0.0]; b];
+        let (v, j) = toy(m, b, &nominal, [0.8, 0.0, 0.0]);
+        // Targets ahead that drift into the wall (y from 0 to 1 m over the horizon).
+        let targets: Vec<[f64; 2]> = (1..=m)
+            .map(|k| [0.016 * k as f64, 0.04 * k as f64])
+            .collect();
+        let headings = vec![0.0; m];
+        let problem = RobotProblem {
+            pose: [0.0, 0.0, 0.0],
+            targets: &targets,
+            headings: &headings,
+            command_now: [0.8, 0.0, 0.0],
+            nominal: &nominal,
+            twists: &v,
+            jacobian: &j,
+            step_s: 0.02,
+        };
+        let w = RobotWeights::default();
+        let free = solve(&problem, &w);
+        let walled = solve_near(&problem, &w, &Wall);
+        let y_max = |plan: &RobotPlan| plan.poses.iter().map(|p| p[1]).fold(f64::MIN, f64::max);
+        // Unconstrained, the robot heads for the targets past where the wall allows it...
+        assert!(
+            y_max(&free) > 0.6 - w.obstacle_clearance_m + 0.02,
+            "{}",
+            y_max(&free)
+        );
+        // ...with the wall, no predicted pose comes closer than r_robot (the rows hold at every
+        // CLEARANCE_STRIDE-th step; between them the pose moves by little more than a step's travel).
+        assert!(walled.slack_m < 1e-6, "{}", walled.slack_m);
+        let tolerance = CLEARANCE_STRIDE as f64 * 0.02 * 0.5;
+        assert!(
+            y_max(&walled) <= 0.6 - w.obstacle_clearance_m + tolerance,
+            "{}",
+            y_max(&walled)
+        );
+        assert!(free.slack_m < 1e-6, "{}", free.slack_m);
     }
 
     #[test]

@@ -546,12 +546,13 @@ impl MpcCore {
             jacobian: &sens_r.jacobian,
             step_s: STEP_S,
         };
-        let (cost, rows) = robot::build(&rproblem, &cfg.robot);
+        let (cost, rows) = robot::build(&rproblem, &cfg.robot, clearance);
         let solved = solve_in(&mut self.robot_qp, &cost, &rows, limits)
             .map_err(|e| Skip::Failed(format!("robot planner: {e}")))?;
         status.robot_solve_s = solved.solve_time_s;
         status.robot_iterations = solved.iterations;
         let rplan = robot::plan_from(&rproblem, &solved.x);
+        status.robot_clearance_slack_m = rplan.slack_m;
 
         let plan = StepPlan {
             forces: per_step(&hplan.forces, &ranges_h, m),
