@@ -403,7 +403,7 @@ pub fn plan_from(problem: &HumanProblem<'_>, z: &[f64]) -> HumanPlan {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::qp::{SolveLimits, solve_in};
 
@@ -511,14 +511,12 @@ mod tests {
         );
     }
 
-    struct Wall;
-    impl Clearance for Wall {
-        // A wall along y = 0.1 (the person walks along y = 0 towards it... on it).
+    /// A wall along y, for the tests of both planners.
+    pub(crate) struct WallAlongX(pub f64);
+    impl Clearance for WallAlongX {
         fn nearest(&self, p: [f64; 2]) -> Option<(f64, [f64; 2])> {
-            Some((
-                (0.1 - p[1]).abs(),
-                [0.0, if p[1] < 0.1 { -1.0 } else { 1.0 }],
-            ))
+            let y = self.0;
+            Some(((y - p[1]).abs(), [0.0, if p[1] < y { -1.0 } else { 1.0 }]))
         }
     }
 
@@ -534,7 +532,8 @@ mod tests {
         let (v, j) = toy(m, b, &nominal, [1.0, 0.0]);
         let problem = walking([0.0, -0.3], &waypoints, &nominal, &offsets, &v, &j);
         let w = HumanWeights::default();
-        let plan = solve(&problem, &w, &Wall);
+        // A wall along y = 0.1 (the person walks along y = 0 towards it... on it).
+        let plan = solve(&problem, &w, &WallAlongX(0.1));
         for p in &plan.person {
             assert!(
                 p[1] <= 0.1 - w.obstacle_clearance_m + 0.02 + plan.slack_m,

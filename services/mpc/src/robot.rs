@@ -224,7 +224,9 @@ pub fn build(
     cost.square(w.slack_penalty, 0.0, &[(sigma, 1.0)]);
     // A row with no obstacle near is kept (zero coefficients) so the problem's shape is fixed.
     let m = lin.poses.len();
-    let last = m.checked_sub(1).filter(|_| !m.is_multiple_of(CLEARANCE_STRIDE));
+    let last = m
+        .checked_sub(1)
+        .filter(|_| !m.is_multiple_of(CLEARANCE_STRIDE));
     for k in (CLEARANCE_STRIDE - 1..m)
         .step_by(CLEARANCE_STRIDE)
         .chain(last)
@@ -356,17 +358,6 @@ mod tests {
         );
     }
 
-    /// A wall along y = 0.6, the robot below it.
-    struct Wall;
-    impl Clearance for Wall {
-        fn nearest(&self, p: [f64; 2]) -> Option<(f64, [f64; 2])> {
-            Some((
-                (0.6 - p[1]).abs(),
-                [0.0, if p[1] < 0.6 { -1.0 } else { 1.0 }],
-            ))
-        }
-    }
-
     #[test]
     fn keeps_the_predicted_robot_off_a_wall_its_targets_run_into() {
         let (m, b) = (25, 5);
@@ -389,7 +380,8 @@ mod tests {
         };
         let w = RobotWeights::default();
         let free = solve(&problem, &w);
-        let walled = solve_near(&problem, &w, &Wall);
+        // A wall along y = 0.6, the robot below it.
+        let walled = solve_near(&problem, &w, &crate::human::tests::WallAlongX(0.6));
         let y_max = |plan: &RobotPlan| plan.poses.iter().map(|p| p[1]).fold(f64::MIN, f64::max);
         // Unconstrained, the robot heads for the targets past where the wall allows it...
         assert!(
