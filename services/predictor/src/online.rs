@@ -378,9 +378,10 @@ impl OnlinePredictor {
         }
         match &self.engine {
             Engine::Window(model) => linearise_window(model, &self.history.window(self.needed)?),
-            Engine::Stream { before, .. } => {
+            Engine::Stream { before, next, .. } => {
                 let last = self.history.last().ok_or_else(|| self.not_ready())?;
-                linearise_stream(before, last)
+                let value = next.as_deref().ok_or_else(|| self.not_ready())?;
+                linearise_stream(before, last, value)
             }
         }
     }

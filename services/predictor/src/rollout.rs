@@ -4,8 +4,8 @@
 //! inputs (the HMP's tension, the RDM's command and force) given for every future step — the MPC's
 //! "future tension = the decision variables". A linearisation is the next velocity and its Jacobian
 //! with respect to the latest input row (a local linear model, as real-time neural MPC uses), by forward
-//! differences: C + 1 evaluations, run as one batch on a batched window model and as C + 1 branches of
-//! the stream state on the TCN. Forward rather than central differences halve the cost; the nets are
+//! differences: C + 1 evaluations, run as one batch on a batched window model; on the TCN the state
+//! after the last row gives the first, and C branches of the state before it the others. Forward rather than central differences halve the cost; the nets are
 //! piecewise linear (ReLU, PReLU), where forward differences are exact within a linear region.
 
 use crate::contract::Task;
@@ -154,16 +154,27 @@ pub fn linearise_window(
     })
 }
 
-/// Linearises a stream model: `before` has consumed the history up to the row before `row`; each of
-/// the C + 1 evaluations runs on its own branch of it.
-pub fn linearise_stream(before: &StreamState, row: &[f32]) -> Result<Linearisation, PredictError> {
-    let base = before.clone().step(row)?;
+/// Linearises a stream model: `before` has consumed the history up to the row before `row`, and
+/// `value` is its output after `row` (the caller stepped it there already, so that evaluation is not
+/// run again); each of the C perturbed evaluations runs on its own branch of `before`.
+pub fn linearise_stream(
+    before: &StreamState,
+    row: &[f32],
+    value: &[f32],
+) -> Result<Linearisation, PredictError> {
+    let base = value.to_vec();
     let steps = perturbations(row);
     let mut perturbed = Vec::with_capacity(row.len());
     for (i, h) in steps.iter().enumerate() {
         let mut r = row.to_vec();
         r[i] += h;
         perturbed.push(before.clone().step(&r)?);
+    }
+    if let Some(p) = perturbed.first().filter(|p| p.len() != base.len()) {
+        return Err(PredictError::WrongLength {
+            expected: p.len(),
+            found: base.len(),
+        });
     }
     Ok(Linearisation {
         jacobian: jacobian_from(&base, &perturbed, &steps),

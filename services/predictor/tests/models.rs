@@ -113,7 +113,7 @@ fn streaming_equals_the_full_window_and_rollouts_agree() {
         assert_eq!(state.steps(), 2 * w);
         // Linearisations agree too.
         let lw = linearise_window(&fixed, window).unwrap();
-        let ls = linearise_stream(&before, &rows[(2 * w - 1) * c..]).unwrap();
+        let ls = linearise_stream(&before, &rows[(2 * w - 1) * c..], &last).unwrap();
         close(&ls.value, &lw.value, "linearisation value");
         for (x, y) in ls.jacobian.iter().zip(&lw.jacobian) {
             assert!(
