@@ -14,8 +14,8 @@
 //!   and, beyond the paper, the predicted robot keeps r_robot from the nearest obstacle: a half-plane
 //!   through it at the nominal position every [`CLEARANCE_STRIDE`] steps, softened by one slack σ ≥ 0
 //!   (cost ρσ + ρσ²). The human planner keeps the robot's *target* clear too, but a target the robot
-//!   reaches late or overshoots is no guarantee: in a 1.3 m corridor of the Willow Garage map the
-//!   robot, tracking a target pulled diagonally by the leash, drove into the wall at 1.1 m/s.
+//!   reaches late or overshoots is no guarantee: on the Willow Garage map the robot, tracking a
+//!   target pulled diagonally by the leash, drove into an obstacle at 1.1 m/s.
 
 use crate::human::Clearance;
 use crate::quad::{Cost, Rows};
