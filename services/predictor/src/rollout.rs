@@ -5,8 +5,9 @@
 //! "future tension = the decision variables". A linearisation is the next velocity and its Jacobian
 //! with respect to the latest input row (a local linear model, as real-time neural MPC uses), by forward
 //! differences: C + 1 evaluations, run as one batch on a batched window model; on the TCN the state
-//! after the last row gives the first, and C branches of the state before it the others. Forward rather than central differences halve the cost; the nets are
-//! piecewise linear (ReLU, PReLU), where forward differences are exact within a linear region.
+//! after the last row gives the first, and C branches of the state before it the others. Forward
+//! rather than central differences halve the cost; the nets are piecewise linear (ReLU, PReLU), where
+//! forward differences are exact within a linear region.
 
 use crate::contract::Task;
 use crate::model::{PredictError, StreamState, WindowModel};
