@@ -30,6 +30,28 @@ pub trait Clearance {
     fn nearest(&self, p: [f64; 2]) -> Option<(f64, [f64; 2])>;
 }
 
+/// Adds the clearance half-plane of `point` to `rows`: when an obstacle is nearer than `horizon_m`,
+/// `row(distance, direction from it)` gives the row's coefficients and lower bound; otherwise an empty
+/// row keeps the problem's shape fixed from one period to the next.
+pub fn clearance_row(
+    rows: &mut Rows,
+    clearance: &dyn Clearance,
+    point: [f64; 2],
+    horizon_m: f64,
+    row: impl FnOnce(f64, [f64; 2]) -> (Vec<(usize, f64)>, f64),
+) {
+    match clearance
+        .nearest(point)
+        .filter(|(dist, _)| *dist < horizon_m)
+    {
+        Some((dist, nrm)) => {
+            let (coeffs, lower) = row(dist, nrm);
+            rows.at_least(&coeffs, lower);
+        }
+        None => rows.at_least(&[], -1.0),
+    }
+}
+
 /// No obstacles (open space, tests).
 pub struct OpenSpace;
 
@@ -340,11 +362,12 @@ pub fn build(
             x_bar[1] + problem.nominal_offset[k][1],
         ];
         for (point, with_offset) in [(*x_bar, false), (target, true)] {
-            match clearance
-                .nearest(point)
-                .filter(|(dist, _)| *dist < w.obstacle_horizon_m)
-            {
-                Some((dist, nrm)) => {
+            clearance_row(
+                &mut rows,
+                clearance,
+                point,
+                w.obstacle_horizon_m,
+                |dist, nrm| {
                     // n·(c + G f [+ d]) ≥ n·p̄ − dist + r_obs − σ, with x = c + G f.
                     let mut coeffs: Vec<(usize, f64)> = (0..cols)
                         .map(|c| (c, nrm[0] * g_k[c][0] + nrm[1] * g_k[c][1]))
@@ -355,10 +378,9 @@ pub fn build(
                     coeffs.push((sigma, 1.0));
                     let rhs = nrm[0] * point[0] + nrm[1] * point[1] - dist + w.obstacle_clearance_m
                         - (nrm[0] * c_k[0] + nrm[1] * c_k[1]);
-                    rows.at_least(&coeffs, rhs);
-                }
-                None => rows.at_least(&[], -1.0),
-            }
+                    (coeffs, rhs)
+                },
+            );
         }
     }
     (cost, rows)

@@ -17,7 +17,7 @@
 //!   reaches late or overshoots is no guarantee: on the Willow Garage map the robot, tracking a
 //!   target pulled diagonally by the leash, drove into an obstacle at 1.1 m/s.
 
-use crate::human::Clearance;
+use crate::human::{Clearance, clearance_row};
 use crate::quad::{Cost, Rows};
 
 /// Steps between the robot's clearance half-planes (and the last step always has one).
@@ -232,21 +232,21 @@ pub fn build(
         .chain(last)
     {
         let (pose, grad) = (&lin.poses[k], &lin.grads[k]);
-        match clearance
-            .nearest([pose[0], pose[1]])
-            .filter(|(dist, _)| *dist < w.obstacle_horizon_m)
-        {
-            Some((dist, nrm)) => {
+        clearance_row(
+            &mut rows,
+            clearance,
+            [pose[0], pose[1]],
+            w.obstacle_horizon_m,
+            |dist, nrm| {
                 // n·(x̄ + G (u − ū)) ≥ n·x̄ − dist + r_robot − σ.
                 let mut coeffs: Vec<(usize, f64)> = (0..n)
                     .map(|i| (i, nrm[0] * grad[0][i] + nrm[1] * grad[1][i]))
                     .collect();
                 let offset: f64 = coeffs.iter().map(|&(i, c)| c * nominal(i)).sum();
                 coeffs.push((sigma, 1.0));
-                rows.at_least(&coeffs, w.obstacle_clearance_m - dist + offset);
-            }
-            None => rows.at_least(&[], -1.0),
-        }
+                (coeffs, w.obstacle_clearance_m - dist + offset)
+            },
+        );
     }
     (cost, rows)
 }
