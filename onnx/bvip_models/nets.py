@@ -82,6 +82,11 @@ class CausalConv(nn.Module):
     def forward(self, x):
         return self.conv(F.pad(x, (self.pad, 0)))
 
+    def newest_tap(self):
+        """The weights [C_out, C_in] applied to the input at the output's own step (kernel index k - 1):
+        the only path by which that step's input reaches it."""
+        return self.conv.weight[:, :, -1]
+
     def strided(self, x, stride):
         """This convolution at every `stride`-th step of `x` from its first, where `x` is its input taken
         every `dilation / stride`-th step."""
@@ -104,10 +109,31 @@ class TemporalBlock(nn.Module):
         self.residual = nn.Conv1d(c_in, c_out, 1) if c_in != c_out else nn.Identity()
         self.act = nn.PReLU(c_out)
 
-    def forward(self, x):
-        h = self.drop1(self.act1(self.conv1(x)))
-        h = self.drop2(self.act2(self.conv2(h)))
-        return self.act(h + self.residual(x))
+    def forward(self, x, slopes=False):
+        """The block's output; with `slopes`, also each PReLU's derivative at its pre-activation (act1,
+        act2, act), for `pullback` (dropout is not differentiated: that is for a model in eval mode)."""
+        pre1 = self.conv1(x)
+        h = self.drop1(self.act1(pre1))
+        pre2 = self.conv2(h)
+        h = self.drop2(self.act2(pre2))
+        pre = h + self.residual(x)
+        out = self.act(pre)
+        if not slopes:
+            return out
+        return out, (_prelu_slope(self.act1, pre1), _prelu_slope(self.act2, pre2), _prelu_slope(self.act, pre))
+
+    def pullback(self, g, slopes):
+        """Cotangents `g` [J, C_out, T] of the output at each step carried back to the input at that same
+        step, [J, C_in, T], given the slopes `forward` returned. Causal convolutions reach their own step
+        only through their newest tap, so each one's transposed newest tap is all it takes."""
+        m1, m2, m = slopes
+        g = g * m
+        if isinstance(self.residual, nn.Conv1d):
+            skip = _pointwise(g, self.residual.weight[:, :, 0].t())
+        else:
+            skip = g
+        g = _pointwise(g * m2, self.conv2.newest_tap().t())
+        return _pointwise(g * m1, self.conv1.newest_tap().t()) + skip
 
     def strided(self, x, stride):
         """The block's output at every `stride`-th step of `x` counting back from the last, where `x` is
@@ -194,3 +220,50 @@ def build(arch, task, window):
     if arch == "tcn":
         return Tcn(c_in, c_out)
     raise ValueError(f"unknown learned architecture {arch!r}")
+
+
+def _prelu_slope(act, pre):
+    """The derivative of the PReLU `act` at `pre` [N, C, T]: 1 where pre > 0, the channel's slope a
+    where pre < 0 — (1 + a)/2 + (1 - a)/2 · sign(pre) (the mean at pre = 0, a kink, where any value
+    in [a, 1] is a subgradient). Element-wise passes only: a comparison and a select cost tract ten
+    times more, and this form lets tract keep the streamed convolutions step-major."""
+    a = act.weight.view(-1, 1) if act.num_parameters > 1 else act.weight
+    return (1 + a) / 2 + (1 - a) / 2 * torch.sign(pre)
+
+
+def _pointwise(t, weight):
+    """A 1x1 convolution without bias, `weight` [C_out, C_in], of lanes `t` [J, C_in, T]."""
+    return F.conv1d(t, weight.unsqueeze(-1))
+
+
+class SequenceJacobian(nn.Module):
+    """A normalised TCN's sequence form with, at every step t, the Jacobian of its output there with
+    respect to its input row at that same step: [1, T, C_in] -> ([1, T, C_out], [1, T, C_out * C_in]),
+    the Jacobian row-major (output o, input i at o * C_in + i), in physical units.
+
+    Reverse-mode differentiation written into the graph, one batch lane per output (C_out lanes, fewer
+    than the C_in a forward-mode tangent needs). The convolutions are causal, so the row at t reaches the
+    output at t only through each convolution's newest tap: the pullback is a 1x1 convolution with that
+    tap's transposed weights, scaled by each PReLU's slope at the step's pre-activation. Every operation
+    is pointwise in time, so this form streams as the plain one does, with the same state; the velocity
+    is the plain sequence form's, op for op."""
+
+    def __init__(self, normalized):
+        super().__init__()
+        self.n = normalized
+
+    def forward(self, x):
+        n = self.n
+        h = ((x - n.in_mean) / n.in_std).transpose(1, 2)
+        slopes = []
+        for block in n.core.blocks:
+            h, s = block(h, slopes=True)
+            slopes.append(s)
+        y = n.core.head(h).transpose(1, 2) * n.out_std + n.out_mean
+        # The head's cotangent, lane o = ∂y_o/∂h scaled to physical units: [C_out, C, 1].
+        g = (n.core.head.weight[:, :, 0] * n.out_std.unsqueeze(-1)).unsqueeze(-1)
+        for block, s in zip(reversed(n.core.blocks), reversed(slopes)):
+            g = block.pullback(g, s)
+        # [C_out, C_in, T] -> [T, C_out, C_in], per physical input -> [1, T, C_out * C_in]
+        jac = g.permute(2, 0, 1) / n.in_std
+        return y, jac.reshape(1, -1, y.shape[-1] * x.shape[-1])

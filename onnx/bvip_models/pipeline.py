@@ -96,24 +96,41 @@ def _shape(variant, window, channels):
     return [1, "time", channels]
 
 
+#: The stream files' second output: at every step, the Jacobian of the velocity there with respect to
+#: the input row at that step (see `nets.SequenceJacobian`).
+JACOBIAN_OUTPUT = "jacobian"
+
+
+def jacobian_fields(task):
+    """The sidecar keys that describe a stream file's Jacobian output."""
+    n_in, n_out = len(task.inputs), len(task.outputs)
+    return {
+        "jacobian_output": JACOBIAN_OUTPUT,
+        "jacobian_shape": [1, "time", n_out * n_in],
+        "jacobian_layout": "d output[o] at step t / d input[i] at step t, at o * inputs + i",
+    }
+
+
 def export_model(model, arch, task, variant, path):
     """Writes one ONNX file (weights inline, opset `spec.OPSET`, the legacy TorchScript exporter)."""
     model = nets.without_weight_norm(model, task) if arch == "tcn" else copy.deepcopy(model).eval()
     window = spec.window_of(arch)
     c_in = len(task.inputs)
-    module = nets.Sequence(model) if variant == "stream" else model
+    module = nets.SequenceJacobian(model) if variant == "stream" else model
     example = torch.zeros(1, window, c_in)
     dynamic = None
+    outputs = ["velocity"]
     if variant == "batch":
         dynamic = {"inputs": {0: "batch"}, "velocity": {0: "batch"}}
     elif variant == "stream":
-        dynamic = {"inputs": {1: "time"}, "velocity": {1: "time"}}
+        outputs.append(JACOBIAN_OUTPUT)
+        dynamic = {"inputs": {1: "time"}, "velocity": {1: "time"}, JACOBIAN_OUTPUT: {1: "time"}}
     torch.onnx.export(
         module,
         (example,),
         str(path),
         input_names=["inputs"],
-        output_names=["velocity"],
+        output_names=outputs,
         opset_version=spec.OPSET,
         dynamic_axes=dynamic,
         dynamo=False,
@@ -181,6 +198,7 @@ def export_all(task_name, runs, heldout_dir, out_dir, stride):
                 else [_shape(variant, window, 0)[0], len(task.outputs)],
                 "inputs": _feature_list(task.inputs),
                 "outputs": _feature_list(task.outputs),
+                **(jacobian_fields(task) if variant == "stream" else {}),
                 "normalization": _normalization(model),
                 "parameters": summary["final"].get("parameters"),
                 "training": {

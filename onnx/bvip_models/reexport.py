@@ -1,9 +1,9 @@
-"""Exports the committed TCN window models (`fixed` and `batch`) again in the current export form, from
-their own weights: no checkpoint and no retraining are needed. The weights are read back from the
+"""Exports the committed TCN models (`fixed`, `batch` and `stream`) again in the current export form,
+from their own weights: no checkpoint and no retraining are needed. The weights are read back from the
 model's `stream` file (the sequence form, which keeps every parameter under its module's name; the
 PReLU slopes under their node's name). A re-exported file replaces the old one only if onnxruntime gives
-the old file's outputs within `TOLERANCE` on random windows; its sidecar is kept, the function being the
-same."""
+the old file's velocity within `TOLERANCE` on random windows; its sidecar is kept, the function being the
+same (a stream file's gains the keys of its Jacobian output)."""
 
 import copy
 import json
@@ -20,6 +20,8 @@ from . import evaluate, nets, pipeline, reference, spec
 TOLERANCE = 1e-5
 #: Random windows each comparison runs.
 CHECK_WINDOWS = 8
+#: Steps of each random sequence a stream file is compared on (past the receptive field).
+STREAM_CHECK_STEPS = spec.TCN_RECEPTIVE_FIELD + 20
 
 
 class ReexportError(Exception):
@@ -63,7 +65,7 @@ def tcn_from(stream_path, task):
 
 
 def _outputs(path, x, batch):
-    """onnxruntime's outputs of `path` on `x`, `batch` windows per call (one session)."""
+    """onnxruntime's first output (the velocity) of `path` on `x`, `batch` windows per call (one session)."""
     session = evaluate.ort_session(path)
     return np.concatenate([session.run(None, {"inputs": x[i : i + batch]})[0] for i in range(0, len(x), batch)])
 
@@ -77,12 +79,15 @@ def reexport(models_dir, task_name, rng):
         raise ReexportError(f"{stream}: missing (the weights are read from it)")
     model = tcn_from(stream, task)
     done = []
-    for variant in ("fixed", "batch"):
+    # The stream file last: the window files' weights are read from it.
+    for variant in ("fixed", "batch", "stream"):
         path = models_dir / pipeline.file_name(task_name, "tcn", variant)
-        sidecar = json.loads(path.with_suffix(".json").read_text())
-        batch = 1 if variant == "fixed" else 3
+        sidecar_path = path.with_suffix(".json")
+        sidecar = json.loads(sidecar_path.read_text())
+        batch = 1 if variant != "batch" else 3
+        steps = STREAM_CHECK_STEPS if variant == "stream" else sidecar["window"]
         x = np.concatenate(
-            [reference.random_inputs(rng, (batch, sidecar["window"], len(task.inputs)), sidecar) for _ in range(CHECK_WINDOWS)]
+            [reference.random_inputs(rng, (batch, steps, len(task.inputs)), sidecar) for _ in range(CHECK_WINDOWS)]
         )
         old = _outputs(path, x, batch)
         fresh = path.with_suffix(".new.onnx")
@@ -93,5 +98,15 @@ def reexport(models_dir, task_name, rng):
             fresh.unlink()
             raise ReexportError(f"{path}: the re-exported model differs from it by {diff:.3g} (> {TOLERANCE})")
         fresh.replace(path)
+        if variant == "stream":
+            # The same velocity, one output more: the sidecar says so (keys after `outputs`).
+            fields = pipeline.jacobian_fields(task)
+            ordered = {}
+            for key, value in sidecar.items():
+                if key not in fields:
+                    ordered[key] = value
+                if key == "outputs":
+                    ordered.update(fields)
+            sidecar_path.write_text(json.dumps(ordered, indent=2) + "\n")
         done.append((path, diff))
     return done

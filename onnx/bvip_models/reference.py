@@ -42,8 +42,8 @@ def write(models_dir, out=None):
             x = random_inputs(rng, (WINDOWS, sidecar["window"], c), sidecar)
         else:
             x = random_inputs(rng, (1, sidecar["window"], c), sidecar)
-        y = session.run(None, {"inputs": x})[0]
-        cases.append({
+        y, *jacobian = session.run(None, {"inputs": x})
+        case = {
             "model": onnx_path.name,
             "task": sidecar["task"],
             "variant": sidecar["variant"],
@@ -51,7 +51,10 @@ def write(models_dir, out=None):
             "inputs": [float(v) for v in x.ravel()],
             "output_shape": list(y.shape),
             "outputs": [float(v) for v in y.ravel()],
-        })
+        }
+        if jacobian:
+            case["jacobian"] = [float(v) for v in jacobian[0].ravel()]
+        cases.append(case)
     out = Path(out) if out else models_dir / "reference.json"
     out.write_text(json.dumps({"generator": "onnxruntime", "cases": cases}) + "\n")
     return out

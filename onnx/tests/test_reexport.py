@@ -56,7 +56,7 @@ def test_reexport_replaces_the_window_files_only_when_they_agree(tmp_path):
     for f in MODELS.glob("hmp_tcn*"):
         shutil.copy(f, tmp_path / f.name)
     done = reexport.reexport(tmp_path, "hmp", np.random.default_rng(0))
-    assert [p.name for p, _ in done] == ["hmp_tcn.onnx", "hmp_tcn.batch.onnx"]
+    assert [p.name for p, _ in done] == ["hmp_tcn.onnx", "hmp_tcn.batch.onnx", "hmp_tcn.stream.onnx"]
     assert all(d <= reexport.TOLERANCE for _, d in done)
     # Weights that are not the window models' own are refused, and the old file stays.
     stream = onnx.load(str(tmp_path / "hmp_tcn.stream.onnx"))
@@ -80,3 +80,27 @@ def test_a_stream_file_without_a_weight_is_refused(tmp_path):
     onnx.save(stream, str(tmp_path / "hmp_tcn.stream.onnx"))
     with pytest.raises(reexport.ReexportError, match="no weights for .*blocks.2.conv1.conv.bias"):
         reexport.tcn_from(tmp_path / "hmp_tcn.stream.onnx", spec.HMP)
+
+
+@pytest.mark.parametrize("task", ["hmp", "rdm"])
+def test_the_stream_files_jacobian_is_autograds(task):
+    # The committed stream file's second output against torch's reverse-mode gradient of the sequence
+    # form, at a step inside the causal padding and at steps past the receptive field.
+    spec_task = spec.TASKS[task]
+    model = reexport.tcn_from(MODELS / f"{task}_tcn.stream.onnx", spec_task)
+    sidecar = json.loads((MODELS / f"{task}_tcn.stream.json").read_text())
+    assert sidecar["jacobian_output"] == "jacobian"
+    n_in, n_out = len(spec_task.inputs), len(spec_task.outputs)
+    steps = spec.TCN_RECEPTIVE_FIELD + 30
+    x = reference.random_inputs(np.random.default_rng(7), (1, steps, n_in), sidecar)
+    session = ort.InferenceSession(str(MODELS / f"{task}_tcn.stream.onnx"), providers=["CPUExecutionProvider"])
+    velocity, jacobian = session.run(None, {"inputs": x})
+    assert jacobian.shape == (1, steps, n_out * n_in)
+    sequence = nets.Sequence(model)
+    for t in (3, spec.TCN_RECEPTIVE_FIELD, steps - 1):
+        xx = torch.from_numpy(x).requires_grad_(True)
+        y = sequence(xx)
+        want = np.stack([torch.autograd.grad(y[0, t, o], xx, retain_graph=True)[0][0, t].numpy() for o in range(n_out)])
+        np.testing.assert_allclose(jacobian[0, t].reshape(n_out, n_in), want, atol=1e-5)
+        assert np.abs(want).max() > 1e-3, "a vanishing Jacobian would not test the tangent"
+    np.testing.assert_allclose(velocity, sequence(torch.from_numpy(x)).detach().numpy(), atol=1e-5)

@@ -12,7 +12,8 @@ use bvip_bench::{Report, samples_us, summarize, time_us};
 use bvip_predictor::contract::Task;
 use bvip_predictor::model::{StreamModel, WindowModel};
 use bvip_predictor::rollout::{
-    exogenous_channels, linearise_stream, linearise_window, rollout_stream, rollout_window,
+    exogenous_channels, linearise_stream, linearise_stream_by_differences, linearise_window,
+    rollout_stream, rollout_window,
 };
 use bvip_predictor::sidecar::Sidecar;
 
@@ -326,10 +327,51 @@ fn main() {
                 let row = feed.next().unwrap().to_vec();
                 // The online predictor has the output after the newest row from its own step.
                 let value = state.clone().step(&row).unwrap();
-                let lin = time_us(300, || {
-                    linearise_stream(&state, &row, &value).unwrap();
-                });
+                // The exact Jacobian (the file's Jacobian output) and its peer, forward differences
+                // on C branches, interleaved in rounds so that both see the same machine.
+                assert!(
+                    model.has_jacobian(),
+                    "{}: no Jacobian output",
+                    path.display()
+                );
+                let (mut lin, mut fd) = (Vec::new(), Vec::new());
+                for _ in 0..10 {
+                    lin.extend(samples_us(30, || {
+                        linearise_stream(&state, &row, &value).unwrap();
+                    }));
+                    fd.extend(samples_us(30, || {
+                        linearise_stream_by_differences(&state, &row, &value).unwrap();
+                    }));
+                }
+                let (lin, fd) = (
+                    summarize(&lin).expect("samples"),
+                    summarize(&fd).expect("samples"),
+                );
                 report.set_summary(&format!("{key}_stream_linearise_us"), &lin);
+                report.set_summary(&format!("{key}_stream_linearise_differences_us"), &fd);
+                report.set(
+                    &format!("{key}_stream_linearise_speedup_p50"),
+                    fd.p50 / lin.p50,
+                );
+                let tangent = time_us(2000, || {
+                    state.clone().step_with_jacobian(&row).unwrap();
+                });
+                let plain = time_us(2000, || {
+                    state.clone().step(&row).unwrap();
+                });
+                report.set(
+                    &format!("{key}_stream_step_with_jacobian_ratio_p50"),
+                    tangent.p50 / plain.p50,
+                );
+                println!(
+                    "{key:12} linearise: exact p50 {:8.1} p99 {:8.1} | forward differences p50 {:8.1} p99 {:8.1} | {:.2}x faster; a step with the Jacobian costs {:.2}x a plain step (branch included)",
+                    lin.p50,
+                    lin.p99,
+                    fd.p50,
+                    fd.p99,
+                    fd.p50 / lin.p50,
+                    tangent.p50 / plain.p50
+                );
                 let n_exo = exogenous_channels(task).len();
                 let exo = vec![0.3f32; (HORIZON - 1) * n_exo];
                 let f = time_us(100, || {

@@ -24,6 +24,9 @@ struct Args {
     /// Timed calls (after 20 untimed ones).
     #[arg(long, default_value_t = 200)]
     calls: usize,
+    /// A stream model: profile its plan with the Jacobian output instead of the velocity alone.
+    #[arg(long)]
+    jacobian: bool,
     /// How many of the costliest nodes to print.
     #[arg(long, default_value_t = 25)]
     top: usize,
@@ -46,6 +49,12 @@ fn main() -> anyhow::Result<()> {
     // A stream model is profiled one pulse (one new row) at a time, its state carried across calls as the
     // predictor carries it; a window model one full window per call, each from a fresh state.
     let stream = sidecar.variant == "stream";
+    if args.jacobian && !stream {
+        anyhow::bail!(
+            "{}: --jacobian applies to stream models only",
+            args.model.display()
+        );
+    }
     if stream && args.tract {
         anyhow::bail!(
             "{}: --tract applies to window models only (a stream model is pulsed by the predictor)",
@@ -55,7 +64,14 @@ fn main() -> anyhow::Result<()> {
     let (plan, x) = if stream {
         let model = bvip_predictor::model::StreamModel::load(&args.model, task)?;
         let x = Tensor::from_shape(&[1, 1, c], &vec![0.1f32; c])?;
-        (model.plan().clone(), x)
+        let plan = if args.jacobian {
+            model.jacobian_plan().cloned().ok_or_else(|| {
+                anyhow::anyhow!("{}: has no Jacobian output", args.model.display())
+            })?
+        } else {
+            model.plan().clone()
+        };
+        (plan, x)
     } else {
         let framework = if args.tract {
             tract_onnx::onnx()

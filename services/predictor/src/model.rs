@@ -219,10 +219,27 @@ impl WindowModel {
     }
 }
 
+/// Next velocity and its Jacobian with respect to the latest input row.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Linearisation {
+    /// The next velocity (the task's outputs).
+    pub value: Vec<f32>,
+    /// ∂value/∂row, row-major [outputs × inputs].
+    pub jacobian: Vec<f32>,
+}
+
 /// A streaming model: one input row per step, its receptive field kept in the state.
+///
+/// A stream file may have a second output, named by its sidecar's `jacobian_output`: at each step,
+/// the Jacobian of the velocity with respect to that step's row (`nets.SequenceJacobian`). Both plans
+/// run one optimised graph, the plain one only the nodes the velocity needs; their node states are
+/// therefore interchangeable, and a state stepped by one can be stepped by the other.
 #[derive(Clone)]
 pub struct StreamModel {
+    /// The velocity only.
     plan: Arc<TypedRunnableModel>,
+    /// The velocity and its Jacobian, when the file has the Jacobian output.
+    jacobian_plan: Option<Arc<TypedRunnableModel>>,
     task: Task,
     receptive_field: usize,
     sidecar: Arc<Sidecar>,
@@ -267,13 +284,30 @@ impl StreamModel {
                 found: format!("{delay} steps"),
             });
         }
-        let plan = pulsed
+        let n_jacobian = task.inputs().len() * task.outputs().len();
+        let jacobian_output = match &sidecar.jacobian_output {
+            None => None,
+            Some(name) => Some(jacobian_outlet(&pulsed, path, name, n_jacobian)?),
+        };
+        let full = pulsed
             .into_typed()
             .and_then(|m| m.into_optimized())
-            .and_then(|m| m.into_runnable())
             .map_err(&err)?;
+        // The same graph (the same node ids, so the same node states) with the velocity as its only
+        // output: its plan runs none of the Jacobian's nodes.
+        let mut velocity_only = full.clone();
+        let velocity = full.output_outlets().map_err(&err)?[0];
+        velocity_only
+            .select_output_outlets(&[velocity])
+            .map_err(&err)?;
+        let plan = velocity_only.into_runnable().map_err(&err)?;
+        let jacobian_plan = match jacobian_output {
+            Some(_) => Some(full.into_runnable().map_err(&err)?),
+            None => None,
+        };
         Ok(Self {
             plan,
+            jacobian_plan,
             task,
             receptive_field: sidecar.receptive_field,
             sidecar: Arc::new(sidecar),
@@ -295,14 +329,65 @@ impl StreamModel {
         &self.plan
     }
 
+    /// The plan of the velocity with its Jacobian, when the file has the Jacobian output.
+    pub fn jacobian_plan(&self) -> Option<&Arc<TypedRunnableModel>> {
+        self.jacobian_plan.as_ref()
+    }
+
     /// A fresh state (as if preceded by zeros, the causal padding).
     pub fn start(&self) -> Result<StreamState, PredictError> {
         Ok(StreamState {
             state: TypedSimpleState::new(&self.plan).map_err(run_err)?,
+            jacobian_plan: self.jacobian_plan.clone(),
             task: self.task,
             steps: 0,
         })
     }
+
+    /// True when the file gives the Jacobian of each step's velocity with respect to its row.
+    pub fn has_jacobian(&self) -> bool {
+        self.jacobian_plan.is_some()
+    }
+}
+
+/// The index of the pulsed model's output `name` (the sidecar's `jacobian_output`), checked to be a
+/// second output of `n` values per step, in step with the input.
+fn jacobian_outlet(
+    pulsed: &PulsedModel,
+    path: &Path,
+    name: &str,
+    n: usize,
+) -> Result<usize, ModelError> {
+    let mismatch = |expected: String, found: String| ModelError::Mismatch {
+        path: path.to_path_buf(),
+        field: format!("jacobian_output {name:?}"),
+        expected,
+        found,
+    };
+    let outlets = pulsed.output_outlets().map_err(onnx_err(path))?;
+    let labels: Vec<String> = outlets
+        .iter()
+        .map(|o| pulsed.outlet_label(*o).unwrap_or("(unnamed)").to_owned())
+        .collect();
+    let ix = labels.iter().position(|l| l == name).ok_or_else(|| {
+        mismatch(
+            "an output of the ONNX graph".into(),
+            format!("outputs {labels:?}"),
+        )
+    })?;
+    if ix != 1 {
+        return Err(mismatch("the second output".into(), format!("output {ix}")));
+    }
+    let fact = pulsed.output_fact(ix).map_err(onnx_err(path))?;
+    let shape: Vec<TDim> = fact.shape.iter().cloned().collect();
+    let delay = fact.stream.as_ref().map_or(0, |s| s.delay);
+    if shape != [1.to_dim(), 1.to_dim(), n.to_dim()] || delay != 0 {
+        return Err(mismatch(
+            format!("[1, 1, {n}] per step with no delay"),
+            format!("{shape:?} with delay {delay}"),
+        ));
+    }
+    Ok(ix)
 }
 
 /// The state of a streaming model; `clone` branches it (its delay buffers are copied, the weights
@@ -310,6 +395,7 @@ impl StreamModel {
 #[derive(Clone)]
 pub struct StreamState {
     state: TypedSimpleState,
+    jacobian_plan: Option<Arc<TypedRunnableModel>>,
     task: Task,
     steps: usize,
 }
@@ -329,6 +415,41 @@ impl StreamState {
         let out = self.state.run(tvec!(x.into_tvalue())).map_err(run_err)?;
         self.steps += 1;
         output_values(&out[0])
+    }
+
+    /// Feeds one input row, as [`step`](Self::step), and returns the predicted next velocity with its
+    /// Jacobian with respect to that row (row-major [outputs × inputs]) from the model's Jacobian
+    /// output: one pass with the tangent, no finite differences. `Ok(None)`, the state untouched, for a
+    /// model without that output.
+    pub fn step_with_jacobian(
+        &mut self,
+        row: &[f32],
+    ) -> Result<Option<Linearisation>, PredictError> {
+        let Some(plan) = &self.jacobian_plan else {
+            return Ok(None);
+        };
+        let c = self.task.inputs().len();
+        if row.len() != c {
+            return Err(PredictError::WrongLength {
+                expected: c,
+                found: row.len(),
+            });
+        }
+        check_finite(self.task, row)?;
+        let x = Tensor::from_shape(&[1, 1, c], row).map_err(run_err)?;
+        // The full plan runs on this state's node states (the same graph: see `StreamModel`). A new
+        // state of it is cheap: tract allocates delay buffers on a node's first run, and these nodes
+        // have run.
+        let mut full = TypedSimpleState::new(plan).map_err(run_err)?;
+        std::mem::swap(&mut full.op_states, &mut self.state.op_states);
+        let out = full.run(tvec!(x.into_tvalue()));
+        std::mem::swap(&mut full.op_states, &mut self.state.op_states);
+        let out = out.map_err(run_err)?;
+        self.steps += 1;
+        Ok(Some(Linearisation {
+            value: output_values(&out[0])?,
+            jacobian: output_values(&out[1])?,
+        }))
     }
 
     /// Rows fed so far.

@@ -10,19 +10,11 @@
 //! forward differences are exact within a linear region.
 
 use crate::contract::Task;
+pub use crate::model::Linearisation;
 use crate::model::{PredictError, StreamState, WindowModel};
 
 /// Relative perturbation of the finite differences (scaled by max(1, |x|)).
 pub const FD_STEP: f32 = 1e-2;
-
-/// Next velocity and its Jacobian with respect to the latest input row.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Linearisation {
-    /// The next velocity (the task's outputs).
-    pub value: Vec<f32>,
-    /// ∂value/∂row, row-major [outputs × inputs].
-    pub jacobian: Vec<f32>,
-}
 
 /// Indices of the exogenous input channels (those not fed back from the outputs), in order.
 pub fn exogenous_channels(task: Task) -> Vec<usize> {
@@ -156,9 +148,34 @@ pub fn linearise_window(
 }
 
 /// Linearises a stream model: `before` has consumed the history up to the row before `row`, and
-/// `value` is its output after `row` (the caller stepped it there already, so that evaluation is not
-/// run again); each of the C perturbed evaluations runs on its own branch of `before`.
+/// `value` is its output after `row` (the caller stepped it there already). A model with a Jacobian
+/// output gives the exact Jacobian in one pass on a branch of `before`; for one without, each of the
+/// C forward differences runs on its own branch of `before`.
 pub fn linearise_stream(
+    before: &StreamState,
+    row: &[f32],
+    value: &[f32],
+) -> Result<Linearisation, PredictError> {
+    let base = value.to_vec();
+    if let Some(Linearisation { jacobian, .. }) = before.clone().step_with_jacobian(row)? {
+        if jacobian.len() != base.len() * row.len() {
+            return Err(PredictError::WrongLength {
+                expected: base.len() * row.len(),
+                found: jacobian.len(),
+            });
+        }
+        return Ok(Linearisation {
+            jacobian,
+            value: base,
+        });
+    }
+    linearise_stream_by_differences(before, row, value)
+}
+
+/// [`linearise_stream`] by forward differences, whatever the model: C branches of `before`, each
+/// stepped with one input perturbed (the fallback for a stream file without a Jacobian output, and the
+/// exact Jacobian's peer in the benchmark).
+pub fn linearise_stream_by_differences(
     before: &StreamState,
     row: &[f32],
     value: &[f32],

@@ -44,6 +44,10 @@ pub struct Sidecar {
     pub inputs: Vec<SidecarChannel>,
     /// Output channels in order.
     pub outputs: Vec<SidecarChannel>,
+    /// A stream file's output giving, at each step, the Jacobian of the velocity with respect to that
+    /// step's input row, row-major [outputs × inputs]; absent when the file has none.
+    #[serde(default)]
+    pub jacobian_output: Option<String>,
     /// Everything else (training, metrics), for reports.
     #[serde(flatten)]
     pub rest: serde_json::Map<String, serde_json::Value>,

@@ -6,7 +6,10 @@ use std::path::{Path, PathBuf};
 
 use bvip_predictor::contract::Task;
 use bvip_predictor::model::{PredictError, StreamModel, WindowModel};
-use bvip_predictor::rollout::{linearise_stream, linearise_window, rollout_stream, rollout_window};
+use bvip_predictor::rollout::{
+    linearise_stream, linearise_stream_by_differences, linearise_window, rollout_stream,
+    rollout_window,
+};
 use bvip_predictor::sidecar::ModelError;
 
 fn models_dir() -> PathBuf {
@@ -60,12 +63,34 @@ fn tract_matches_onnxruntime_on_every_committed_model() {
             .collect();
         let got = if case["variant"] == "stream" {
             let model = StreamModel::load(&file, task).unwrap();
-            let mut state = model.start().unwrap();
             let c = task.inputs().len();
-            inputs
+            // The committed stream files carry their Jacobian: tract's equals onnxruntime's too.
+            assert!(
+                model.has_jacobian(),
+                "{}: no Jacobian output",
+                file.display()
+            );
+            let mut with_jacobian = model.start().unwrap();
+            let (mut values, mut jacobians) = (Vec::new(), Vec::new());
+            for row in inputs.chunks(c) {
+                let l = with_jacobian.step_with_jacobian(row).unwrap().unwrap();
+                values.extend(l.value);
+                jacobians.extend(l.jacobian);
+            }
+            let name = format!("{} jacobian", file.display());
+            close(&jacobians, &floats(&case["jacobian"]), &name);
+            let mut state = model.start().unwrap();
+            let plain: Vec<f32> = inputs
                 .chunks(c)
                 .flat_map(|row| state.step(row).unwrap())
-                .collect::<Vec<f32>>()
+                .collect();
+            assert_eq!(
+                plain,
+                values,
+                "{}: the two plans' velocities",
+                file.display()
+            );
+            plain
         } else {
             let model = WindowModel::load(&file, task).unwrap();
             model.predict_batch(&inputs, shape[0]).unwrap()
@@ -111,16 +136,100 @@ fn streaming_equals_the_full_window_and_rollouts_agree() {
         let b = rollout_stream(&state, task, &last, &exo, steps).unwrap();
         close(&b, &a, "stream rollout vs window rollout");
         assert_eq!(state.steps(), 2 * w);
-        // Linearisations agree too.
+        // Linearisations agree too: the stream's forward differences with the window's (the same
+        // perturbations), and the stream's exact Jacobian with both within the differences' own error
+        // (a perturbation of 1 % crosses some PReLU kinks).
+        let newest = &rows[(2 * w - 1) * c..];
         let lw = linearise_window(&fixed, window).unwrap();
-        let ls = linearise_stream(&before, &rows[(2 * w - 1) * c..], &last).unwrap();
+        let ld = linearise_stream_by_differences(&before, newest, &last).unwrap();
+        let ls = linearise_stream(&before, newest, &last).unwrap();
         close(&ls.value, &lw.value, "linearisation value");
-        for (x, y) in ls.jacobian.iter().zip(&lw.jacobian) {
+        for ((x, d), y) in ls.jacobian.iter().zip(&ld.jacobian).zip(&lw.jacobian) {
+            let scale = y.abs().max(1.0);
+            assert!((d - y).abs() < 1e-3 * scale, "differences {d} vs {y}");
+            assert!((x - y).abs() < 2e-2 * scale, "exact {x} vs differences {y}");
+        }
+        assert_ne!(
+            ls.jacobian, ld.jacobian,
+            "the exact Jacobian is not the differences'"
+        );
+    }
+}
+
+#[test]
+fn a_state_steps_alike_with_and_without_the_jacobian_and_a_file_without_it_falls_back() {
+    let dir = tempfile::tempdir().unwrap();
+    for task in [Task::Hmp, Task::Rdm] {
+        let name = format!("{}_tcn.stream", task.name());
+        let src = models_dir().join(format!("{name}.onnx"));
+        let stream = StreamModel::load(&src, task).unwrap();
+        let c = task.inputs().len();
+        let n = stream.receptive_field() + 40;
+        let rows: Vec<f32> = (0..n)
+            .flat_map(|k| (0..c).map(move |i| (0.07 * k as f32 + 1.3 * i as f32).sin() * 0.9))
+            .collect();
+        // Every third step through the Jacobian's plan: the node states are shared, so the velocities
+        // are the plain plan's, bit for bit.
+        let (mut plain, mut mixed) = (stream.start().unwrap(), stream.start().unwrap());
+        for (k, row) in rows.chunks(c).enumerate() {
+            let want = plain.step(row).unwrap();
+            let got = if k % 3 == 0 {
+                mixed.step_with_jacobian(row).unwrap().unwrap().value
+            } else {
+                mixed.step(row).unwrap()
+            };
+            assert_eq!(got, want, "{name}: step {k}");
+        }
+        assert_eq!(mixed.steps(), plain.steps());
+        // The same file with a sidecar that names no Jacobian output: the linearisation falls back to
+        // finite differences and agrees with the exact one.
+        let onnx = dir.path().join(format!("{name}.onnx"));
+        std::fs::copy(&src, &onnx).unwrap();
+        let mut side: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(src.with_extension("json")).unwrap())
+                .unwrap();
+        side.as_object_mut().unwrap().remove("jacobian_output");
+        std::fs::write(onnx.with_extension("json"), side.to_string()).unwrap();
+        let bare = StreamModel::load(&onnx, task).unwrap();
+        assert!(!bare.has_jacobian());
+        let mut before = bare.start().unwrap();
+        let last_row = &rows[(n - 1) * c..];
+        for row in rows[..(n - 1) * c].chunks(c) {
+            before.step(row).unwrap();
+        }
+        assert!(
+            before
+                .clone()
+                .step_with_jacobian(last_row)
+                .unwrap()
+                .is_none()
+        );
+        let value = before.clone().step(last_row).unwrap();
+        let fd = linearise_stream(&before, last_row, &value).unwrap();
+        let mut exact_before = stream.start().unwrap();
+        for row in rows[..(n - 1) * c].chunks(c) {
+            exact_before.step(row).unwrap();
+        }
+        let exact = linearise_stream(&exact_before, last_row, &value).unwrap();
+        assert!(exact.jacobian.iter().any(|j| j.abs() > 1e-3), "{name}");
+        for (x, y) in fd.jacobian.iter().zip(&exact.jacobian) {
             assert!(
-                (x - y).abs() < 1e-3 * y.abs().max(1.0),
-                "jacobian {x} vs {y}"
+                (x - y).abs() < 2e-2 * y.abs().max(1.0),
+                "{name}: {x} vs {y}"
             );
         }
+        // A sidecar naming an output the graph lacks is refused, naming the file and the outputs.
+        side["jacobian_output"] = "tangent".into();
+        std::fs::write(onnx.with_extension("json"), side.to_string()).unwrap();
+        let e = StreamModel::load(&onnx, task).err().unwrap();
+        assert!(
+            matches!(&e, ModelError::Mismatch { field, .. } if field.contains("tangent")),
+            "{e}"
+        );
+        assert!(
+            e.to_string().contains(&name) && e.to_string().contains("jacobian"),
+            "{e}"
+        );
     }
 }
 
