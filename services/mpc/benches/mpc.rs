@@ -141,11 +141,25 @@ fn main() {
         .flat_map(|t| chosen.iter().map(move |p| (t, p)))
     {
         let o = closed_loop::run(track, person, bvip_mpc::Config::default(), CLOSED_LOOP_S);
+        let run_key = format!("closed_loop_{}_{}", track.name, person.id);
         // Progress along the path per second: the waypoints are re-anchored at the person every
         // period, so the distance to the first one says little; progress says whether they are led.
         let progress_mps = (o.remaining_m.0 - o.remaining_m.1) / o.time_s.max(1e-9);
+        // `bvip up`'s guiding figures, from a loop that is not real time (so the same every run):
+        // robot-to-person distance and the person's median speed against their comfortable one.
+        let n = o.distance_m.len().max(1) as f64;
+        let distance_mean_m = o.distance_m.iter().sum::<f64>() / n;
+        let distance_std_m = (o
+            .distance_m
+            .iter()
+            .map(|d| (d - distance_mean_m).powi(2))
+            .sum::<f64>()
+            / n)
+            .sqrt();
+        let speed_ratio =
+            summarize(&o.speed_mps).map_or(0.0, |s| s.p50) / person.comfortable_speed_mps;
         println!(
-            "[simulated] closed loop, {} track, {} (comfortable {:.2} m/s): {:.0} s, reached {}, ended at ({:.2}, {:.2}) m, progress {progress_mps:.2} m/s along the path, {} solved / {} fallback / {} stop, {} collisions",
+            "[simulated] closed loop, {} track, {} (comfortable {:.2} m/s): {:.0} s, reached {}, ended at ({:.2}, {:.2}) m, progress {progress_mps:.2} m/s along the path, {} solved / {} fallback / {} stop, {} collisions | distance {distance_mean_m:.2} ± {distance_std_m:.3} m, median speed {speed_ratio:.2} of comfortable",
             track.name,
             person.id,
             person.comfortable_speed_mps,
@@ -158,7 +172,10 @@ fn main() {
             o.stops,
             o.collisions
         );
-        let run = format!("closed_loop_{}_{}", track.name, person.id);
+        report.set(&format!("{run_key}_distance_mean_m"), distance_mean_m);
+        report.set(&format!("{run_key}_distance_std_m"), distance_std_m);
+        report.set(&format!("{run_key}_speed_ratio"), speed_ratio);
+        let run = run_key;
         report.set(&format!("{run}_progress_mps"), progress_mps);
         report.set(&format!("{run}_reached"), u64::from(o.reached));
         report.set(&format!("{run}_time_s"), o.time_s);

@@ -100,6 +100,8 @@ pub struct Outcome {
     pub remaining_m: (f64, f64),
     /// The person's speed per period, m/s.
     pub speed_mps: Vec<f64>,
+    /// Robot-to-person distance (centres) per period, m.
+    pub distance_m: Vec<f64>,
     /// Collisions of robot and person.
     pub collisions: u64,
     /// Wall time of each MPC period, µs.
@@ -201,6 +203,8 @@ pub fn run(
                 .0
                 .hypot(truth.person_velocity_mps.1),
         );
+        out.distance_m
+            .push((truth.robot_pose.x - px).hypot(truth.robot_pose.y - py));
         if (px - track.goal.0).hypot(py - track.goal.1) < 0.5 {
             out.reached = true;
             out.time_s = now;
@@ -278,6 +282,10 @@ pub fn run(
             vy: u.vy,
             wz: u.wz,
         };
+        // No length cap: the gateway caps the reeled length at the commanded one, this loop does not.
+        // With the cap, measured on 2026-12-18 (`cargo test --release --workspace --test closed_loop`),
+        // v08 on the straight track wandered 1.95 m off the path (cross-track RMS 0.92 m): a cap below
+        // the distance tethers the person to the robot's overshoots (see issue 10's note).
         leash_target = LeashTarget {
             tension_n: period.leash.target_tension_n,
             length_m: 0.0,
