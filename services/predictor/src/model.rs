@@ -401,8 +401,8 @@ pub struct StreamState {
 }
 
 impl StreamState {
-    /// Feeds one input row; returns the predicted next velocity.
-    pub fn step(&mut self, row: &[f32]) -> Result<Vec<f32>, PredictError> {
+    /// `row` checked (length, finite) and shaped as the model's one-step input [1, 1, C].
+    fn input(&self, row: &[f32]) -> Result<Tensor, PredictError> {
         let c = self.task.inputs().len();
         if row.len() != c {
             return Err(PredictError::WrongLength {
@@ -411,7 +411,12 @@ impl StreamState {
             });
         }
         check_finite(self.task, row)?;
-        let x = Tensor::from_shape(&[1, 1, c], row).map_err(run_err)?;
+        Tensor::from_shape(&[1, 1, c], row).map_err(run_err)
+    }
+
+    /// Feeds one input row; returns the predicted next velocity.
+    pub fn step(&mut self, row: &[f32]) -> Result<Vec<f32>, PredictError> {
+        let x = self.input(row)?;
         let out = self.state.run(tvec!(x.into_tvalue())).map_err(run_err)?;
         self.steps += 1;
         output_values(&out[0])
@@ -425,22 +430,14 @@ impl StreamState {
         &mut self,
         row: &[f32],
     ) -> Result<Option<Linearisation>, PredictError> {
-        let Some(plan) = &self.jacobian_plan else {
+        let Some(plan) = self.jacobian_plan.clone() else {
             return Ok(None);
         };
-        let c = self.task.inputs().len();
-        if row.len() != c {
-            return Err(PredictError::WrongLength {
-                expected: c,
-                found: row.len(),
-            });
-        }
-        check_finite(self.task, row)?;
-        let x = Tensor::from_shape(&[1, 1, c], row).map_err(run_err)?;
+        let x = self.input(row)?;
         // The full plan runs on this state's node states (the same graph: see `StreamModel`). A new
         // state of it is cheap: tract allocates delay buffers on a node's first run, and these nodes
         // have run.
-        let mut full = TypedSimpleState::new(plan).map_err(run_err)?;
+        let mut full = TypedSimpleState::new(&plan).map_err(run_err)?;
         std::mem::swap(&mut full.op_states, &mut self.state.op_states);
         let out = full.run(tvec!(x.into_tvalue()));
         std::mem::swap(&mut full.op_states, &mut self.state.op_states);
