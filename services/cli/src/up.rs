@@ -72,8 +72,8 @@ pub struct UpArgs {
     /// The simulated person (`bvip sim people` lists them): v01..v10, h01..h10.
     #[arg(long, default_value = "v05")]
     pub person: String,
-    /// Where the robot starts, m; the person starts 1.5 m behind its leash attachment [default on the
-    /// default map: 3.2,3.0].
+    /// Where the robot starts, m; the person starts behind its leash attachment, on its heading
+    /// [default on the default map: 3.2,3.0].
     #[arg(long, value_name = "X,Y", value_parser = parse_xy, allow_hyphen_values = true)]
     pub start: Option<(f64, f64)>,
     /// The robot's heading at the start, degrees [default: towards the goal].
@@ -155,21 +155,32 @@ fn scenario(args: &UpArgs) -> anyhow::Result<Scenario> {
         Some(d) => d.to_radians(),
         None => (goal.1 - start.1).atan2(goal.0 - start.0),
     };
-    // Where the gateway's simulation puts the person: 1.5 m behind the leash attachment.
-    let back = bvip_sim::SimParams::default().leash.attach_x_m - 1.5;
-    let person = (start.0 + yaw.cos() * back, start.1 + yaw.sin() * back);
+    // Where the gateway's simulation puts the person.
+    let robot = bvip_sim::Pose {
+        x: start.0,
+        y: start.1,
+        yaw,
+    };
+    let person = bvip_sim::person_start(robot, &bvip_sim::SimParams::default().leash);
     for (what, (x, y), r) in [
         (
-            "the robot's start (--start)",
+            "the robot's start (--start)".to_owned(),
             start,
             msgs::defaults::ROBOT_RADIUS_M,
         ),
         (
-            "the person's start (1.5 m behind the robot; turn it with --start-yaw-deg)",
+            format!(
+                "the person's start ({} m behind the leash attachment; turn it with --start-yaw-deg)",
+                bvip_sim::PERSON_START_BEHIND_ATTACHMENT_M
+            ),
             person,
             msgs::defaults::PERSON_RADIUS_M,
         ),
-        ("the goal (--goal)", goal, msgs::defaults::PERSON_RADIUS_M),
+        (
+            "the goal (--goal)".to_owned(),
+            goal,
+            msgs::defaults::PERSON_RADIUS_M,
+        ),
     ] {
         anyhow::ensure!(
             grid.disc_is_free(x, y, r),

@@ -40,7 +40,7 @@ pub struct SimSettings {
     pub map: Option<std::path::PathBuf>,
     /// Which simulated person holds the leash: a volunteer (`v01`..`v10`) or held-out (`h01`..`h10`) id.
     pub person: String,
-    /// Robot start, m and rad (map frame); the person starts 1.5 m behind the leash's attachment point.
+    /// Robot start, m and rad (map frame); the person starts behind it (`bvip_sim::person_start`).
     pub robot_x_m: f64,
     /// Robot start y, m.
     pub robot_y_m: f64,

@@ -83,9 +83,7 @@ fn sim_backend(settings: &Config) -> anyhow::Result<SimBackend> {
         y: sim.robot_y_m,
         yaw: sim.robot_yaw_rad,
     };
-    let (s, c) = robot.yaw.sin_cos();
-    let back = params.leash.attach_x_m - 1.5;
-    let person_at = (robot.x + c * back, robot.y + s * back);
+    let person_at = bvip_sim::person_start(robot, &params.leash);
     Ok(SimBackend::new(params, grid, robot, Some(person_at))?)
 }
 

@@ -81,6 +81,16 @@ impl Pose {
     }
 }
 
+/// Where a guided walk starts the person: this far behind the leash's attachment point, along the
+/// robot's heading, m (the leash about taut at its start length).
+pub const PERSON_START_BEHIND_ATTACHMENT_M: f64 = 1.5;
+
+/// The person's start for a robot starting at `robot`: [`PERSON_START_BEHIND_ATTACHMENT_M`] behind the
+/// attachment point of `leash`, m (map frame).
+pub fn person_start(robot: Pose, leash: &LeashParams) -> (f64, f64) {
+    robot.transform(leash.attach_x_m - PERSON_START_BEHIND_ATTACHMENT_M, 0.0)
+}
+
 /// `angle` wrapped into (-π, π].
 pub fn wrap_angle(angle: f64) -> f64 {
     let a = (angle + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
@@ -99,6 +109,22 @@ pub fn rate_limit(current: f64, next: f64, max_step: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_person_starts_behind_the_attachment_along_the_heading() {
+        let leash = LeashParams::default();
+        let robot = Pose {
+            x: 2.0,
+            y: 1.0,
+            yaw: std::f64::consts::FRAC_PI_2,
+        };
+        let (x, y) = person_start(robot, &leash);
+        let behind = PERSON_START_BEHIND_ATTACHMENT_M - leash.attach_x_m;
+        assert!(
+            (x - 2.0).abs() < 1e-12 && (y - (1.0 - behind)).abs() < 1e-12,
+            "({x}, {y})"
+        );
+    }
 
     #[test]
     fn angles_wrap_and_rates_limit() {
