@@ -55,6 +55,17 @@ pub fn summarize(samples: &[f64]) -> Option<Summary> {
     })
 }
 
+/// Mean and population standard deviation of `x`; (0, 0) when empty.
+pub fn mean_std(x: &[f64]) -> (f64, f64) {
+    if x.is_empty() {
+        return (0.0, 0.0);
+    }
+    let n = x.len() as f64;
+    let mean = x.iter().sum::<f64>() / n;
+    let var = x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
+    (mean, var.sqrt())
+}
+
 /// The time of each of `n` calls of `f`, µs (no warm-up: see [`time_us`]).
 pub fn samples_us(n: usize, mut f: impl FnMut()) -> Vec<f64> {
     (0..n)

@@ -6,7 +6,7 @@
 
 use std::collections::BTreeMap;
 
-use bvip_bench::summarize;
+use bvip_bench::{mean_std, summarize};
 use bvip_msgs as msgs;
 
 /// Heading change, rad, beyond which a stretch of the path no longer counts as straight (5°).
@@ -135,17 +135,6 @@ fn stamp_s(header: Option<&msgs::Header>) -> Option<f64> {
     header
         .map(|h| h.stamp_ns as f64 * 1e-9)
         .filter(|t| *t > 0.0)
-}
-
-/// Mean and population standard deviation; (0, 0) when empty.
-fn mean_std(x: &[f64]) -> (f64, f64) {
-    if x.is_empty() {
-        return (0.0, 0.0);
-    }
-    let n = x.len() as f64;
-    let mean = x.iter().sum::<f64>() / n;
-    let var = x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
-    (mean, var.sqrt())
 }
 
 /// The accumulators of one run.

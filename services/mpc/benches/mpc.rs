@@ -9,7 +9,7 @@ mod closed_loop;
 use std::ops::Range;
 use std::path::Path;
 
-use bvip_bench::{Report, summarize, time_us};
+use bvip_bench::{Report, mean_std, summarize, time_us};
 use bvip_mpc::human::{HumanProblem, HumanWeights, OpenSpace, block_ranges, build, plan_from};
 use bvip_mpc::qp::{SolveLimits, solve_in};
 use bvip_predictor::contract::Task;
@@ -141,21 +141,14 @@ fn main() {
         .flat_map(|t| chosen.iter().map(move |p| (t, p)))
     {
         let o = closed_loop::run(track, person, bvip_mpc::Config::default(), CLOSED_LOOP_S);
-        let run_key = format!("closed_loop_{}_{}", track.name, person.id);
+        let run = format!("closed_loop_{}_{}", track.name, person.id);
         // Progress along the path per second: the waypoints are re-anchored at the person every
         // period, so the distance to the first one says little; progress says whether they are led.
         let progress_mps = (o.remaining_m.0 - o.remaining_m.1) / o.time_s.max(1e-9);
-        // `bvip up`'s guiding figures, from a loop that is not real time (so the same every run):
+        // `bvip up`'s guiding figures, from a loop that is not real time (no bus, no scheduling; only
+        // the solver's wall-clock limit can make two runs differ):
         // robot-to-person distance and the person's median speed against their comfortable one.
-        let n = o.distance_m.len().max(1) as f64;
-        let distance_mean_m = o.distance_m.iter().sum::<f64>() / n;
-        let distance_std_m = (o
-            .distance_m
-            .iter()
-            .map(|d| (d - distance_mean_m).powi(2))
-            .sum::<f64>()
-            / n)
-            .sqrt();
+        let (distance_mean_m, distance_std_m) = mean_std(&o.distance_m);
         let speed_ratio =
             summarize(&o.speed_mps).map_or(0.0, |s| s.p50) / person.comfortable_speed_mps;
         println!(
@@ -172,10 +165,9 @@ fn main() {
             o.stops,
             o.collisions
         );
-        report.set(&format!("{run_key}_distance_mean_m"), distance_mean_m);
-        report.set(&format!("{run_key}_distance_std_m"), distance_std_m);
-        report.set(&format!("{run_key}_speed_ratio"), speed_ratio);
-        let run = run_key;
+        report.set(&format!("{run}_distance_mean_m"), distance_mean_m);
+        report.set(&format!("{run}_distance_std_m"), distance_std_m);
+        report.set(&format!("{run}_speed_ratio"), speed_ratio);
         report.set(&format!("{run}_progress_mps"), progress_mps);
         report.set(&format!("{run}_reached"), u64::from(o.reached));
         report.set(&format!("{run}_time_s"), o.time_s);

@@ -353,7 +353,7 @@ fn main() {
                     &format!("{key}_stream_linearise_speedup_p50"),
                     fd.p50 / lin.p50,
                 );
-                let tangent = time_us(2000, || {
+                let with_jacobian = time_us(2000, || {
                     state.clone().step_with_jacobian(&row).unwrap();
                 });
                 let plain = time_us(2000, || {
@@ -361,7 +361,7 @@ fn main() {
                 });
                 report.set(
                     &format!("{key}_stream_step_with_jacobian_ratio_p50"),
-                    tangent.p50 / plain.p50,
+                    with_jacobian.p50 / plain.p50,
                 );
                 println!(
                     "{key:12} linearise: exact p50 {:8.1} p99 {:8.1} | forward differences p50 {:8.1} p99 {:8.1} | {:.2}x faster; a step with the Jacobian costs {:.2}x a plain step (branch included)",
@@ -370,7 +370,7 @@ fn main() {
                     fd.p50,
                     fd.p99,
                     fd.p50 / lin.p50,
-                    tangent.p50 / plain.p50
+                    with_jacobian.p50 / plain.p50
                 );
                 let n_exo = exogenous_channels(task).len();
                 let exo = vec![0.3f32; (HORIZON - 1) * n_exo];

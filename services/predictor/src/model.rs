@@ -284,11 +284,10 @@ impl StreamModel {
                 found: format!("{delay} steps"),
             });
         }
-        let n_jacobian = task.inputs().len() * task.outputs().len();
-        let jacobian_output = match &sidecar.jacobian_output {
-            None => None,
-            Some(name) => Some(jacobian_outlet(&pulsed, path, name, n_jacobian)?),
-        };
+        if let Some(name) = &sidecar.jacobian_output {
+            let n = task.inputs().len() * task.outputs().len();
+            check_jacobian_output(&pulsed, path, name, n)?;
+        }
         let full = pulsed
             .into_typed()
             .and_then(|m| m.into_optimized())
@@ -301,7 +300,7 @@ impl StreamModel {
             .select_output_outlets(&[velocity])
             .map_err(&err)?;
         let plan = velocity_only.into_runnable().map_err(&err)?;
-        let jacobian_plan = match jacobian_output {
+        let jacobian_plan = match sidecar.jacobian_output {
             Some(_) => Some(full.into_runnable().map_err(&err)?),
             None => None,
         };
@@ -350,14 +349,14 @@ impl StreamModel {
     }
 }
 
-/// The index of the pulsed model's output `name` (the sidecar's `jacobian_output`), checked to be a
-/// second output of `n` values per step, in step with the input.
-fn jacobian_outlet(
+/// Checks that the pulsed model's output `name` (the sidecar's `jacobian_output`) is its second output,
+/// `n` values per step, in step with the input.
+fn check_jacobian_output(
     pulsed: &PulsedModel,
     path: &Path,
     name: &str,
     n: usize,
-) -> Result<usize, ModelError> {
+) -> Result<(), ModelError> {
     let mismatch = |expected: String, found: String| ModelError::Mismatch {
         path: path.to_path_buf(),
         field: format!("jacobian_output {name:?}"),
@@ -387,7 +386,7 @@ fn jacobian_outlet(
             format!("{shape:?} with delay {delay}"),
         ));
     }
-    Ok(ix)
+    Ok(())
 }
 
 /// The state of a streaming model; `clone` branches it (its delay buffers are copied, the weights
@@ -424,7 +423,7 @@ impl StreamState {
 
     /// Feeds one input row, as [`step`](Self::step), and returns the predicted next velocity with its
     /// Jacobian with respect to that row (row-major [outputs × inputs]) from the model's Jacobian
-    /// output: one pass with the tangent, no finite differences. `Ok(None)`, the state untouched, for a
+    /// output: one pass of the graph's pullback, no finite differences. `Ok(None)`, the state untouched, for a
     /// model without that output.
     pub fn step_with_jacobian(
         &mut self,
