@@ -363,7 +363,10 @@ impl MpcCore {
             } else {
                 norm(&plan.forces[from])
             },
-            target_length_m: norm(&plan.offsets[from]),
+            // No payout limit below the leash's own (0): the robot's motion makes the planned offset
+            // and the tension loop keeps the line taut. A limit at the planned offset made the line a
+            // rod tying the person to the robot's overshoots (issue 10's note, session 15).
+            target_length_m: 0.0,
             valid_for_s: valid,
             planned_tension_n: plan.forces[from..].iter().map(norm).collect(),
             planned_length_m: plan.offsets[from..].iter().map(norm).collect(),

@@ -13,9 +13,10 @@ mod closed_loop;
 use bvip_mpc::Config;
 
 /// The stated tracking error on the straight track: the person's distance from the path, RMS and
-/// largest, m. Measured (simulated, this loop, 20 s each): RMS 0.13–0.66 m, largest 0.24–1.51 m over
-/// the five people — some weave across the 8 m hall — so these bounds say "stays in the hall's middle",
-/// not "walks the line".
+/// largest, m. Measured (simulated, this loop, 20 s each, release build, the simulator's seeds 1–3):
+/// RMS 0.06–0.63 m, largest 0.14–1.63 m over the five people — the fastest weave across the 8 m hall —
+/// so these bounds say "stays in the hall's middle", not "walks the line". With the planner's return
+/// time at 1 s instead of 2, v08 failed them under all three seeds (RMS 0.80–0.95 m, largest 1.89–2.03).
 const CROSS_TRACK_RMS_M: f64 = 0.75;
 const CROSS_TRACK_MAX_M: f64 = 1.75;
 
@@ -28,8 +29,8 @@ fn every_plan_in_closed_loop_satisfies_the_constraints() {
     let n = people.len();
     let mut off_track = Vec::new();
     for person in [0, n / 4, n / 2, 3 * n / 4, n - 1].map(|i| &people[i]) {
-        // A generous solver time limit: this debug build on a shared machine must not turn timing
-        // into failures (the release timing is the benchmark's business).
+        // A generous solver time limit: on a shared machine, timing must not turn into failures (the
+        // timing is the benchmark's business).
         let config = Config {
             solve_time_limit_s: 0.1,
             ..Config::default()

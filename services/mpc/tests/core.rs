@@ -102,7 +102,15 @@ fn solves_each_period_and_falls_back_then_stops_on_failures() {
     assert!(u.vx.is_finite() && u.vx > 0.0 && u.vx <= 1.5, "{u:?}");
     assert!(u.vy.abs() <= 0.5 && u.wz.abs() <= 1.5, "{u:?}");
     assert!((2.0..=20.0).contains(&leash.target_tension_n), "{leash:?}");
-    assert!((0.8..=1.8).contains(&leash.target_length_m), "{leash:?}");
+    // A solved period sets no payout limit (the leash's own); the planned lengths are within bounds.
+    assert_eq!(leash.target_length_m, 0.0, "{leash:?}");
+    assert!(
+        leash
+            .planned_length_m
+            .iter()
+            .all(|l| (0.8..=1.8).contains(l)),
+        "{leash:?}"
+    );
     // The robot plan spans M_r, the person's M_h.
     assert_eq!(last.velocity.planned.len(), HORIZON_STEPS);
     assert_eq!(leash.predicted_person.len(), HUMAN_HORIZON_STEPS);

@@ -47,7 +47,9 @@ pub struct Config {
     /// A person farther than this from the path gets a new path from where they are, m.
     pub replan_off_path_m: f64,
     /// Return time τ of a person off the path: target k keeps e^(−t_k/τ) of their distance from it, s;
-    /// 0 puts every target on the path, as the paper's selector does.
+    /// 0 puts every target on the path, as the paper's selector does. 2 s: about a slow responder's
+    /// delay, tension memory and turn time together; with 1 s the fast walkers overshot the path and
+    /// wove across it (the `mpc` bench and the closed-loop test, simulated).
     pub return_to_path_s: f64,
 }
 
@@ -65,7 +67,7 @@ impl Default for Config {
             forecast_timeout_s: 0.5,
             min_speed_mps: 0.3,
             replan_off_path_m: 1.5,
-            return_to_path_s: 1.0,
+            return_to_path_s: 2.0,
         }
     }
 }

@@ -282,13 +282,10 @@ pub fn run(
             vy: u.vy,
             wz: u.wz,
         };
-        // No length cap: the gateway caps the reeled length at the commanded one, this loop does not.
-        // With the cap, measured on 2026-12-18 (`cargo test --release --workspace --test closed_loop`),
-        // v08 on the straight track wandered 1.95 m off the path (cross-track RMS 0.92 m): a cap below
-        // the distance tethers the person to the robot's overshoots (see issue 10's note).
+        // The leash command as the gateway applies it: the tension target and the payout limit.
         leash_target = LeashTarget {
             tension_n: period.leash.target_tension_n,
-            length_m: 0.0,
+            length_m: period.leash.target_length_m,
         };
         out.time_s = now;
     }
