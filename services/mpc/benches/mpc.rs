@@ -133,6 +133,7 @@ fn main() {
         people[people.len() - 1].clone(),
     ];
     let (mut periods, mut human, mut robot) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut prepares, mut ahead) = (Vec::new(), 0);
     let (mut human_iter, mut robot_iter) = (Vec::new(), Vec::new());
     let (mut fallbacks, mut stops, mut solved) = (0, 0, 0);
     let tracks = [closed_loop::straight(), closed_loop::turning()];
@@ -173,6 +174,8 @@ fn main() {
         report.set(&format!("{run}_time_s"), o.time_s);
         report.set(&format!("{run}_collisions"), o.collisions);
         periods.extend(o.period_us);
+        prepares.extend(o.prepare_us);
+        ahead += o.linearised_ahead;
         human.extend(o.human_solve_us);
         robot.extend(o.robot_solve_us);
         human_iter.extend(o.iterations.0);
@@ -183,6 +186,7 @@ fn main() {
     }
     for (name, samples) in [
         ("closed_loop_period_us", &periods),
+        ("closed_loop_prepare_us", &prepares),
         ("closed_loop_human_solve_us", &human),
         ("closed_loop_robot_solve_us", &robot),
         ("closed_loop_human_iterations", &human_iter),
@@ -197,6 +201,8 @@ fn main() {
         }
     }
     report.set("closed_loop_solved", solved);
+    report.set("closed_loop_linearised_ahead", ahead);
+    println!("closed loop: {ahead} of {solved} solved periods linearised a period ahead");
     report.set("closed_loop_fallbacks", fallbacks);
     report.set("closed_loop_stops", stops);
     println!("wrote {}", report.write().expect("report").display());

@@ -10,6 +10,7 @@
 
 pub mod clearance;
 pub mod human;
+pub mod linearise;
 pub mod qp;
 pub mod quad;
 pub mod release;

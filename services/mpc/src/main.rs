@@ -120,6 +120,9 @@ async fn run(bus: std::sync::Arc<bvip_bus::Bus>, mut core: MpcCore) -> anyhow::R
                     .put(&period.status)
                     .await
                     .context("publish the mpc status")?;
+                // The next period's linearisation, now that the commands are out: the period then
+                // only solves on its fresh sample, which keeps the control loop's latency short.
+                tokio::task::block_in_place(|| core.prepare(now_s()));
                 Ok(())
             }
             .await;

@@ -14,19 +14,19 @@
 //! "released", see [`crate::release`]): the robot stands and the leash holds F_min, then planning
 //! starts afresh.
 
-use std::ops::Range;
 use std::time::Instant;
 
 use bvip_msgs as msgs;
 use bvip_predictor::contract::STEP_S;
 use bvip_predictor::features;
-use bvip_predictor::rollout::sensitivity_window;
+use bvip_predictor::rollout::Sensitivity;
 use bvip_predictor::service::PredictorCore;
 use bvip_predictor::sidecar::ModelError;
 
 use crate::Config;
 use crate::clearance::ClearanceField;
-use crate::human::{self, Clearance, HumanProblem, OpenSpace, block_ranges, per_step};
+use crate::human::{self, Clearance, HumanProblem, OpenSpace, per_step};
+use crate::linearise::{Ahead, Nominals, Now, Previous, Shape, linearise, nominals};
 use crate::qp::{ConicQp, SolveLimits, solve_in};
 use crate::release::PullRelease;
 use crate::robot::{self, RobotProblem};
@@ -59,6 +59,30 @@ struct StepPlan {
     age: usize,
 }
 
+impl StepPlan {
+    fn as_previous(&self) -> Previous<'_> {
+        Previous {
+            forces: &self.forces,
+            offsets: &self.offsets,
+            commands: &self.commands,
+        }
+    }
+}
+
+/// A linearisation made a period ahead ([`MpcCore::prepare`]), and what it assumed.
+struct Prepared {
+    /// The period it was made after.
+    period: u64,
+    /// The models' row counts it was made at.
+    hmp_rows: u64,
+    rdm_rows: u64,
+    nominals: Nominals,
+    sens_h: Sensitivity,
+    sens_r: Sensitivity,
+    /// Its wall time, s.
+    time_s: f64,
+}
+
 enum Skip {
     /// Nothing to do yet (stand still).
     Idle(String),
@@ -77,6 +101,7 @@ pub struct MpcCore {
     human_qp: Option<ConicQp>,
     robot_qp: Option<ConicQp>,
     previous: Option<StepPlan>,
+    prepared: Option<Prepared>,
     failures_in_row: u32,
     release: PullRelease,
     trigger: PeriodTrigger,
@@ -84,17 +109,6 @@ pub struct MpcCore {
     fallbacks: u64,
     stops: u64,
     command_now: [f64; 3],
-}
-
-/// Per-block nominal values: the previous plan shifted by one step, else `now` everywhere.
-fn nominal<T: Copy>(previous: Option<&[T]>, now: T, ranges: &[Range<usize>]) -> Vec<T> {
-    ranges
-        .iter()
-        .map(|r| match previous {
-            Some(p) if !p.is_empty() => p[(r.start + 1).min(p.len() - 1)],
-            _ => now,
-        })
-        .collect()
 }
 
 /// Whether the leash now pulls the person more than `max_rad` away from the direction of their last
@@ -146,6 +160,7 @@ impl MpcCore {
             human_qp: None,
             robot_qp: None,
             previous: None,
+            prepared: None,
             failures_in_row: 0,
             release: PullRelease::default(),
             trigger: PeriodTrigger::new(STEP_S),
@@ -211,6 +226,86 @@ impl MpcCore {
     pub fn set_solve_limits(&mut self, max_iter: u32, time_limit_s: f64) {
         self.config.max_iter = max_iter;
         self.config.solve_time_limit_s = time_limit_s;
+    }
+
+    fn shape(&self) -> Shape {
+        let c = &self.config;
+        Shape {
+            human_steps: c.horizon_steps,
+            human_blocks: c.human_blocks,
+            robot_steps: c.robot_horizon_steps,
+            robot_blocks: c.robot_blocks,
+            force_floor_n: c.human.linearisation_force_min_n,
+        }
+    }
+
+    /// The preparation phase of the next period, to run right after [`MpcCore::step`] has given its
+    /// commands: the models linearised along the plan just made, from their histories now and one
+    /// predicted step under the commands just sent. The next period uses it when it follows that
+    /// plan and exactly one sample has come in since; otherwise it linearises afresh, as it does after
+    /// a period that did not solve (nothing is prepared then). A model error here is left for that
+    /// period to meet and report.
+    pub fn prepare(&mut self, now_s: f64) {
+        let started = Instant::now();
+        self.prepared = None;
+        let Some(plan) = self.previous.as_ref().filter(|p| p.age == 0) else {
+            return;
+        };
+        let (Some(person), Some(robot_state), Some(leash)) = (
+            self.models.human(now_s),
+            self.models.robot(now_s),
+            self.models.leash(now_s),
+        ) else {
+            return;
+        };
+        let x0 = person.position.unwrap_or_default();
+        let pose = robot_state.pose.unwrap_or_default();
+        let force_on_robot: [f64; 2] = features::force_on_robot_body(leash).into();
+        let now = Now {
+            force: features::force_on_human_map(leash, pose.yaw).into(),
+            offset: [pose.x - x0.x, pose.y - x0.y],
+            command: self.command_now,
+            force_on_robot,
+        };
+        let shape = self.shape();
+        let nominals = nominals(Some(plan.as_previous()), &now, &shape);
+        let sent = self.command_now;
+        let pull = plan.forces[0];
+        let ahead = Ahead {
+            force: if plan.hold_pull {
+                let n = pull[0].hypot(pull[1]).max(1e-9);
+                let f_min = self.config.human.force_min_n;
+                [f_min * pull[0] / n, f_min * pull[1] / n]
+            } else {
+                pull
+            },
+            robot_row: [
+                sent[0],
+                sent[1],
+                sent[2],
+                force_on_robot[0],
+                force_on_robot[1],
+            ],
+        };
+        let Ok((sens_h, sens_r)) = linearise(
+            self.models.hmp(),
+            self.models.rdm(),
+            &nominals,
+            &shape,
+            Some(&ahead),
+        ) else {
+            return;
+        };
+        let counters = self.models.counters();
+        self.prepared = Some(Prepared {
+            period: self.periods,
+            hmp_rows: counters.hmp_rows,
+            rdm_rows: counters.rdm_rows,
+            nominals,
+            sens_h,
+            sens_r,
+            time_s: started.elapsed().as_secs_f64(),
+        });
     }
 
     fn limits(&self) -> SolveLimits {
@@ -408,6 +503,7 @@ impl MpcCore {
         status: &mut msgs::MpcStatus,
     ) -> Result<StepPlan, Skip> {
         let limits = self.limits();
+        let shape = self.shape();
         let cfg = &self.config;
         let m = cfg.horizon_steps;
         let waypoints = match &self.waypoints {
@@ -446,81 +542,45 @@ impl MpcCore {
         };
         let offset_now = [pose.x - x0.x, pose.y - x0.y];
 
-        // Human motion planner.
-        let ranges_h = block_ranges(m - 1, cfg.human_blocks);
-        let previous = self.previous.as_ref();
-        let mut nominal_force = nominal(previous.map(|p| &p.forces[..]), force_now, &ranges_h);
-        let floor = cfg.human.linearisation_force_min_n;
-        for f in &mut nominal_force {
-            // Linearise about a pull the person answers: at or below their threshold the HMP is
-            // flat, and a plan linearised there sees no use in pulling (it would stay at F_min for
-            // good). A slack leash has no direction: its current bearing is taken.
-            let n = f[0].hypot(f[1]);
-            if n < floor {
-                let (dir, len) = if n > 1e-6 {
-                    (*f, n)
-                } else {
-                    (offset_now, offset_now[0].hypot(offset_now[1]).max(1e-6))
-                };
-                *f = [floor * dir[0] / len, floor * dir[1] / len];
-            }
-        }
-        let nominal_offset = nominal(previous.map(|p| &p.offsets[..]), offset_now, &ranges_h);
-        let force_rows = per_step(&nominal_force, &ranges_h, m - 1);
-        let exo_h: Vec<f32> = force_rows
-            .iter()
-            .flat_map(|f| [f[0] as f32, f[1] as f32])
-            .collect();
-        // The RDM's linearisation depends only on the previous plan, not on the human plan: it runs
-        // on a second thread beside the HMP's, the two largest costs of a period.
-        let m_r = cfg.robot_horizon_steps;
-        let ranges_r = block_ranges(m_r - 1, cfg.robot_blocks);
-        let nominal_cmd = nominal(
-            previous.map(|p| &p.commands[..]),
-            self.command_now,
-            &ranges_r,
-        );
-        let (frx, fry) = features::force_on_robot_body(leash);
-        let exo_r: Vec<f32> = per_step(&nominal_cmd, &ranges_r, m_r - 1)
-            .iter()
-            .flat_map(|u| {
-                [
-                    u[0] as f32,
-                    u[1] as f32,
-                    u[2] as f32,
-                    frx as f32,
-                    fry as f32,
-                ]
-            })
-            .collect();
-        let rdm_inputs = self
-            .models
-            .rdm()
-            .window_inputs()
-            .map_err(|e| Skip::Failed(format!("RDM: {e}")))?;
-        let Some((rdm_model, rdm_window)) = rdm_inputs else {
-            return Err(Skip::Failed("RDM: the planner needs a window model".into()));
+        let now = Now {
+            force: force_now,
+            offset: offset_now,
+            command: self.command_now,
+            force_on_robot: features::force_on_robot_body(leash).into(),
         };
-        let hmp = self.models.hmp();
-        let (sens_h, sens_r) = std::thread::scope(|scope| {
-            let rdm_job = scope.spawn(|| {
-                sensitivity_window(rdm_model, &rdm_window, &exo_r, m_r, &[0, 1, 2], &ranges_r)
-            });
-            let sens_h = hmp.sensitivity(&exo_h, m, &[0, 1], &ranges_h);
-            let sens_r = rdm_job
-                .join()
-                .map_err(|_| Skip::Failed("RDM: its linearisation thread panicked".into()));
-            (sens_h, sens_r)
+        // The linearisation made ahead for this period when it follows the plan this period would
+        // follow and the histories grew by exactly the one step it foresaw; else one made now.
+        let counters = self.models.counters();
+        let ahead = self.prepared.take().filter(|p| {
+            p.period + 1 == self.periods
+                && p.hmp_rows + 1 == counters.hmp_rows
+                && p.rdm_rows + 1 == counters.rdm_rows
         });
-        let sens_h = sens_h.map_err(|e| Skip::Failed(format!("HMP: {e}")))?;
-        let sens_r = sens_r?.map_err(|e| Skip::Failed(format!("RDM: {e}")))?;
+        let (nom, sens_h, sens_r) = match ahead {
+            Some(p) => {
+                status.linearised_ahead = true;
+                status.prepare_time_s = p.time_s;
+                (p.nominals, p.sens_h, p.sens_r)
+            }
+            None => {
+                let nom = nominals(
+                    self.previous.as_ref().map(StepPlan::as_previous),
+                    &now,
+                    &shape,
+                );
+                let (h, r) = linearise(self.models.hmp(), self.models.rdm(), &nom, &shape, None)
+                    .map_err(Skip::Failed)?;
+                (nom, h, r)
+            }
+        };
+        let m_r = cfg.robot_horizon_steps;
         let problem = HumanProblem {
             position: [x0.x, x0.y],
             waypoints: &targets,
             force_now,
             offset_now,
-            nominal_force: &nominal_force,
-            nominal_offset: &nominal_offset,
+            nominal_force: &nom.force,
+            nominal_offset: &nom.offset,
             velocities: &sens_h.nominal,
             jacobian: &sens_h.jacobian,
             step_s: STEP_S,
@@ -544,7 +604,7 @@ impl MpcCore {
             headings: &robot::path_headings(pose.yaw, &targets, cfg.robot.heading_lookahead_m)
                 [..m_r],
             command_now: self.command_now,
-            nominal: &nominal_cmd,
+            nominal: &nom.command,
             twists: &sens_r.nominal,
             jacobian: &sens_r.jacobian,
             step_s: STEP_S,
@@ -558,9 +618,9 @@ impl MpcCore {
         status.robot_clearance_slack_m = rplan.slack_m;
 
         let plan = StepPlan {
-            forces: per_step(&hplan.forces, &ranges_h, m),
-            offsets: per_step(&hplan.offsets, &ranges_h, m),
-            commands: per_step(&rplan.commands, &ranges_r, m_r),
+            forces: per_step(&hplan.forces, &nom.ranges_h, m),
+            offsets: per_step(&hplan.offsets, &nom.ranges_h, m),
+            commands: per_step(&rplan.commands, &nom.ranges_r, m_r),
             person: hplan.person,
             poses: rplan.poses,
             hold_pull: pulls_off_way(

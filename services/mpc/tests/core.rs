@@ -222,3 +222,31 @@ fn a_strong_pull_that_does_not_move_the_person_is_released_then_planning_resumes
     assert_ne!(after, "released");
     assert_eq!(*releases, 1);
 }
+
+#[test]
+fn a_linearisation_made_ahead_is_used_only_by_the_period_right_after_it() {
+    let mut core = MpcCore::new(config()).unwrap();
+    let period = |core: &mut MpcCore, k: usize| {
+        feed(core, k);
+        core.step(k as f64 * T)
+    };
+    for k in 0..70 {
+        if period(&mut core, k).status.outcome == "solved" {
+            core.prepare(k as f64 * T);
+        }
+    }
+    let p = period(&mut core, 70);
+    assert!(p.status.linearised_ahead, "{:?}", p.status);
+    // Not prepared after it: the next period linearises afresh.
+    let p = period(&mut core, 71);
+    assert!(!p.status.linearised_ahead, "{:?}", p.status);
+    // Prepared, then a period that does not plan (its waypoints went stale): the preparation
+    // belonged to it, so the period after it linearises afresh.
+    core.prepare(71.0 * T);
+    let late = 71.0 * T + config().waypoints_timeout_s + 0.1;
+    let idle = core.step(late);
+    assert_eq!(idle.status.outcome, "idle", "{:?}", idle.status);
+    feed(&mut core, 72);
+    let p = core.step(late + T);
+    assert!(!p.status.linearised_ahead, "{:?}", p.status);
+}

@@ -104,8 +104,12 @@ pub struct Outcome {
     pub distance_m: Vec<f64>,
     /// Collisions of robot and person.
     pub collisions: u64,
-    /// Wall time of each MPC period, µs.
+    /// Wall time of each MPC period, µs (the feedback phase when it was linearised ahead).
     pub period_us: Vec<f64>,
+    /// Wall time of each preparation ([`MpcCore::prepare`]) after a solved period, µs.
+    pub prepare_us: Vec<f64>,
+    /// Solved periods that used the linearisation made ahead.
+    pub linearised_ahead: u64,
     /// Clarabel's solve time per solved period, human and robot, µs.
     pub human_solve_us: Vec<f64>,
     /// Robot solve times, µs.
@@ -243,6 +247,13 @@ pub fn run(
         let started = Instant::now();
         let period = mpc.step(now);
         out.period_us.push(started.elapsed().as_secs_f64() * 1e6);
+        // As the service does: the next period's linearisation once the commands are out.
+        let started = Instant::now();
+        mpc.prepare(now);
+        if period.status.outcome == "solved" {
+            out.prepare_us.push(started.elapsed().as_secs_f64() * 1e6);
+        }
+        out.linearised_ahead += u64::from(period.status.linearised_ahead);
         match period.status.outcome.as_str() {
             "solved" => {
                 out.solved += 1;

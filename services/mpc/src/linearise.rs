@@ -1,0 +1,247 @@
+//! The models linearised along the previous plan: the nominal inputs per block and the HMP's and
+//! RDM's rollout sensitivities to them. This is the expensive half of a period (the two Clarabel
+//! solves are the cheap one), so it can run a period ahead, as a real-time iteration's preparation
+//! phase: right after a period's commands are out, from the histories as they stand and one predicted
+//! step under the commands just sent, ready before the next sample arrives. That period then only
+//! builds and solves the two subproblems (the feedback phase) on its fresh state.
+
+use std::ops::Range;
+
+use bvip_predictor::online::OnlinePredictor;
+use bvip_predictor::rollout::{Sensitivity, sensitivity_window};
+
+use crate::human::{block_ranges, per_step};
+
+/// The plan a linearisation follows, one value per step from the period it was made in (the previous
+/// plan), or none.
+#[derive(Debug, Clone, Copy)]
+pub struct Previous<'a> {
+    /// Force on the person per step, map frame, N.
+    pub forces: &'a [[f64; 2]],
+    /// Robot offset from the person per step, m.
+    pub offsets: &'a [[f64; 2]],
+    /// Velocity command per step (vx, vy, wz).
+    pub commands: &'a [[f64; 3]],
+}
+
+/// What the linearisation needs of now.
+#[derive(Debug, Clone, Copy)]
+pub struct Now {
+    /// The force on the person, map frame, N.
+    pub force: [f64; 2],
+    /// The robot's offset from the person, m.
+    pub offset: [f64; 2],
+    /// The command being executed (vx, vy, wz).
+    pub command: [f64; 3],
+    /// The leash's force on the robot, body frame, N (held over the robot's horizon).
+    pub force_on_robot: [f64; 2],
+}
+
+/// The horizons and blocks of the two planners, and the HMP's linearisation floor.
+#[derive(Debug, Clone, Copy)]
+pub struct Shape {
+    /// M_h, steps.
+    pub human_steps: usize,
+    /// Blocks of the human plan.
+    pub human_blocks: usize,
+    /// M_r, steps.
+    pub robot_steps: usize,
+    /// Blocks of the robot plan.
+    pub robot_blocks: usize,
+    /// The HMP is linearised about at least this pull, N.
+    pub force_floor_n: f64,
+}
+
+/// The nominal inputs of a period, per block: the previous plan shifted by one step.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Nominals {
+    /// The human plan's blocks, as ranges of future rows.
+    pub ranges_h: Vec<Range<usize>>,
+    /// Nominal force per block, raised to the floor, N.
+    pub force: Vec<[f64; 2]>,
+    /// Nominal robot offset per block, m.
+    pub offset: Vec<[f64; 2]>,
+    /// The robot plan's blocks.
+    pub ranges_r: Vec<Range<usize>>,
+    /// Nominal command per block.
+    pub command: Vec<[f64; 3]>,
+    /// The RDM's future rows' leash force, body frame, N.
+    pub force_on_robot: [f64; 2],
+}
+
+/// Per-block nominal values: `previous` shifted by one step, else `now` everywhere.
+fn nominal<T: Copy>(previous: Option<&[T]>, now: T, ranges: &[Range<usize>]) -> Vec<T> {
+    ranges
+        .iter()
+        .map(|r| match previous {
+            Some(p) if !p.is_empty() => p[(r.start + 1).min(p.len() - 1)],
+            _ => now,
+        })
+        .collect()
+}
+
+/// The nominal inputs of the period that follows `previous`.
+pub fn nominals(previous: Option<Previous<'_>>, now: &Now, shape: &Shape) -> Nominals {
+    let ranges_h = block_ranges(shape.human_steps - 1, shape.human_blocks);
+    let mut force = nominal(previous.map(|p| p.forces), now.force, &ranges_h);
+    let floor = shape.force_floor_n;
+    for f in &mut force {
+        // Linearise about a pull the person answers: at or below their threshold the HMP is
+        // flat, and a plan linearised there sees no use in pulling (it would stay at F_min for
+        // good). A slack leash has no direction: its current bearing is taken.
+        let n = f[0].hypot(f[1]);
+        if n < floor {
+            let (dir, len) = if n > 1e-6 {
+                (*f, n)
+            } else {
+                (now.offset, now.offset[0].hypot(now.offset[1]).max(1e-6))
+            };
+            *f = [floor * dir[0] / len, floor * dir[1] / len];
+        }
+    }
+    let offset = nominal(previous.map(|p| p.offsets), now.offset, &ranges_h);
+    let ranges_r = block_ranges(shape.robot_steps - 1, shape.robot_blocks);
+    let command = nominal(previous.map(|p| p.commands), now.command, &ranges_r);
+    Nominals {
+        ranges_h,
+        force,
+        offset,
+        ranges_r,
+        command,
+        force_on_robot: now.force_on_robot,
+    }
+}
+
+/// The rows the models see between their history and the period a linearisation is for: none for
+/// the period now; for the next period, the step the commands just sent will make.
+#[derive(Debug, Clone, Copy)]
+pub struct Ahead {
+    /// The force on the person commanded, map frame, N (the HMP's row).
+    pub force: [f64; 2],
+    /// The command sent (vx, vy, wz) and the leash's force on the robot, body frame, N (the RDM's row).
+    pub robot_row: [f64; 5],
+}
+
+/// The HMP's sensitivity over M_h and the RDM's over M_r along `nominals`, each model from its own
+/// history, `ahead` rows further on when given. The RDM runs on a second thread beside the HMP: the
+/// two largest costs of a period. An error names the model.
+pub fn linearise(
+    hmp: &OnlinePredictor,
+    rdm: &OnlinePredictor,
+    nominals: &Nominals,
+    shape: &Shape,
+    ahead: Option<&Ahead>,
+) -> Result<(Sensitivity, Sensitivity), String> {
+    let (m, m_r) = (shape.human_steps, shape.robot_steps);
+    let skip = usize::from(ahead.is_some());
+    let shifted = |ranges: &[Range<usize>]| -> Vec<Range<usize>> {
+        ranges
+            .iter()
+            .map(|r| r.start + skip..r.end + skip)
+            .collect()
+    };
+    let mut exo_h: Vec<f32> = Vec::with_capacity(2 * m);
+    let mut exo_r: Vec<f32> = Vec::with_capacity(5 * m_r);
+    if let Some(a) = ahead {
+        exo_h.extend(a.force.map(|v| v as f32));
+        exo_r.extend(a.robot_row.map(|v| v as f32));
+    }
+    exo_h.extend(
+        per_step(&nominals.force, &nominals.ranges_h, m - 1)
+            .iter()
+            .flat_map(|f| [f[0] as f32, f[1] as f32]),
+    );
+    let [frx, fry] = nominals.force_on_robot.map(|v| v as f32);
+    exo_r.extend(
+        per_step(&nominals.command, &nominals.ranges_r, m_r - 1)
+            .iter()
+            .flat_map(|u| [u[0] as f32, u[1] as f32, u[2] as f32, frx, fry]),
+    );
+    let (ranges_h, ranges_r) = (shifted(&nominals.ranges_h), shifted(&nominals.ranges_r));
+    let (rdm_model, rdm_window) = rdm
+        .window_inputs()
+        .map_err(|e| format!("RDM: {e}"))?
+        .ok_or_else(|| "RDM: the planner needs a window model".to_string())?;
+    let (sens_h, sens_r) = std::thread::scope(|scope| {
+        let rdm_job = scope.spawn(|| {
+            sensitivity_window(
+                rdm_model,
+                &rdm_window,
+                &exo_r,
+                m_r + skip,
+                &[0, 1, 2],
+                &ranges_r,
+            )
+        });
+        let sens_h = hmp.sensitivity(&exo_h, m + skip, &[0, 1], &ranges_h);
+        let sens_r = rdm_job
+            .join()
+            .map_err(|_| "RDM: its linearisation thread panicked".to_string());
+        (sens_h, sens_r)
+    });
+    let sens_h = sens_h.map_err(|e| format!("HMP: {e}"))?;
+    let sens_r = sens_r?.map_err(|e| format!("RDM: {e}"))?;
+    Ok((drop_steps(sens_h, skip, 2), drop_steps(sens_r, skip, 3)))
+}
+
+/// `s` without its first `steps` steps (of `outputs` values each).
+fn drop_steps(s: Sensitivity, steps: usize, outputs: usize) -> Sensitivity {
+    if steps == 0 || s.nominal.is_empty() {
+        return s;
+    }
+    let cols = s.jacobian.len() / s.nominal.len();
+    Sensitivity {
+        nominal: s.nominal[steps * outputs..].to_vec(),
+        jacobian: s.jacobian[steps * outputs * cols..].to_vec(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn nominals_shift_the_previous_plan_and_raise_weak_pulls_to_the_floor() {
+        let forces: Vec<[f64; 2]> = (0..10).map(|k| [k as f64, 0.0]).collect();
+        let offsets = vec![[1.2, 0.0]; 10];
+        let commands: Vec<[f64; 3]> = (0..5).map(|k| [k as f64 / 10.0, 0.0, 0.0]).collect();
+        let shape = Shape {
+            human_steps: 10,
+            human_blocks: 3,
+            robot_steps: 5,
+            robot_blocks: 2,
+            force_floor_n: 4.0,
+        };
+        let now = Now {
+            force: [3.0, 0.0],
+            offset: [1.0, 0.0],
+            command: [0.5, 0.0, 0.0],
+            force_on_robot: [-3.0, 0.0],
+        };
+        let previous = Previous {
+            forces: &forces,
+            offsets: &offsets,
+            commands: &commands,
+        };
+        let n = nominals(Some(previous), &now, &shape);
+        // Blocks of 9 future rows start at 0, 3, 6: the plan's steps 1, 4, 7; the first below the floor.
+        assert_eq!(n.force, vec![[4.0, 0.0], [4.0, 0.0], [7.0, 0.0]]);
+        assert_eq!(n.command, vec![[0.1, 0.0, 0.0], [0.3, 0.0, 0.0]]);
+        // Without a plan, now everywhere (raised to the floor).
+        let fresh = nominals(None, &now, &shape);
+        assert_eq!(fresh.force, vec![[4.0, 0.0]; 3]);
+        assert_eq!(fresh.offset, vec![[1.0, 0.0]; 3]);
+    }
+
+    #[test]
+    fn dropping_steps_keeps_the_later_rows_of_the_rollout_and_its_jacobian() {
+        // 3 steps, 2 outputs, 2 columns.
+        let s = Sensitivity {
+            nominal: vec![0.0, 1.0, 2.0, 3.0, 4.0, 5.0],
+            jacobian: (0..12).map(|v| v as f32).collect(),
+        };
+        let d = drop_steps(s, 1, 2);
+        assert_eq!(d.nominal, vec![2.0, 3.0, 4.0, 5.0]);
+        assert_eq!(d.jacobian, (4..12).map(|v| v as f32).collect::<Vec<_>>());
+    }
+}
