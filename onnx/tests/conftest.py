@@ -11,19 +11,19 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def bvip_binary():
-    """The bvip CLI: $BVIP_BIN, else the workspace's debug or release build. The README's test command
+    """The bvip CLI: $BVIP_BIN, else the workspace's release or debug build. The README's test command
     builds it before these tests run; a missing binary is an error, not a skip."""
     env = os.environ.get("BVIP_BIN")
     if env:
         return Path(env).resolve()
-    for profile in ("debug", "release"):
+    for profile in ("release", "debug"):
         p = ROOT / "target" / profile / "bvip"
         if p.exists():
             return p
     found = shutil.which("bvip")
     if found:
         return Path(found)
-    raise RuntimeError("no bvip binary: run `cargo build --workspace --bins` first, or set BVIP_BIN")
+    raise RuntimeError("no bvip binary: run `cargo build --release --workspace --bins` first, or set BVIP_BIN")
 
 
 def make_dataset(out, protocol, people, minutes, seed=1, held_out=False):

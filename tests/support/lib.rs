@@ -21,7 +21,7 @@ pub fn bin(name: &str) -> PathBuf {
     let path = bin_dir().join(name);
     assert!(
         path.is_file(),
-        "{} is missing: build the binaries first (`cargo build --workspace --bins`)",
+        "{} is missing: build the binaries of this profile first (`cargo build [--release] --workspace --bins`)",
         path.display()
     );
     path
