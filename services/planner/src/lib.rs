@@ -51,6 +51,10 @@ pub struct Config {
     /// delay, tension memory and turn time together; with 1 s the fast walkers overshot the path and
     /// wove across it (the `mpc` bench and the closed-loop test, simulated).
     pub return_to_path_s: f64,
+    /// The targets slow to a stop on the goal at this deceleration at most, m/s²; 0 keeps the forecast
+    /// speed to the goal, as the paper's selector does. 0.4: a gentle stop; with no slowing the person
+    /// overshot the goal and circled it (`bvip up`, simulated).
+    pub goal_decel_mps2: f64,
 }
 
 impl Default for Config {
@@ -68,6 +72,7 @@ impl Default for Config {
             min_speed_mps: 0.3,
             replan_off_path_m: 1.5,
             return_to_path_s: 2.0,
+            goal_decel_mps2: 0.4,
         }
     }
 }
@@ -92,6 +97,7 @@ impl Config {
             ("planner.clearance_weight", self.clearance_weight),
             ("planner.min_speed_mps", self.min_speed_mps),
             ("planner.return_to_path_s", self.return_to_path_s),
+            ("planner.goal_decel_mps2", self.goal_decel_mps2),
         ];
         for (key, v) in positive {
             if !(v.is_finite() && v > 0.0) {

@@ -92,7 +92,8 @@ fn finite_xy(v: Option<msgs::Vec2>, what: &str) -> Result<(f64, f64), CoreError>
 impl PlannerCore {
     /// A core with no map yet.
     pub fn new(config: Config) -> Self {
-        let selector = WaypointSelector::with_return_time(config.return_to_path_s);
+        let selector = WaypointSelector::with_return_time(config.return_to_path_s)
+            .braking_to_goal(config.goal_decel_mps2);
         Self {
             config,
             map: None,

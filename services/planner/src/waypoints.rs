@@ -123,6 +123,9 @@ pub struct WaypointSelector {
     lost_m: f64,
     /// Return time τ to the path, s; 0 puts every target on the path (the paper's selector).
     return_time_s: f64,
+    /// The targets slow to a stop on the goal at this deceleration at most, m/s²; 0 keeps the forecast
+    /// speed to the goal (the paper's selector).
+    goal_decel_mps2: f64,
 }
 
 impl Default for WaypointSelector {
@@ -134,6 +137,7 @@ impl Default for WaypointSelector {
             ahead_m: 3.0,
             lost_m: 1.0,
             return_time_s: 0.0,
+            goal_decel_mps2: 0.0,
         }
     }
 }
@@ -149,6 +153,21 @@ impl WaypointSelector {
                 0.0
             },
             ..Self::default()
+        }
+    }
+
+    /// This selector with targets that slow to a stop on the goal at `decel_mps2` at most: a person
+    /// answers a drop in the pull only after their reaction delay and tension memory, so targets that
+    /// keep the forecast speed to the goal and stop there dead are met by an overshoot (0, negative or
+    /// not finite: no slowing).
+    pub fn braking_to_goal(self, decel_mps2: f64) -> Self {
+        Self {
+            goal_decel_mps2: if decel_mps2.is_finite() {
+                decel_mps2.max(0.0)
+            } else {
+                0.0
+            },
+            ..self
         }
     }
 
@@ -201,7 +220,14 @@ impl WaypointSelector {
         let targets = speeds_mps
             .iter()
             .enumerate()
-            .map(|(k, v)| {
+            .map(|(k, &v)| {
+                let a = self.goal_decel_mps2;
+                // v² = 2 a d to stop on the goal, plus a T so that the last steps still arrive.
+                let v = if a > 0.0 {
+                    v.min((2.0 * a * (length - s)).sqrt() + a * step_s)
+                } else {
+                    v
+                };
                 s = (s + v * step_s).min(length);
                 let t_s = (k + 1) as f64 * step_s;
                 let p = path.sample(s);
@@ -291,6 +317,36 @@ mod tests {
         assert!(got.targets.iter().all(|t| t.y_m.abs() < 1e-12));
         assert_eq!(
             WaypointSelector::with_return_time(f64::NAN).return_time_s,
+            0.0
+        );
+    }
+
+    #[test]
+    fn braking_targets_slow_to_a_stop_on_the_goal() {
+        let path = line(5.0);
+        let mut sel = WaypointSelector::default().braking_to_goal(0.5);
+        // 1 m/s forecast, 2 m before the goal: the braking distance at 0.5 m/s² is 1 m.
+        let got = sel.select(&path, (3.0, 0.0), &[1.0; 200], 0.02).unwrap();
+        let mut prev = 3.0;
+        for t in &got.targets {
+            let v = (t.s_m - prev) / 0.02;
+            let cap = (2.0 * 0.5 * (5.0 - prev)).sqrt() + 0.5 * 0.02;
+            assert!(v <= 1.0 + 1e-9 && v <= cap + 1e-9, "{t:?}: {v} m/s");
+            prev = t.s_m;
+        }
+        // The forecast speed until the braking distance, slower after it, and on the goal in the end.
+        let at = |t_s: f64| got.targets[(t_s / 0.02) as usize - 1].s_m;
+        assert!((at(0.5) - 3.5).abs() < 1e-9, "{}", at(0.5));
+        assert!(at(1.5) < 4.5 && at(1.5) > 4.0, "{}", at(1.5));
+        assert!(got.ends_at_goal, "{:?}", got.targets.last());
+        // Without braking, the forecast speed to the goal.
+        let mut paper = WaypointSelector::default();
+        let got = paper.select(&path, (3.0, 0.0), &[1.0; 200], 0.02).unwrap();
+        assert!((got.targets[74].s_m - 4.5).abs() < 1e-9);
+        assert_eq!(
+            WaypointSelector::default()
+                .braking_to_goal(f64::NAN)
+                .goal_decel_mps2,
             0.0
         );
     }
