@@ -7,6 +7,8 @@
 
 use std::ops::Range;
 
+use bvip_msgs as msgs;
+use bvip_predictor::features;
 use bvip_predictor::online::OnlinePredictor;
 use bvip_predictor::rollout::{Sensitivity, sensitivity_window};
 
@@ -35,6 +37,25 @@ pub struct Now {
     pub command: [f64; 3],
     /// The leash's force on the robot, body frame, N (held over the robot's horizon).
     pub force_on_robot: [f64; 2],
+}
+
+impl Now {
+    /// From the located person and robot, the leash, and the command being executed.
+    pub fn from_states(
+        person: &msgs::HumanState,
+        robot: &msgs::RobotState,
+        leash: &msgs::LeashState,
+        command: [f64; 3],
+    ) -> Self {
+        let x0 = person.position.unwrap_or_default();
+        let pose = robot.pose.unwrap_or_default();
+        Self {
+            force: features::force_on_human_map(leash, pose.yaw).into(),
+            offset: [pose.x - x0.x, pose.y - x0.y],
+            command,
+            force_on_robot: features::force_on_robot_body(leash).into(),
+        }
+    }
 }
 
 /// The horizons and blocks of the two planners, and the HMP's linearisation floor.

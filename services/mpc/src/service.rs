@@ -1,9 +1,11 @@
 //! The MPC service without a bus: the waypoints, the person, the robot, the leash and the map in; every
 //! control period the human then the robot motion planner, and the commands out, with the fallbacks.
 //!
-//! Each period is one real-time iteration: the models are linearised along the previous plan shifted
-//! by one step (rollout sensitivities to move-blocked inputs, batched; the HMP about at least
-//! `linearisation_force_min_n`), the human subproblem over M_h and the robot's over the first M_r of
+//! Each period is one real-time iteration in two phases: the models are linearised along the previous
+//! plan shifted by one step (rollout sensitivities to move-blocked inputs, batched; the HMP about at
+//! least `linearisation_force_min_n`; see [`crate::linearise`]) — by [`MpcCore::prepare`] right after
+//! the previous period's commands, or by the period itself when that preparation does not apply —
+//! then, on the fresh sample, the human subproblem over M_h and the robot's over the first M_r of
 //! its targets are solved once, and the first step is commanded, with the tension at F_min while the
 //! measured leash pulls more than `pull_off_way_max_rad` off the person's way. A period that fails (a
 //! model error, an infeasible or timed-out solve, a non-finite value) never reaches the motors: the
@@ -18,7 +20,6 @@ use std::time::Instant;
 
 use bvip_msgs as msgs;
 use bvip_predictor::contract::STEP_S;
-use bvip_predictor::features;
 use bvip_predictor::rollout::Sensitivity;
 use bvip_predictor::service::PredictorCore;
 use bvip_predictor::sidecar::ModelError;
@@ -258,15 +259,8 @@ impl MpcCore {
         ) else {
             return;
         };
-        let x0 = person.position.unwrap_or_default();
-        let pose = robot_state.pose.unwrap_or_default();
-        let force_on_robot: [f64; 2] = features::force_on_robot_body(leash).into();
-        let now = Now {
-            force: features::force_on_human_map(leash, pose.yaw).into(),
-            offset: [pose.x - x0.x, pose.y - x0.y],
-            command: self.command_now,
-            force_on_robot,
-        };
+        let now = Now::from_states(person, robot_state, leash, self.command_now);
+        let force_on_robot = now.force_on_robot;
         let shape = self.shape();
         let nominals = nominals(Some(plan.as_previous()), &now, &shape);
         let sent = self.command_now;
@@ -536,18 +530,8 @@ impl MpcCore {
             .collect();
         let x0 = person.position.unwrap_or_default();
         let pose = robot_state.pose.unwrap_or_default();
-        let force_now = {
-            let (fx, fy) = features::force_on_human_map(leash, pose.yaw);
-            [fx, fy]
-        };
-        let offset_now = [pose.x - x0.x, pose.y - x0.y];
-
-        let now = Now {
-            force: force_now,
-            offset: offset_now,
-            command: self.command_now,
-            force_on_robot: features::force_on_robot_body(leash).into(),
-        };
+        let now = Now::from_states(person, robot_state, leash, self.command_now);
+        let (force_now, offset_now) = (now.force, now.offset);
         // The linearisation made ahead for this period when it follows the plan this period would
         // follow and the histories grew by exactly the one step it foresaw; else one made now.
         let counters = self.models.counters();
