@@ -12,8 +12,10 @@ bins=(bvip bvip-gateway bvip-mapping bvip-planner bvip-predictor bvip-mpc)
 if [[ "${BVIP_SKIP_CARGO:-0}" != 1 ]]; then
   cargo build --release --workspace --bins
 fi
+# Cargo's target directory: CARGO_TARGET_DIR when set (a shared one), else the checkout's own.
+release="${CARGO_TARGET_DIR:-target}/release"
 for b in "${bins[@]}"; do
-  [[ -x "target/release/$b" ]] || { echo "build-image: target/release/$b is missing" >&2; exit 1; }
+  [[ -x "$release/$b" ]] || { echo "build-image: $release/$b is missing" >&2; exit 1; }
 done
 
 stage=$(mktemp -d)
@@ -21,10 +23,10 @@ trap 'rm -rf "$stage"' EXIT
 install -d "$stage/usr/local/bin" "$stage/opt/bvip/onnx" "$stage/opt/bvip/deploy" "$stage/etc"
 install -d -m 1777 "$stage/tmp"
 for b in "${bins[@]}"; do
-  install -m 0755 "target/release/$b" "$stage/usr/local/bin/$b"
+  install -m 0755 "$release/$b" "$stage/usr/local/bin/$b"
 done
 # The libraries the binaries load (libc, libm, libgcc_s) and the loader, at the paths they are linked to.
-libs=$(for b in "${bins[@]}"; do ldd "target/release/$b"; done |
+libs=$(for b in "${bins[@]}"; do ldd "$release/$b"; done |
   awk '$2 == "=>" && $3 ~ /^\// { print $3 } $1 ~ /^\// { print $1 }' | sort -u)
 for lib in $libs; do
   cp -L --parents "$lib" "$stage"
