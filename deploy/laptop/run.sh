@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The laptop's half as plain processes: a Zenoh router listening on port 7447 of every interface (the
 # robot connects to it), then mapping, planner, predictor and mpc as its clients. Binaries from PATH, else
-# from target/release. Ctrl-C stops them all. Then, from any shell:
+# from target/release (under CARGO_TARGET_DIR when set). Ctrl-C stops them all. Then, from any shell:
 #   bvip --tls deploy/tls/certs/laptop --mode client --connect quic/localhost:7447 guide --goal 17.5,5.0
 # The link is mutual TLS (Zenoh's QUIC transport, UDP) with the router's access control, the bundles from
 # deploy/tls/make-certs.sh in BVIP_CERTS (default deploy/tls/certs); BVIP_LINK=tcp runs it unsecured (a
@@ -10,7 +10,7 @@ set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 deploy="$(dirname "$here")"
 root="$(dirname "$deploy")"
-PATH="$PATH:$root/target/release"
+PATH="$PATH:${CARGO_TARGET_DIR:-$root/target}/release"
 export BVIP_CONFIG="${BVIP_CONFIG:-$deploy/bvip.toml}"
 export BVIP_MAPPING__MAP="${BVIP_MAPPING__MAP:-$deploy/maps/hall.yaml}"
 export BVIP_PREDICTOR__MODELS_DIR="$root/onnx/models" BVIP_MPC__MODELS_DIR="$root/onnx/models"

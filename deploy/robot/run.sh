@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The robot's half as a plain process: the gateway (simulation backend, the default scenario), a Zenoh
 # client of the laptop's router at BVIP_LAPTOP (deploy/robot/.env, or the environment). Binaries from
-# PATH, else from target/release. Every figure it reports is simulated. The link is mutual TLS (Zenoh's
+# PATH, else from target/release (under CARGO_TARGET_DIR when set). Every figure it reports is simulated. The link is mutual TLS (Zenoh's
 # QUIC transport, UDP) with the robot's bundle (BVIP_CERTS/robot, default deploy/tls/certs/robot, from
 # deploy/tls/make-certs.sh on the laptop); BVIP_LINK=tcp runs it unsecured (a closed network only).
 # BVIP_PORT: the router's port if not 7447.
@@ -12,7 +12,7 @@ if [ -z "${BVIP_LAPTOP:-}" ]; then
   # shellcheck source=/dev/null
   . "$here/.env"
 fi
-PATH="$PATH:$(dirname "$deploy")/target/release"
+PATH="$PATH:${CARGO_TARGET_DIR:-$(dirname "$deploy")/target}/release"
 export BVIP_CONFIG="${BVIP_CONFIG:-$deploy/bvip.toml}"
 export BVIP_GATEWAY__SIM__MAP="${BVIP_GATEWAY__SIM__MAP:-$deploy/maps/hall.yaml}"
 export BVIP_GATEWAY__SIM__PERSON="${BVIP_PERSON:-v05}"
