@@ -16,8 +16,10 @@ def bvip_binary():
     env = os.environ.get("BVIP_BIN")
     if env:
         return Path(env).resolve()
+    # Cargo's target directory: CARGO_TARGET_DIR when set (relative to the workspace), else target/.
+    target = ROOT / os.environ.get("CARGO_TARGET_DIR", "target")
     for profile in ("release", "debug"):
-        p = ROOT / "target" / profile / "bvip"
+        p = target / profile / "bvip"
         if p.exists():
             return p
     found = shutil.which("bvip")
