@@ -143,6 +143,17 @@ pub struct Ahead {
     pub robot_row: [f64; 5],
 }
 
+impl Ahead {
+    /// The step after `now` under the pull `force` (map frame, N) and the command being executed.
+    pub fn after(now: &Now, force: [f64; 2]) -> Self {
+        let (u, f) = (now.command, now.force_on_robot);
+        Self {
+            force,
+            robot_row: [u[0], u[1], u[2], f[0], f[1]],
+        }
+    }
+}
+
 /// The HMP's sensitivity over M_h and the RDM's over M_r along `nominals`, each model from its own
 /// history, `ahead` rows further on when given. The RDM runs on a second thread beside the HMP: the
 /// two largest costs of a period. An error names the model.

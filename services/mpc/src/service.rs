@@ -74,9 +74,6 @@ impl StepPlan {
 struct Prepared {
     /// The period it was made after.
     period: u64,
-    /// The models' row counts it was made at.
-    hmp_rows: u64,
-    rdm_rows: u64,
     nominals: Nominals,
     sens_h: Sensitivity,
     sens_r: Sensitivity,
@@ -137,6 +134,10 @@ fn pulls_off_way(
     }
     let cos = (way[0] * pull[0] + way[1] * pull[1]) / (nw * np);
     cos < max_rad.cos()
+}
+
+fn norm(v: &[f64; 2]) -> f64 {
+    v[0].hypot(v[1])
 }
 
 fn finite(values: impl IntoIterator<Item = f64>) -> bool {
@@ -259,28 +260,13 @@ impl MpcCore {
         ) else {
             return;
         };
+        // `command_now` is the command just sent; the pull is the one just commanded.
         let now = Now::from_states(person, robot_state, leash, self.command_now);
-        let force_on_robot = now.force_on_robot;
         let shape = self.shape();
         let nominals = nominals(Some(plan.as_previous()), &now, &shape);
-        let sent = self.command_now;
         let pull = plan.forces[0];
-        let ahead = Ahead {
-            force: if plan.hold_pull {
-                let n = pull[0].hypot(pull[1]).max(1e-9);
-                let f_min = self.config.human.force_min_n;
-                [f_min * pull[0] / n, f_min * pull[1] / n]
-            } else {
-                pull
-            },
-            robot_row: [
-                sent[0],
-                sent[1],
-                sent[2],
-                force_on_robot[0],
-                force_on_robot[1],
-            ],
-        };
+        let scale = self.tension_n(plan, 0) / norm(&pull).max(1e-9);
+        let ahead = Ahead::after(&now, [pull[0] * scale, pull[1] * scale]);
         let Ok((sens_h, sens_r)) = linearise(
             self.models.hmp(),
             self.models.rdm(),
@@ -290,11 +276,8 @@ impl MpcCore {
         ) else {
             return;
         };
-        let counters = self.models.counters();
         self.prepared = Some(Prepared {
             period: self.periods,
-            hmp_rows: counters.hmp_rows,
-            rdm_rows: counters.rdm_rows,
             nominals,
             sens_h,
             sens_r,
@@ -415,6 +398,15 @@ impl MpcCore {
         }
     }
 
+    /// The tension `plan` commands at step `from`, N: F_min while it holds the pull off.
+    fn tension_n(&self, plan: &StepPlan, from: usize) -> f64 {
+        if plan.hold_pull {
+            self.config.human.force_min_n
+        } else {
+            norm(&plan.forces[from])
+        }
+    }
+
     /// The commands of `plan` from step `from` on (0 for a fresh plan, its age for a fallback).
     fn commands_from(
         &self,
@@ -444,14 +436,9 @@ impl MpcCore {
                 })
                 .collect(),
         };
-        let norm = |v: &[f64; 2]| v[0].hypot(v[1]);
         let leash = msgs::LeashCommand {
             header: None,
-            target_tension_n: if plan.hold_pull {
-                self.config.human.force_min_n
-            } else {
-                norm(&plan.forces[from])
-            },
+            target_tension_n: self.tension_n(plan, from),
             // No payout limit below the leash's own (0): the robot's motion makes the planned offset
             // and the tension loop keeps the line taut. A limit at the planned offset made the line a
             // rod tying the person to the robot's overshoots (issue 10's note, session 15).
@@ -532,14 +519,13 @@ impl MpcCore {
         let pose = robot_state.pose.unwrap_or_default();
         let now = Now::from_states(person, robot_state, leash, self.command_now);
         let (force_now, offset_now) = (now.force, now.offset);
-        // The linearisation made ahead for this period when it follows the plan this period would
-        // follow and the histories grew by exactly the one step it foresaw; else one made now.
-        let counters = self.models.counters();
-        let ahead = self.prepared.take().filter(|p| {
-            p.period + 1 == self.periods
-                && p.hmp_rows + 1 == counters.hmp_rows
-                && p.rdm_rows + 1 == counters.rdm_rows
-        });
+        // The linearisation made ahead for this period when it was made right after the previous
+        // one; else one made now. Then the histories grew by exactly the step it foresaw: this
+        // period's sample, which gave both models a row (`sampled`, checked above) after no other.
+        let ahead = self
+            .prepared
+            .take()
+            .filter(|p| p.period + 1 == self.periods);
         let (nom, sens_h, sens_r) = match ahead {
             Some(p) => {
                 status.linearised_ahead = true;

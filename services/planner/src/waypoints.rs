@@ -110,6 +110,11 @@ pub fn project(path: &Spline, point: (f64, f64), window: Option<(f64, f64)>) -> 
     }
 }
 
+/// `v` when it is a positive number, else 0 (the selector's settings: 0 turns a behaviour off).
+fn zero_unless_positive(v: f64) -> f64 {
+    if v.is_finite() { v.max(0.0) } else { 0.0 }
+}
+
 /// The waypoint selector, keeping the last projection so that the person's progress is followed along the
 /// path (a path passing near itself cannot make the projection jump).
 #[derive(Debug, Clone)]
@@ -147,11 +152,7 @@ impl WaypointSelector {
     /// target on the path; negative or not finite is taken as 0).
     pub fn with_return_time(return_time_s: f64) -> Self {
         Self {
-            return_time_s: if return_time_s.is_finite() {
-                return_time_s.max(0.0)
-            } else {
-                0.0
-            },
+            return_time_s: zero_unless_positive(return_time_s),
             ..Self::default()
         }
     }
@@ -162,11 +163,7 @@ impl WaypointSelector {
     /// not finite: no slowing).
     pub fn braking_to_goal(self, decel_mps2: f64) -> Self {
         Self {
-            goal_decel_mps2: if decel_mps2.is_finite() {
-                decel_mps2.max(0.0)
-            } else {
-                0.0
-            },
+            goal_decel_mps2: zero_unless_positive(decel_mps2),
             ..self
         }
     }
