@@ -193,6 +193,14 @@ fn full_plan_on_willow(data: &std::path::Path, case: &Case, report: &mut Report)
     let params = bvip_planner::Config::default().plan_params();
     let mut planner = GlobalPlanner::new(&raw, &params);
     let (mut total, mut dijkstra, mut rest, mut ratio) = (vec![], vec![], vec![], vec![]);
+    // The least clearance along each path, against the least along its grid path (what the
+    // clearance-weighted Dijkstra kept, up to the cost radius): how much the smoothing gave away.
+    let mut least_clearance = vec![];
+    let least_along = |planner: &GlobalPlanner, points: &mut dyn Iterator<Item = (f64, f64)>| {
+        points
+            .filter_map(|(x, y)| planner.clearance_at(x, y))
+            .fold(f64::INFINITY, f64::min)
+    };
     for &(a, b) in &case.queries {
         let (pa, pb) = (raw.cell_center(a.0, a.1), raw.cell_center(b.0, b.1));
         let t = Instant::now();
@@ -203,16 +211,28 @@ fn full_plan_on_willow(data: &std::path::Path, case: &Case, report: &mut Report)
         dijkstra.push(plan.times.dijkstra_ms);
         rest.push(plan.times.smooth_ms + plan.times.spline_ms);
         ratio.push(plan.length_m() / plan.raw_length_m);
+        let path = least_along(&planner, &mut plan.samples(0.05).iter().map(|p| (p.x, p.y)));
+        let cells = least_along(
+            &planner,
+            &mut plan.cells.iter().map(|&(c, r)| raw.cell_center(c, r)),
+        );
+        least_clearance.push(path / cells.min(params.clearance_cost_radius_m));
     }
-    let (t, d, r, q) = (
+    let (t, d, r, q, c) = (
         summarize(&total).unwrap(),
         summarize(&dijkstra).unwrap(),
         summarize(&rest).unwrap(),
         summarize(&ratio).unwrap(),
+        summarize(&least_clearance).unwrap(),
     );
+    let lowest = least_clearance
+        .iter()
+        .copied()
+        .fold(f64::INFINITY, f64::min);
     println!(
         "  willow_garage plan + smooth + spline ({} queries, robot radius {} m): p50 {:.2} ms p99 {:.2} ms \
-         (Dijkstra p50 {:.2} ms, smoothing + spline p50 {:.2} ms); spline / raw length p50 {:.3}, max {:.3}",
+         (Dijkstra p50 {:.2} ms, smoothing + spline p50 {:.2} ms); spline / raw length p50 {:.3}, max {:.3}; \
+         least clearance along the spline / along the grid path (capped at the cost radius) p50 {:.3}, min {:.3}",
         case.queries.len(),
         params.radius_m,
         t.p50,
@@ -220,10 +240,14 @@ fn full_plan_on_willow(data: &std::path::Path, case: &Case, report: &mut Report)
         d.p50,
         r.p50,
         q.p50,
-        q.max
+        q.max,
+        c.p50,
+        lowest
     );
     report.set_summary("willow_plan_ms", &t);
     report.set_summary("willow_plan_dijkstra_ms", &d);
     report.set_summary("willow_plan_smooth_spline_ms", &r);
     report.set_summary("willow_spline_over_raw", &q);
+    report.set_summary("willow_least_clearance_over_grid_path", &c);
+    report.set("willow_least_clearance_over_grid_path_min", lowest);
 }

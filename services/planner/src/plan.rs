@@ -8,7 +8,7 @@ use bvip_grid::inflate::{Inflated, inflate};
 use bvip_grid::{Grid, line};
 
 use crate::dijkstra::{Dijkstra, SearchError};
-use crate::smooth::{lops, wrps};
+use crate::smooth::{KeepClearance, lops, wrps};
 use crate::spline::{PathPoint, Spline};
 
 /// Arc-length step of the clearance check, in cells: consecutive check points are joined by a supercover
@@ -109,6 +109,8 @@ pub struct GlobalPlanner {
     inflated: Inflated,
     search: Dijkstra,
     knot_spacing_m: f64,
+    /// The most clearance a WRPS shortcut keeps, m: the clearance cost radius, 0 without that cost.
+    shortcut_clearance_m: f64,
 }
 
 /// How the planner treats a map.
@@ -141,6 +143,11 @@ impl GlobalPlanner {
             inflated,
             search,
             knot_spacing_m: params.knot_spacing_m.max(grid.resolution_m()),
+            shortcut_clearance_m: if params.clearance_weight > 0.0 {
+                params.clearance_cost_radius_m
+            } else {
+                0.0
+            },
         }
     }
 
@@ -152,6 +159,16 @@ impl GlobalPlanner {
     /// The inflation radius, m.
     pub fn radius_m(&self) -> f64 {
         self.inflated.radius_m
+    }
+
+    /// Clearance of the cell holding `(x_m, y_m)`: the distance from its centre to the nearest
+    /// obstacle cell's centre, m; `None` off the map.
+    pub fn clearance_at(&self, x_m: f64, y_m: f64) -> Option<f64> {
+        let grid = &self.inflated.grid;
+        let (c, r) = grid.cell_of(x_m, y_m);
+        grid.index(c, r)
+            .and_then(|i| self.inflated.clearance_m.get(i))
+            .map(|&d| f64::from(d))
     }
 
     /// Spline knots for the kept cell indices, and the kept segment each spline piece belongs to.
@@ -230,7 +247,12 @@ impl GlobalPlanner {
         let cells = found.cells;
         let after_lops = lops(&cells);
         let kept_after_lops = after_lops.len();
-        let mut kept = wrps(grid, &cells, after_lops);
+        // Shortcuts keep the clearance the clearance cost bought the path (none without that cost).
+        let keep = KeepClearance {
+            clearance_m: &self.inflated.clearance_m,
+            cap_m: self.shortcut_clearance_m,
+        };
+        let mut kept = wrps(grid, &cells, after_lops, Some(keep));
         let kept_after_wrps = kept.len();
         let t2 = Instant::now();
         let centre = |c: (i64, i64)| grid.cell_center(c.0, c.1);
