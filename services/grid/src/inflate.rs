@@ -52,6 +52,14 @@ pub fn inflate(grid: &Grid, radius_m: f64) -> Inflated {
 }
 
 impl Inflated {
+    /// Clearance of cell (`col`, `row`), m; `None` off the grid.
+    pub fn clearance_at(&self, col: i64, row: i64) -> Option<f64> {
+        self.grid
+            .index(col, row)
+            .and_then(|i| self.clearance_m.get(i))
+            .map(|&d| f64::from(d))
+    }
+
     /// Clearance cost of a cell in [0, 1]: 1 within the inflation radius, falling linearly to 0 at
     /// `cost_radius_m` of clearance (a planner adds `weight * cost` per metre to prefer wide berths).
     pub fn cost(&self, index: usize, cost_radius_m: f64) -> f64 {

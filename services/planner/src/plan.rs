@@ -164,11 +164,8 @@ impl GlobalPlanner {
     /// Clearance of the cell holding `(x_m, y_m)`: the distance from its centre to the nearest
     /// obstacle cell's centre, m; `None` off the map.
     pub fn clearance_at(&self, x_m: f64, y_m: f64) -> Option<f64> {
-        let grid = &self.inflated.grid;
-        let (c, r) = grid.cell_of(x_m, y_m);
-        grid.index(c, r)
-            .and_then(|i| self.inflated.clearance_m.get(i))
-            .map(|&d| f64::from(d))
+        let (c, r) = self.inflated.grid.cell_of(x_m, y_m);
+        self.inflated.clearance_at(c, r)
     }
 
     /// Spline knots for the kept cell indices, and the kept segment each spline piece belongs to.
@@ -249,7 +246,7 @@ impl GlobalPlanner {
         let kept_after_lops = after_lops.len();
         // Shortcuts keep the clearance the clearance cost bought the path (none without that cost).
         let keep = KeepClearance {
-            clearance_m: &self.inflated.clearance_m,
+            inflated: &self.inflated,
             cap_m: self.shortcut_clearance_m,
         };
         let mut kept = wrps(grid, &cells, after_lops, Some(keep));

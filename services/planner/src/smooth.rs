@@ -13,6 +13,7 @@
 //!
 //! Both return indices into the grid path, so that the spline can later reinsert dropped cells.
 
+use bvip_grid::inflate::Inflated;
 use bvip_grid::{Grid, line};
 
 /// LOPS: indices of the grid path's start, end and turning points.
@@ -33,17 +34,23 @@ pub fn lops(cells: &[(i64, i64)]) -> Vec<usize> {
     kept
 }
 
+/// True when the straight segment between the centres of cells `a` and `b` touches only cells that
+/// pass `ok` (a supercover line: no touched cell is skipped).
+fn touches_only(a: (i64, i64), b: (i64, i64), ok: impl FnMut(i64, i64) -> bool) -> bool {
+    let centre = |c: (i64, i64)| (c.0 as f64 + 0.5, c.1 as f64 + 0.5);
+    line::supercover(centre(a), centre(b), ok)
+}
+
 /// True when the straight segment between the centres of cells `a` and `b` touches only passable cells.
 pub fn line_of_sight(grid: &Grid, a: (i64, i64), b: (i64, i64)) -> bool {
-    let centre = |c: (i64, i64)| (c.0 as f64 + 0.5, c.1 as f64 + 0.5);
-    line::supercover(centre(a), centre(b), |c, r| grid.is_passable(c, r))
+    touches_only(a, b, |c, r| grid.is_passable(c, r))
 }
 
 /// The clearance a WRPS shortcut must keep.
 #[derive(Debug, Clone, Copy)]
 pub struct KeepClearance<'a> {
-    /// Clearance of every cell of the grid, m (`bvip_grid::inflate::Inflated::clearance_m`).
-    pub clearance_m: &'a [f32],
+    /// The inflated grid WRPS runs on, with every cell's clearance.
+    pub inflated: &'a Inflated,
     /// A shortcut keeps the least clearance of the grid path it replaces, but never more than this, m.
     pub cap_m: f64,
 }
@@ -51,30 +58,29 @@ pub struct KeepClearance<'a> {
 impl KeepClearance<'_> {
     /// True when the segment from cell `a` to cell `b` touches only passable cells whose clearance is
     /// at least `required_m` less one cell (a supercover line touches cells up to a cell off it).
-    fn sees(&self, grid: &Grid, a: (i64, i64), b: (i64, i64), required_m: f64) -> bool {
+    fn sees(&self, a: (i64, i64), b: (i64, i64), required_m: f64) -> bool {
+        let grid = &self.inflated.grid;
         let floor_m = required_m - grid.resolution_m();
-        let centre = |c: (i64, i64)| (c.0 as f64 + 0.5, c.1 as f64 + 0.5);
-        line::supercover(centre(a), centre(b), |c, r| {
+        touches_only(a, b, |c, r| {
             grid.is_passable(c, r)
-                && grid
-                    .index(c, r)
-                    .and_then(|i| self.clearance_m.get(i))
-                    .is_some_and(|&d| f64::from(d) >= floor_m)
+                && self
+                    .inflated
+                    .clearance_at(c, r)
+                    .is_some_and(|d| d >= floor_m)
         })
     }
 
     /// The clearance a shortcut over `path` must keep, m.
-    fn required_m(&self, grid: &Grid, path: &[(i64, i64)]) -> f64 {
+    fn required_m(&self, path: &[(i64, i64)]) -> f64 {
         path.iter()
-            .filter_map(|&(c, r)| grid.index(c, r).and_then(|i| self.clearance_m.get(i)))
-            .map(|&d| f64::from(d))
+            .filter_map(|&(c, r)| self.inflated.clearance_at(c, r))
             .fold(self.cap_m, f64::min)
     }
 }
 
 /// WRPS: from the kept indices `kept` into `cells`, drops every point whose neighbours see each other
-/// on `grid` (and, with `keep`, keep the clearance of the cells between them), until a pass changes
-/// nothing. The first and last points always stay.
+/// on `grid` (with `keep`, on its inflated grid, keeping the clearance of the cells between them),
+/// until a pass changes nothing. The first and last points always stay.
 pub fn wrps(
     grid: &Grid,
     cells: &[(i64, i64)],
@@ -83,12 +89,7 @@ pub fn wrps(
 ) -> Vec<usize> {
     let sees = |from: usize, to: usize| match keep {
         None => line_of_sight(grid, cells[from], cells[to]),
-        Some(k) => k.sees(
-            grid,
-            cells[from],
-            cells[to],
-            k.required_m(grid, &cells[from..=to]),
-        ),
+        Some(k) => k.sees(cells[from], cells[to], k.required_m(&cells[from..=to])),
     };
     loop {
         let before = kept.len();
@@ -160,7 +161,8 @@ mod tests {
                 }
             }
         }
-        let clearance = bvip_grid::inflate::inflate(&g, 0.0).clearance_m;
+        let inflated = bvip_grid::inflate::inflate(&g, 0.0);
+        let clearance = |c: (i64, i64)| inflated.clearance_at(c.0, c.1).unwrap();
         // Along the first corridor's middle line to (10, 3) m, diagonally round the inner corner to
         // (12, 5) m and up the second one's: as a clearance-weighted Dijkstra path rounds it.
         let diagonal = at(2.0);
@@ -171,14 +173,14 @@ mod tests {
             .collect();
         let path_least_m = path
             .iter()
-            .map(|&(c, r)| f64::from(clearance[g.index(c, r).unwrap()]))
+            .map(|&c| clearance(c))
             .fold(f64::INFINITY, f64::min);
         let least_m = |kept: &[usize]| {
             let mut least = f64::INFINITY;
             for w in kept.windows(2) {
                 let centre = |c: (i64, i64)| (c.0 as f64 + 0.5, c.1 as f64 + 0.5);
                 line::supercover(centre(path[w[0]]), centre(path[w[1]]), |c, r| {
-                    least = least.min(f64::from(clearance[g.index(c, r).unwrap()]));
+                    least = least.min(clearance((c, r)));
                     true
                 });
             }
@@ -189,7 +191,7 @@ mod tests {
         assert!(least_m(&plain) < 1.0, "{plain:?}: {}", least_m(&plain));
         // Keeping the path's clearance, the shortcuts stay as far from the walls, less a cell.
         let keep = KeepClearance {
-            clearance_m: &clearance,
+            inflated: &inflated,
             cap_m: 5.0,
         };
         let kept = wrps(&g, &path, lops(&path), Some(keep));
