@@ -13,7 +13,7 @@ use bvip_msgs::{self as msgs, GatewayMode, InterventionReason};
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Limits {
-    /// Forward speed limit, m/s (1.2: above guided walking speeds, below the robot's maximum).
+    /// Forward speed limit, m/s (1.5: a fast walker hurried, and a Go1-class robot's top speed).
     pub max_vx_mps: f64,
     /// Lateral speed limit, m/s.
     pub max_vy_mps: f64,
@@ -607,7 +607,8 @@ mod tests {
         let o = s.tick(t, TICK_S);
         assert_eq!((o.twist, o.mode), (Twist::default(), GatewayMode::Idle));
         // Clamped, not rejected, just above the limit.
-        s.on_velocity(&vel(1, t, 1.5), t).unwrap();
+        s.on_velocity(&vel(1, t, 1.25 * Limits::default().max_vx_mps), t)
+            .unwrap();
         assert_eq!(s.count(InterventionReason::VelocityClamped), 1);
         s.on_leash(&leash(1, t, 30.0), t).unwrap();
         assert_eq!(s.count(InterventionReason::TensionClamped), 1);

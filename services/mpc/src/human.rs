@@ -11,7 +11,10 @@
 //!   nominal direction) + ω4 Σ(1 − cos Δθ) ≈ ω4/2 Σ Δθ², Δθ ≈ n̄·Δd / l̄ + ω5 Σ(ē·Δd)² (length
 //!   change), the first differences taken from the force and leash now; + ω_l Σ(ē·d_b − l_ref)² (the
 //!   offset does not enter the tracking term, so without it the length drifts with the robot's lag);
-//!   + ρσ + ρσ².
+//!   then, not in the paper, ω_F Σ(ē·f_b − F_ref)² (a person keeps their pace over a band of pulls,
+//!   so without it the pull drifts within the band and out of it) and ω_⊥ Σ(n_b·f_b)², n_b the normal
+//!   of the person's way from the start of block b to its last waypoint (without it, a person who
+//!   keeps their pace is slowed by turning the pull across their way); and ρσ + ρσ².
 //! - Constraints: ‖f_b‖ ≤ F_max (cone); ē_b·f_b ≥ F_min (the lower bound, convexified on the nominal
 //!   direction: it implies ‖f_b‖ ≥ F_min); the direction turns at most φ_F per step from the current
 //!   pull: ‖f_b‖ cos(k_b φ_F) ≤ ē_now·f_b (cone; the paper's ⟨F_k, F_{k+1}⟩ ≤ φ_F written as a bound
@@ -79,6 +82,13 @@ pub struct HumanWeights {
     pub length_preference: f64,
     /// l_ref: the leash length the planner prefers, m.
     pub length_ref_m: f64,
+    /// Preference for the guiding pull F_ref, per N² (not in the paper's J_h: see `build`).
+    pub pull_preference: f64,
+    /// F_ref: the pull the planner prefers when the waypoints leave it free, N (the guiding pull).
+    pub pull_ref_n: f64,
+    /// Penalty of the pull's component across the person's way (from them to their waypoint at the
+    /// end of each block), per N² (not in the paper's J_h: see `build`).
+    pub off_way_pull: f64,
     /// The commanded tension falls to F_min while the leash pulls more than this away from the
     /// direction of the person's waypoints, rad: the person is never pulled hard off their way while
     /// the robot is still moving round to where the plan wants it.
@@ -115,6 +125,9 @@ impl Default for HumanWeights {
             length_change: 1.0,
             length_preference: 1.0,
             length_ref_m: 1.2,
+            pull_preference: 1.0,
+            pull_ref_n: bvip_msgs::defaults::GUIDE_TENSION_N,
+            off_way_pull: 5.0,
             pull_off_way_max_rad: 1.0,
             force_min_n: 2.0,
             force_max_n: bvip_msgs::defaults::LEASH_MAX_TENSION_N,
@@ -320,6 +333,10 @@ pub fn build(
             -w.length_ref_m,
             &[(di(k), d_dir[0]), (di(k) + 1, d_dir[1])],
         );
+        // A person keeps their own pace under any pull between their pickup and their comfortable
+        // tension, so there the waypoints (spaced by that pace) are met by many pulls: prefer a light
+        // one, or the pull wanders within the band and hurries them when it leaves it.
+        cost.square(w.pull_preference, -w.pull_ref_n, &mag[..2]);
     }
     cost.linear(sigma, w.slack_penalty);
     cost.square(w.slack_penalty, 0.0, &[(sigma, 1.0)]);
@@ -334,6 +351,26 @@ pub fn build(
     // The first and the last step of each block.
     let first = |k: usize| ranges[k].start;
     let last = |k: usize| ranges.get(k + 1).map_or(m, |r| r.start) - 1;
+    // Where a person keeps their own pace whatever the pull's strength, turning the pull across their
+    // way is the one lever left to slow them to waypoints a little behind: it swings the robot aside and
+    // the leash off the way. Pull along the way instead, and let the waypoints follow their pace.
+    for k in 0..b {
+        let from = if first(k) == 0 {
+            problem.position
+        } else {
+            persons[first(k) - 1].0
+        };
+        let to = problem.waypoints[last(k)];
+        let way = [to[0] - from[0], to[1] - from[1]];
+        if norm(way) > 0.05 {
+            let along = unit(way, e_now);
+            cost.square(
+                w.off_way_pull,
+                0.0,
+                &[(fi(k), -along[1]), (fi(k) + 1, along[0])],
+            );
+        }
+    }
     for (k, &e) in e_nom.iter().enumerate() {
         let f = (fi(k), fi(k) + 1);
         let d = (di(k), di(k) + 1);
@@ -495,7 +532,12 @@ pub(crate) mod tests {
         let offsets = vec![[1.2, 0.0]; b];
         let (v, j) = toy(m, b, &nominal, [1.0, 0.0]);
         let problem = walking([0.0, 0.0], &waypoints, &nominal, &offsets, &v, &j);
-        let w = HumanWeights::default();
+        // The paper's J_h: on this short horizon the guiding pull's preference would outweigh the
+        // tracking of a person whose speed is their pull (its own test is below).
+        let w = HumanWeights {
+            pull_preference: 0.0,
+            ..HumanWeights::default()
+        };
         let plan = solve(&problem, &w, &OpenSpace);
         // 1 m/s needs 10 N on this person: the plan asks about that, along +x.
         assert!((plan.tension_n() - 10.0).abs() < 0.5, "{:?}", plan.forces);
@@ -531,6 +573,36 @@ pub(crate) mod tests {
             "{}",
             plan.tension_n()
         );
+    }
+
+    #[test]
+    fn a_pull_that_buys_no_speed_eases_towards_the_guiding_pull() {
+        let (m, b) = (25, 5);
+        // A person who keeps 1 m/s whatever the pull (their own pace), on waypoints at that pace.
+        let waypoints: Vec<[f64; 2]> = (1..=m).map(|k| [0.02 * k as f64, 0.0]).collect();
+        let nominal = vec![[10.0, 0.0]; b];
+        let offsets = vec![[1.2, 0.0]; b];
+        let v: Vec<f32> = (0..m).flat_map(|_| [1.0f32, 0.0]).collect();
+        let j = vec![0.0f32; 2 * m * 2 * b];
+        let problem = walking([0.0, 0.0], &waypoints, &nominal, &offsets, &v, &j);
+        let without = HumanWeights {
+            pull_preference: 0.0,
+            ..HumanWeights::default()
+        };
+        let held = solve(&problem, &without, &OpenSpace);
+        for f in &held.forces {
+            assert!((norm(*f) - 10.0).abs() < 0.05, "{:?}", held.forces);
+        }
+        let w = HumanWeights::default();
+        let eased = solve(&problem, &w, &OpenSpace);
+        let tensions: Vec<f64> = eased.forces.iter().map(|f| norm(*f)).collect();
+        assert!(tensions[0] < 10.0 - 0.1, "{tensions:?}");
+        for pair in tensions.windows(2) {
+            assert!(
+                pair[1] < pair[0] && pair[1] > w.pull_ref_n - 1e-3,
+                "{tensions:?}"
+            );
+        }
     }
 
     /// A wall along y, for the tests of both planners.

@@ -104,6 +104,7 @@ impl Config {
             ("mpc.command_valid_for_s", self.command_valid_for_s),
             ("mpc.solve_time_limit_s", self.solve_time_limit_s),
             ("mpc.human.force_max_n", self.human.force_max_n),
+            ("mpc.human.pull_ref_n", self.human.pull_ref_n),
             ("mpc.human.length_max_m", self.human.length_max_m),
             (
                 "mpc.human.linearisation_force_min_n",
@@ -154,6 +155,15 @@ impl Config {
                     "{key} = {blocks}: must be between 1 and its horizon - 1 = {}",
                     horizon - 1
                 ));
+            }
+        }
+        for (key, v) in [
+            ("mpc.human.pull_preference", self.human.pull_preference),
+            ("mpc.human.off_way_pull", self.human.off_way_pull),
+            ("mpc.robot.reverse_max_mps", self.robot.reverse_max_mps),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("{key} = {v}: must be a number of at least 0"));
             }
         }
         if self.human.force_min_n < 0.0 || self.human.force_min_n >= self.human.force_max_n {

@@ -37,6 +37,9 @@ pub struct RobotWeights {
     pub command_change: f64,
     /// u_max: bounds on (vx, vy, wz), m/s and rad/s.
     pub command_max: [f64; 3],
+    /// The fastest the robot backs up, m/s (0.1): a guide leads. Backing towards a person who has just
+    /// been set walking brings them onto the robot.
+    pub reverse_max_mps: f64,
     /// The heading target looks this far along the waypoints, m ([`path_headings`]).
     pub heading_lookahead_m: f64,
     /// r_robot: clearance of the predicted robot centre from obstacles, m (its radius and a margin).
@@ -55,6 +58,7 @@ impl Default for RobotWeights {
             effort: [0.05, 0.2, 0.05],
             command_change: 0.5,
             command_max: bvip_msgs::defaults::ROBOT_MAX_TWIST,
+            reverse_max_mps: 0.1,
             heading_lookahead_m: 0.1,
             obstacle_clearance_m: bvip_msgs::defaults::ROBOT_RADIUS_M + 0.1,
             obstacle_horizon_m: 1.0,
@@ -216,7 +220,12 @@ pub fn build(
                 cost.square(w.command_change, 0.0, &[(i, 1.0), (i - 3, -1.0)]);
             }
             rows.at_least(&[(i, -1.0)], -w.command_max[j]);
-            rows.at_least(&[(i, 1.0)], -w.command_max[j]);
+            let lowest = if j == 0 {
+                w.reverse_max_mps.min(w.command_max[0])
+            } else {
+                w.command_max[j]
+            };
+            rows.at_least(&[(i, 1.0)], -lowest);
         }
     }
     rows.at_least(&[(sigma, 1.0)], 0.0);

@@ -153,6 +153,8 @@ impl MpcCore {
             rdm_model: config.rdm_model,
             horizon_steps: config.horizon_steps,
             input_timeout_s: config.input_timeout_s,
+            // The MPC runs its own rollouts; it never asks for the forecasts.
+            ..bvip_predictor::Config::default()
         })?;
         Ok(Self {
             config,

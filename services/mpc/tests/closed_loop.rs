@@ -13,12 +13,12 @@ mod closed_loop;
 use bvip_mpc::Config;
 
 /// The stated tracking error on the straight track: the person's distance from the path, RMS and
-/// largest, m. Measured (simulated, this loop, 20 s each, release build, the simulator's seeds 1–3):
-/// RMS 0.06–0.63 m, largest 0.14–1.63 m over the five people — the fastest weave across the 8 m hall —
-/// so these bounds say "stays in the hall's middle", not "walks the line". With the planner's return
-/// time at 1 s instead of 2, v08 failed them under all three seeds (RMS 0.80–0.95 m, largest 1.89–2.03).
-const CROSS_TRACK_RMS_M: f64 = 0.75;
-const CROSS_TRACK_MAX_M: f64 = 1.75;
+/// largest, m. Measured (simulated, this loop, 20 s each or to the goal, release build, the simulator's
+/// default seed, 2026-12-18): RMS 0.051-0.149 m, largest 0.098-0.242 m over the five people, the
+/// fastest the widest. Until the person kept their own pace and the pull was kept along their way
+/// (2026-12-18) the fastest wove across the 8 m hall (RMS up to 0.63 m, largest 1.63 m).
+const CROSS_TRACK_RMS_M: f64 = 0.3;
+const CROSS_TRACK_MAX_M: f64 = 0.5;
 
 #[test]
 fn every_plan_in_closed_loop_satisfies_the_constraints() {
@@ -63,7 +63,13 @@ fn every_plan_in_closed_loop_satisfies_the_constraints() {
             person.id,
             &o.violations[..o.violations.len().min(5)]
         );
-        assert!(periods >= 900, "{}: {periods} periods", person.id);
+        // A period every step until the goal or the end (the first steps wait for the models' history).
+        let steps = o.person_track.len() as u64;
+        assert!(
+            periods * 10 >= steps * 9,
+            "{}: {periods} periods in {steps} steps",
+            person.id
+        );
         // Failed periods are served by the fallbacks; they must stay the exception.
         assert!(
             (o.fallbacks + o.stops) * 10 <= periods,

@@ -16,7 +16,14 @@ pub const HORIZON_STEPS: usize = 25;
 pub const HUMAN_HORIZON_STEPS: usize = 75;
 /// The robot's speed limits — forward m/s, sideways m/s, yaw rad/s: the gateway clamps every command to
 /// them and the robot motion planner plans within them, so that what it plans is what is executed.
-pub const ROBOT_MAX_TWIST: [f64; 3] = [1.2, 0.5, 1.5];
+pub const ROBOT_MAX_TWIST: [f64; 3] = [1.5, 0.5, 1.5];
 /// The most tension the leash motor applies, N: the gateway's clamp and the human motion planner's
 /// F_max.
 pub const LEASH_MAX_TENSION_N: f64 = 20.0;
+/// The guiding pull, N (6: over the pull at which any simulated person has picked up their pace, 5 N
+/// at most, and within the comfortable tensions of nearly all; at 5 N the fastest walkers, whose pace
+/// needs 4.6 N, were led at 84 % of it in `bvip up`, simulated):
+/// the pull the human motion planner prefers (F_ref) and the one the person's forecast assumes, so that
+/// the waypoints are spaced by the pace the person walks when guided, not by whatever pull they feel
+/// now (which would make every pace self-consistent).
+pub const GUIDE_TENSION_N: f64 = 6.0;

@@ -46,6 +46,10 @@ pub struct Config {
     pub rdm_model: Architecture,
     /// Steps of each forecast (at the models' step T).
     pub horizon_steps: usize,
+    /// The pull the person's forecast assumes, N, along the leash's direction now: the guiding pull, so
+    /// that the forecast is the pace they walk when guided (their own), whatever they feel now. 0 holds
+    /// the pull felt now instead.
+    pub guide_tension_n: f64,
     /// An input older than this is stale, s: the history is then cleared, since a window must be
     /// contiguous in time, and forecasts resume once it has refilled.
     pub input_timeout_s: f64,
@@ -59,6 +63,7 @@ impl Default for Config {
             hmp_model: Architecture::Tcn,
             rdm_model: Architecture::Cnn,
             horizon_steps: bvip_msgs::defaults::HORIZON_STEPS,
+            guide_tension_n: bvip_msgs::defaults::GUIDE_TENSION_N,
             input_timeout_s: 0.2,
         }
     }
@@ -74,6 +79,12 @@ impl Config {
             return Err(format!(
                 "predictor.input_timeout_s = {}: must be a positive number of seconds",
                 self.input_timeout_s
+            ));
+        }
+        if !(self.guide_tension_n.is_finite() && self.guide_tension_n >= 0.0) {
+            return Err(format!(
+                "predictor.guide_tension_n = {}: must be a pull of at least 0 N",
+                self.guide_tension_n
             ));
         }
         for (key, arch, task) in [

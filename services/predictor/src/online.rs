@@ -329,8 +329,15 @@ impl OnlinePredictor {
     /// the current tension (command) stays".
     pub fn rollout_held(&self, steps: usize) -> Result<Vec<f32>, PredictError> {
         let exo = self.last_exogenous().ok_or_else(|| self.not_ready())?;
-        let future: Vec<f32> = std::iter::repeat_n(exo, steps.saturating_sub(1))
+        self.rollout_under(&exo, steps)
+    }
+
+    /// A rollout over `steps` steps with the exogenous inputs `exogenous` (one row) from the next step
+    /// on.
+    pub fn rollout_under(&self, exogenous: &[f32], steps: usize) -> Result<Vec<f32>, PredictError> {
+        let future: Vec<f32> = std::iter::repeat_n(exogenous, steps.saturating_sub(1))
             .flatten()
+            .copied()
             .collect();
         self.rollout(&future, steps)
     }

@@ -13,8 +13,15 @@ use crate::contract::Task;
 pub use crate::model::Linearisation;
 use crate::model::{PredictError, StreamState, WindowModel};
 
-/// Relative perturbation of the finite differences (scaled by max(1, |x|)).
+/// Relative perturbation of the rollout sensitivities' finite differences (scaled by max(1, |x|)):
+/// over a horizon the planners use the secant across it.
 pub const FD_STEP: f32 = 1e-2;
+
+/// Relative perturbation of a one-step linearisation's forward differences (scaled by max(1, |x|)):
+/// small, since a difference is exact only within one linear region of the net and a step that
+/// straddles a kink averages two slopes. At 1e-2, 7 of the 24 entries of the RDM TCN of 2026-12-18
+/// differed from its exact Jacobian by up to 0.05; f32 keeps 1e-3 well above rounding.
+pub const ONE_STEP_FD_STEP: f32 = 1e-3;
 
 /// Indices of the exogenous input channels (those not fed back from the outputs), in order.
 pub fn exogenous_channels(task: Task) -> Vec<usize> {
@@ -102,7 +109,9 @@ pub fn rollout_stream(
 }
 
 fn perturbations(row: &[f32]) -> Vec<f32> {
-    row.iter().map(|x| FD_STEP * x.abs().max(1.0)).collect()
+    row.iter()
+        .map(|x| ONE_STEP_FD_STEP * x.abs().max(1.0))
+        .collect()
 }
 
 fn jacobian_from(base: &[f32], perturbed: &[Vec<f32>], steps: &[f32]) -> Vec<f32> {

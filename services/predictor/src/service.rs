@@ -233,8 +233,9 @@ impl PredictorCore {
         Ok(out)
     }
 
-    /// One model step: [`PredictorCore::sample`], then the forecasts over the horizon with the tension
-    /// and the command held.
+    /// One model step: [`PredictorCore::sample`], then the forecasts over the horizon: the person's
+    /// under the guiding pull (`guide_tension_n`) along the leash now, the robot's with the command
+    /// held.
     pub fn tick(&mut self, now_s: f64) -> Result<Forecasts, PredictError> {
         let sampled = self.sample(now_s)?;
         let steps = self.config.horizon_steps;
@@ -243,7 +244,15 @@ impl PredictorCore {
             ..Default::default()
         };
         if sampled.hmp {
-            out.human = Some(human_forecast(&self.hmp, &self.hmp.rollout_held(steps)?));
+            let felt = self
+                .hmp
+                .last_exogenous()
+                .ok_or_else(|| PredictError::Run("the HMP has no row".into()))?;
+            let guided = guided_force(&felt, self.config.guide_tension_n);
+            out.human = Some(human_forecast(
+                &self.hmp,
+                &self.hmp.rollout_under(&guided, steps)?,
+            ));
         }
         if sampled.rdm {
             out.robot = Some(robot_forecast(&self.rdm, &self.rdm.rollout_held(steps)?));
@@ -352,6 +361,19 @@ impl PredictorCore {
     }
 }
 
+/// The HMP's force channels (`force_hx`, `force_hy`, N) set to `guide_n` along the force felt now;
+/// the felt force as it is when `guide_n` is 0 or the leash pulls nowhere (slack).
+fn guided_force(felt: &[f32], guide_n: f64) -> Vec<f32> {
+    let magnitude = f64::from(felt[0]).hypot(f64::from(felt[1]));
+    if guide_n <= 0.0 || magnitude < 1e-3 {
+        return felt.to_vec();
+    }
+    let scale = guide_n / magnitude;
+    felt.iter()
+        .map(|f| (f64::from(*f) * scale) as f32)
+        .collect()
+}
+
 fn human_forecast(p: &OnlinePredictor, v: &[f32]) -> msgs::HumanForecast {
     msgs::HumanForecast {
         header: None,
@@ -382,5 +404,21 @@ fn robot_forecast(p: &OnlinePredictor, v: &[f32]) -> msgs::RobotForecast {
         step_s: STEP_S,
         model: p.architecture().name().into(),
         model_version: p.version().into(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::guided_force;
+
+    #[test]
+    fn the_guided_force_keeps_the_direction_felt_and_takes_the_guide_strength() {
+        let g = guided_force(&[3.0, -4.0], 10.0);
+        assert!(
+            (g[0] - 6.0).abs() < 1e-5 && (g[1] + 8.0).abs() < 1e-5,
+            "{g:?}"
+        );
+        assert_eq!(guided_force(&[3.0, -4.0], 0.0), vec![3.0, -4.0]);
+        assert_eq!(guided_force(&[0.0, 0.0], 5.0), vec![0.0, 0.0]);
     }
 }

@@ -82,8 +82,10 @@ impl Pose {
 }
 
 /// Where a guided walk starts the person: this far behind the leash's attachment point, along the
-/// robot's heading, m (the leash about taut at its start length).
-pub const PERSON_START_BEHIND_ATTACHMENT_M: f64 = 1.5;
+/// robot's heading, m (0.95: 1.2 m between the robot's and the person's centres, the leash length the
+/// human motion planner prefers, so a walk starts as it goes on; from 1.5 m the robot waited for the
+/// person to close the gap while they picked up their pace, and met them at 0.8 m).
+pub const PERSON_START_BEHIND_ATTACHMENT_M: f64 = 0.95;
 
 /// The person's start for a robot starting at `robot`: [`PERSON_START_BEHIND_ATTACHMENT_M`] behind the
 /// attachment point of `leash`, m (map frame).

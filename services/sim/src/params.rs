@@ -140,7 +140,11 @@ pub struct PersonParams {
     pub comfortable_speed_mps: f64,
     /// Tension below which the person does not move, N (personal threshold, 1-3 N).
     pub threshold_n: f64,
-    /// Tension at which the person walks at their comfortable speed, N (personal gain, 4-10 N).
+    /// Pull over the threshold at which the person has picked up their comfortable pace, N (0.5-2 N):
+    /// how light a pull sets them walking.
+    pub pickup_n: f64,
+    /// Tension up to which the person keeps their comfortable pace, N (4-10 N); a harder pull hurries
+    /// them.
     pub comfortable_tension_n: f64,
     /// Ratio of the fastest speed any pull gets out of them to their comfortable speed (1.2-1.5).
     pub max_speed_ratio: f64,
@@ -179,6 +183,7 @@ impl Default for PersonParams {
             id: "default".into(),
             comfortable_speed_mps: 0.9,
             threshold_n: 2.0,
+            pickup_n: 1.0,
             comfortable_tension_n: 7.0,
             max_speed_ratio: 1.3,
             reaction_delay_s: 0.25,
@@ -407,6 +412,12 @@ impl PersonParams {
                 p.threshold_n + 0.1,
                 40.0,
             ),
+            (
+                "person.pickup_n",
+                p.pickup_n,
+                0.05,
+                p.comfortable_tension_n - p.threshold_n,
+            ),
             ("person.max_speed_ratio", p.max_speed_ratio, 1.01, 3.0),
             ("person.reaction_delay_s", p.reaction_delay_s, 0.0, 2.0),
             ("person.tension_memory_s", p.tension_memory_s, 1e-3, 10.0),
@@ -430,11 +441,12 @@ impl PersonParams {
     /// The person in one line.
     pub fn describe(&self) -> String {
         format!(
-            "{}: comfortable {:.2} m/s at {:.1} N (threshold {:.1} N, up to x{:.2}), delay {:.2} s, \
-             memory {:.2} s, turn {:.2} s, accel {:.2}/{:.2} m/s², fatigue {:.0} % over {:.0} min, \
+            "{}: comfortable {:.2} m/s from {:.1} N up to {:.1} N (threshold {:.1} N, hurried up to \
+             x{:.2}), delay {:.2} s, memory {:.2} s, turn {:.2} s, accel {:.2}/{:.2} m/s², fatigue {:.0} % over {:.0} min, \
              cadence {:.2} Hz",
             self.id,
             self.comfortable_speed_mps,
+            self.threshold_n + self.pickup_n,
             self.comfortable_tension_n,
             self.threshold_n,
             self.max_speed_ratio,

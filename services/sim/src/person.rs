@@ -1,6 +1,8 @@
 //! A blindfolded person holding the leash: they move only because of the leash's pull, after a reaction
-//! delay and with a memory of recent pulls, at a speed set by their own saturating tension-to-speed
-//! response, turning towards the pull with their own time constant, tiring slowly over minutes.
+//! delay and with a memory of recent pulls. A light pull over their threshold sets them walking at their
+//! own comfortable pace, which they keep under any pull up to their comfortable tension; a harder pull
+//! hurries them, up to their fastest. They turn towards the pull with their own time constant and tire
+//! slowly over minutes.
 
 use std::collections::VecDeque;
 
@@ -50,12 +52,22 @@ impl Person {
             * (1.0 - p.fatigue_fraction * (1.0 - (-self.elapsed_s / p.fatigue_time_s).exp()))
     }
 
-    /// The speed a steady pull of `tension_n` leads this person to, fresh, m/s: zero below their
-    /// threshold, their comfortable speed at their comfortable tension, saturating at max_speed_ratio.
+    /// The speed a steady pull of `tension_n` leads this person to, fresh, m/s: zero up to their
+    /// threshold; their own comfortable pace once the pull is `pickup_n` over it (95 % of it there),
+    /// kept up to their comfortable tension; above that, hurried towards max_speed_ratio times it.
+    ///
+    /// The plateau is what makes a comfortable pace a property of the person rather than of the pull:
+    /// a guide that pulls lightly lets them walk at it, whoever they are.
     pub fn steady_speed(p: &PersonParams, tension_n: f64) -> f64 {
-        let excess = (tension_n - p.threshold_n).max(0.0);
-        let scale = (p.comfortable_tension_n - p.threshold_n) / (1.0 / p.max_speed_ratio).atanh();
-        p.comfortable_speed_mps * p.max_speed_ratio * (excess / scale).tanh()
+        let excess = tension_n - p.threshold_n;
+        if excess <= 0.0 {
+            return 0.0;
+        }
+        // e^-3 ≈ 0.05: the pickup is where they reach 95 % of their pace.
+        let picked_up = 1.0 - (-3.0 * excess / p.pickup_n).exp();
+        let hurry_span_n = p.comfortable_tension_n - p.threshold_n;
+        let hurry = ((tension_n - p.comfortable_tension_n).max(0.0) / hurry_span_n).tanh();
+        p.comfortable_speed_mps * picked_up * (1.0 + (p.max_speed_ratio - 1.0) * hurry)
     }
 
     /// Advances `dt_s` under `force_n`, the leash's force on the person (map frame, N). Returns the
@@ -109,5 +121,34 @@ impl Person {
     pub fn stop(&mut self) {
         self.speed_mps = 0.0;
         self.velocity_mps = (0.0, 0.0);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_light_pull_gives_their_own_pace_and_a_hard_one_hurries_them() {
+        let p = PersonParams::default();
+        let pace = p.comfortable_speed_mps;
+        assert_eq!(Person::steady_speed(&p, p.threshold_n), 0.0);
+        let picked_up = Person::steady_speed(&p, p.threshold_n + p.pickup_n);
+        assert!((picked_up - 0.95 * pace).abs() < 1e-3, "{picked_up}");
+        // Anywhere between the pickup and the comfortable tension they keep their pace.
+        for pull_n in [p.threshold_n + 2.0 * p.pickup_n, p.comfortable_tension_n] {
+            let v = Person::steady_speed(&p, pull_n);
+            assert!((v - pace).abs() < 0.01 * pace, "{pull_n} N: {v}");
+        }
+        let hurried = Person::steady_speed(&p, 3.0 * p.comfortable_tension_n);
+        assert!(
+            hurried > 1.1 * pace && hurried < p.max_speed_ratio * pace,
+            "{hurried}"
+        );
+        let mut speeds = (0..400).map(|i| Person::steady_speed(&p, 0.05 * i as f64));
+        let first = speeds.next().unwrap_or_default();
+        speeds
+            .try_fold(first, |last, v| (v >= last).then_some(v))
+            .expect("monotonic in the pull");
     }
 }

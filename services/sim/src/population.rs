@@ -41,6 +41,8 @@ pub fn draw(seed: u64, n: usize, prefix: &str) -> Vec<PersonParams> {
                 sway_mps: r.uniform(0.02, 0.06),
                 noise: r.uniform(0.05, 0.15),
                 radius_m: 0.25,
+                // Drawn last so that adding it left every other parameter of each person as it was.
+                pickup_n: r.uniform(0.5, 2.0),
             }
         })
         .collect()

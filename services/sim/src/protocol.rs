@@ -267,8 +267,9 @@ fn follow(path: &[(f64, f64)], along: &mut usize, f: &SensorFrame, params: &SimP
         Some((tx, ty)) => (tx - params.leash.attach_x_m).hypot(ty - params.leash.attach_y_m),
         None => f.leash.length_m * f.leash.pitch_rad.cos(),
     };
-    let vx =
-        (0.5 + 1.2 * (KEEP_DISTANCE_M + 0.3 - distance)).clamp(0.0, 1.2) * bearing.cos().max(0.2);
+    // Up to the robot's top speed, so that the fastest walkers are led, not caught up with.
+    let vx = (0.5 + 1.2 * (KEEP_DISTANCE_M + 0.3 - distance)).clamp(0.0, params.robot.max_vx_mps)
+        * bearing.cos().max(0.2);
     Twist {
         vx,
         vy: 0.0,
@@ -380,7 +381,8 @@ pub fn run_rdm(
             let away = (pose.x - centre.0).hypot(pose.y - centre.1);
             let home = wrap_angle((centre.1 - pose.y).atan2(centre.0 - pose.x) - pose.yaw);
             command = Twist {
-                vx: choice.uniform(0.0, 1.2),
+                // Over the whole forward range the robot accepts, so the RDM knows all of it.
+                vx: choice.uniform(0.0, params.robot.max_vx_mps),
                 vy: choice.uniform(-0.3, 0.3),
                 // Far from the centre, turn back towards it; otherwise any turn rate.
                 wz: if away > 35.0 {
