@@ -124,14 +124,7 @@ fn the_robot_stops_safely_when_its_commander_dies() {
 #[test]
 fn garbage_on_every_command_topic_does_not_stop_the_gateway() {
     let (_router, endpoint) = router();
-    // The slowest volunteer (0.42 m/s at their own pace), so that the robot cruising at 0.6 m/s keeps
-    // ahead of them as a guide does. The default medium walker (0.89 m/s) closes on a robot that slow,
-    // and once, under the whole suite's load, the leash read 21.6 N (2026-12-18).
-    let _gateway = Proc::start_with_env(
-        "bvip-gateway",
-        &["--connect", &endpoint],
-        &[("BVIP_GATEWAY__SIM__PERSON", "v01")],
-    );
+    let _gateway = Proc::start("bvip-gateway", &["--connect", &endpoint]);
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()

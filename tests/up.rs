@@ -19,18 +19,19 @@ use bvip_system_tests::{Proc, release_bin};
 const WALKERS: [&str; 3] = ["v01", "v05", "v10"];
 
 /// The person walks at their own pace on the straight stretches, within this fraction of it (the issue
-/// asks for 15 %; measured 0.81-0.93 on both maps for these three, simulated, 2026-12-18), and the
-/// robot keeps its distance to them within this standard deviation, m (asked 0.10; measured
-/// 0.02-0.07). Looser than the measurements, so that a loaded machine does not fail them, and tight
-/// enough that a loop imposing one pace or swinging the robot about does.
+/// asks for 15 %; measured 0.89-0.94 for these three on the default map and for the slow and medium
+/// walker on Willow Garage, simulated, 2026-12-18), and the robot keeps its distance to them within
+/// this standard deviation, m (asked 0.10; measured 0.02-0.07 on both maps). Looser than the
+/// measurements, so that a loaded machine does not fail them, and tight enough that a loop imposing
+/// one pace or swinging the robot about does.
 const SPEED_RATIO_BAND: f64 = 0.25;
+const DISTANCE_STD_MAX_M: f64 = 0.15;
 /// The fastest walker down the 8.4 m Willow Garage corridor is short of the issue's 15 %: measured
 /// 0.66-0.84 of their 1.33 m/s in 14 runs (simulated, 2026-12-18). As it sets off the robot swings
 /// 0.9 m aside, the leash goes off the person's way and the pull falls to F_min, under their threshold,
 /// so they need about 5 s to get going; then they brake for the goal from 2 m out. The corridor's
 /// median speed is mostly those ramps. Held here so that it does not get worse.
 const FAST_WILLOW_SPEED_RATIO_MIN: f64 = 0.6;
-const DISTANCE_STD_MAX_M: f64 = 0.15;
 
 /// Willow Garage: 10 m down the corridor at x = 18.4 m (the robot starts heading north, +90°).
 const WILLOW: &str = "maps/ros/willow_garage/willow-2010-02-18-0.10.yaml";
