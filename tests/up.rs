@@ -1,6 +1,6 @@
 //! `bvip up` headless, as a user runs it: a router and the five services as separate processes guide
-//! a simulated person to the goal. Slow, medium and fast walkers on the project's default map, a medium
-//! walker down a corridor of the Willow Garage map from the shared data; and the MPC killed mid-run: the
+//! a simulated person to the goal. Slow, medium and fast walkers on the project's default map and down
+//! a corridor of the Willow Garage map from the shared data; and the MPC killed mid-run: the
 //! gateway stops the robot, `bvip up` restarts the MPC, and the run still reaches the goal. Every figure
 //! here is simulated.
 //!
@@ -19,19 +19,14 @@ use bvip_system_tests::{Proc, release_bin};
 const WALKERS: [&str; 3] = ["v01", "v05", "v10"];
 
 /// The person walks at their own pace on the straight stretches, within this fraction of it (the issue
-/// asks for 15 %; measured 0.89-0.94 for these three on the default map and for the slow and medium
-/// walker on Willow Garage, simulated, 2026-12-18), and the robot keeps its distance to them within
-/// this standard deviation, m (asked 0.10; measured 0.02-0.07 on both maps). Looser than the
+/// asks for 15 %; measured 0.91-0.94 for these three on the default map, 0.90-0.91 for the slow and
+/// medium walker and 0.83-0.90 over 13 runs for the fast one on Willow Garage, simulated, 2026-12-18),
+/// and the robot keeps its distance to them within this standard deviation, m (asked 0.10; measured
+/// 0.02-0.06 on both maps). Looser than the
 /// measurements, so that a loaded machine does not fail them, and tight enough that a loop imposing
 /// one pace or swinging the robot about does.
 const SPEED_RATIO_BAND: f64 = 0.25;
 const DISTANCE_STD_MAX_M: f64 = 0.15;
-/// The fastest walker down the 8.4 m Willow Garage corridor is short of the issue's 15 %: measured
-/// 0.66-0.84 of their 1.33 m/s in 14 runs (simulated, 2026-12-18). As it sets off the robot swings
-/// 0.9 m aside, the leash goes off the person's way and the pull falls to F_min, under their threshold,
-/// so they need about 5 s to get going; then they brake for the goal from 2 m out. The corridor's
-/// median speed is mostly those ramps. Held here so that it does not get worse.
-const FAST_WILLOW_SPEED_RATIO_MIN: f64 = 0.6;
 
 /// Willow Garage: 10 m down the corridor at x = 18.4 m (the robot starts heading north, +90°).
 const WILLOW: &str = "maps/ros/willow_garage/willow-2010-02-18-0.10.yaml";
@@ -92,12 +87,6 @@ fn up(name: &str, extra: &[&str]) -> serde_json::Value {
 }
 
 fn assert_guided(s: &serde_json::Value, person: &str) {
-    assert_guided_within(s, person, SPEED_RATIO_BAND);
-}
-
-/// [`assert_guided`], with the person's median pace on straight stretches within `pace_band` of
-/// their own.
-fn assert_guided_within(s: &serde_json::Value, person: &str, pace_band: f64) {
     assert_eq!(s["person_id"], person, "{s:#}");
     assert_eq!(s["reached_goal"], true, "{s:#}");
     assert_eq!(s["collisions"], 0, "{s:#}");
@@ -120,7 +109,7 @@ fn assert_guided_within(s: &serde_json::Value, person: &str, pace_band: f64) {
     );
     let ratio = s["speed_ratio_straight"].as_f64().unwrap_or(f64::NAN);
     assert!(
-        (ratio - 1.0).abs() <= pace_band,
+        (ratio - 1.0).abs() <= SPEED_RATIO_BAND,
         "walked at {ratio:.2} of their own pace: {s:#}"
     );
     let std = s["distance_std_m"].as_f64().unwrap_or(f64::NAN);
@@ -160,7 +149,7 @@ fn a_fast_walker_is_guided_to_the_goal_on_the_default_map() {
     assert_guided(&up("default-fast", &["--person", WALKERS[2]]), WALKERS[2]);
 }
 
-fn willow_run(name: &str, person: &str, pace_band: f64) {
+fn willow_run(name: &str, person: &str) {
     let Some(map) = willow() else { return };
     let s = up(
         name,
@@ -177,22 +166,42 @@ fn willow_run(name: &str, person: &str, pace_band: f64) {
             "90",
         ],
     );
-    assert_guided_within(&s, person, pace_band);
+    assert_guided(&s, person);
 }
 
 #[test]
 fn a_slow_walker_is_guided_down_a_willow_garage_corridor() {
-    willow_run("willow-slow", WALKERS[0], SPEED_RATIO_BAND);
+    willow_run("willow-slow", WALKERS[0]);
 }
 
 #[test]
 fn a_medium_walker_is_guided_down_a_willow_garage_corridor() {
-    willow_run("willow-medium", WALKERS[1], SPEED_RATIO_BAND);
+    willow_run("willow-medium", WALKERS[1]);
 }
 
 #[test]
 fn a_fast_walker_is_guided_down_a_willow_garage_corridor() {
-    willow_run("willow-fast", WALKERS[2], 1.0 - FAST_WILLOW_SPEED_RATIO_MIN);
+    willow_run("willow-fast", WALKERS[2]);
+}
+
+/// Each change of the gateway's mode in `record` lines, as "t_s MODE (deadman count)".
+fn gateway_modes(record: &[serde_json::Value]) -> String {
+    let mut mode = serde_json::Value::Null;
+    let mut changes = Vec::new();
+    for l in record.iter().filter(|l| l["topic"] == "status/gateway") {
+        let m = &l["message"];
+        if m["mode"] != mode {
+            mode = m["mode"].clone();
+            let deadman = m["interventions"]
+                .as_array()
+                .into_iter()
+                .flatten()
+                .find(|c| c["reason"] == "INTERVENTION_REASON_DEADMAN")
+                .map_or(serde_json::Value::Null, |c| c["count"].clone());
+            changes.push(format!("{} {} ({deadman})", l["t_s"], mode));
+        }
+    }
+    changes.join(", ")
 }
 
 /// The robot's speed in a `sim/truth/robot` record line.
@@ -259,20 +268,25 @@ fn killing_the_mpc_mid_run_stops_the_robot_and_its_restart_resumes_the_run() {
         serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
     assert_eq!(s["service_restarts"]["mpc"], 1, "{s:#}");
     assert_eq!(s["collisions"], 0, "{s:#}");
+    let text = std::fs::read_to_string(&record).unwrap();
+    let parse = |from: usize| -> Vec<serde_json::Value> {
+        text.lines()
+            .skip(from)
+            .filter_map(|l| serde_json::from_str(l).ok())
+            .collect()
+    };
+    let all = parse(0);
     assert!(
         s["interventions_by_reason"]["INTERVENTION_REASON_DEADMAN"]
             .as_u64()
             .unwrap_or(0)
             >= 1,
-        "the gateway's deadman stopped the robot: {s:#}"
+        "the gateway's deadman stopped the robot (the MPC was killed after record line {moving}); \
+         gateway modes in the record: {}; summary: {s:#}",
+        gateway_modes(&all)
     );
     // After the kill, the first deadman status; within 1.5 s of it the robot is (almost) still.
-    let lines: Vec<serde_json::Value> = std::fs::read_to_string(&record)
-        .unwrap()
-        .lines()
-        .skip(moving)
-        .filter_map(|l| serde_json::from_str(l).ok())
-        .collect();
+    let lines = parse(moving);
     let stop = lines
         .iter()
         .find(|l| {

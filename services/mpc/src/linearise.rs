@@ -154,6 +154,20 @@ impl Ahead {
     }
 }
 
+/// The HMP's exogenous channels the human motion planner decides: the force on the person (x, y).
+const HMP_CONTROLS: [usize; 2] = [0, 1];
+/// The RDM's exogenous channels the robot motion planner decides: the command (vx, vy, wz).
+const RDM_CONTROLS: [usize; 3] = [0, 1, 2];
+
+/// The largest batches [`linearise`] runs on the HMP and the RDM for `shape`: the nominal rollout and
+/// one per block and decided channel.
+pub fn largest_batches(shape: &Shape) -> (usize, usize) {
+    (
+        1 + shape.human_blocks * HMP_CONTROLS.len(),
+        1 + shape.robot_blocks * RDM_CONTROLS.len(),
+    )
+}
+
 /// The HMP's sensitivity over M_h and the RDM's over M_r along `nominals`, each model from its own
 /// history, `ahead` rows further on when given. The RDM runs on a second thread beside the HMP: the
 /// two largest costs of a period. An error names the model.
@@ -201,11 +215,11 @@ pub fn linearise(
                 &rdm_window,
                 &exo_r,
                 m_r + skip,
-                &[0, 1, 2],
+                &RDM_CONTROLS,
                 &ranges_r,
             )
         });
-        let sens_h = hmp.sensitivity(&exo_h, m + skip, &[0, 1], &ranges_h);
+        let sens_h = hmp.sensitivity(&exo_h, m + skip, &HMP_CONTROLS, &ranges_h);
         let sens_r = rdm_job
             .join()
             .map_err(|_| "RDM: its linearisation thread panicked".to_string());

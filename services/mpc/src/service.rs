@@ -27,7 +27,9 @@ use bvip_predictor::sidecar::ModelError;
 use crate::Config;
 use crate::clearance::ClearanceField;
 use crate::human::{self, Clearance, HumanProblem, OpenSpace, per_step};
-use crate::linearise::{Ahead, Nominals, Now, Previous, Shape, linearise, nominals};
+use crate::linearise::{
+    Ahead, Nominals, Now, Previous, Shape, largest_batches, linearise, nominals,
+};
 use crate::qp::{ConicQp, SolveLimits, solve_in};
 use crate::release::PullRelease;
 use crate::robot::{self, RobotProblem};
@@ -136,6 +138,17 @@ fn pulls_off_way(
     cos < max_rad.cos()
 }
 
+/// The horizons and move blocking `config` linearises with.
+fn shape_of(c: &Config) -> Shape {
+    Shape {
+        human_steps: c.horizon_steps,
+        human_blocks: c.human_blocks,
+        robot_steps: c.robot_horizon_steps,
+        robot_blocks: c.robot_blocks,
+        force_floor_n: c.human.linearisation_force_min_n,
+    }
+}
+
 fn norm(v: &[f64; 2]) -> f64 {
     v[0].hypot(v[1])
 }
@@ -156,6 +169,9 @@ impl MpcCore {
             // The MPC runs its own rollouts; it never asks for the forecasts.
             ..bvip_predictor::Config::default()
         })?;
+        let (hmp_batch, rdm_batch) = largest_batches(&shape_of(&config));
+        models.hmp().warm_batch_plans(hmp_batch)?;
+        models.rdm().warm_batch_plans(rdm_batch)?;
         Ok(Self {
             config,
             models,
@@ -233,14 +249,7 @@ impl MpcCore {
     }
 
     fn shape(&self) -> Shape {
-        let c = &self.config;
-        Shape {
-            human_steps: c.horizon_steps,
-            human_blocks: c.human_blocks,
-            robot_steps: c.robot_horizon_steps,
-            robot_blocks: c.robot_blocks,
-            force_floor_n: c.human.linearisation_force_min_n,
-        }
+        shape_of(&self.config)
     }
 
     /// The preparation phase of the next period, to run right after [`MpcCore::step`] has given its

@@ -28,7 +28,11 @@ pub struct Config {
     /// Weight of the clearance cost per cell entered; 0 plans shortest paths. On by default: a path
     /// hugging the inflated wall leaves the person, who walks it, less clearance than the MPC keeps.
     pub clearance_weight: f64,
-    /// Clearance beyond which a cell costs nothing extra, m.
+    /// Clearance beyond which a cell costs nothing extra, m. 0.7: the MPC's obstacle clearance (0.35 m
+    /// for the person, 0.4 m for the robot's centre) and 0.3 m for the cross-track error. With 1.0, in
+    /// the open areas of the Willow Garage map the path wove between the single unknown cells of the
+    /// SLAM map 0.6–1.0 m away, and the fastest walker, following it, wove up to 1 m across it and kept
+    /// 55–87 % of their pace over 11 runs; with 0.7, 83–90 % over 13 (`bvip up`, simulated).
     pub clearance_cost_radius_m: f64,
     /// Most distance between spline knots along a straight shortcut, m.
     pub knot_spacing_m: f64,
@@ -62,7 +66,7 @@ impl Default for Config {
         Self {
             robot_radius_m: bvip_msgs::defaults::ROBOT_RADIUS_M,
             clearance_weight: 3.0,
-            clearance_cost_radius_m: 1.0,
+            clearance_cost_radius_m: 0.7,
             knot_spacing_m: 0.5,
             path_step_m: 0.05,
             waypoint_rate_hz: 50.0,

@@ -197,6 +197,29 @@ impl WindowModel {
 }
 
 impl WindowModel {
+    /// Makes the plans for every batch size from 2 to `max_n` now; otherwise each is made on first use.
+    /// A caller with a deadline warms them at load: the lockstep rollouts of a linearisation grow their
+    /// batch one rollout at a time, so a cold first linearisation makes every size in turn (the MPC's
+    /// first period took 71-159 ms instead of 4-7, and the gateway's deadman stopped the robot).
+    pub fn warm_batch_plans(&self, max_n: usize) -> Result<(), PredictError> {
+        if self.batched {
+            for n in 2..=max_n {
+                self.batch_plan(n)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Whether the plan for batch size `n` is made (1 always is; see [`Self::warm_batch_plans`]).
+    pub fn has_batch_plan(&self, n: usize) -> bool {
+        n == 1
+            || self
+                .batch_plans
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner)
+                .contains_key(&n)
+    }
+
     /// The plan for batch size `n`, made on first use.
     fn batch_plan(&self, n: usize) -> Result<Arc<TypedRunnableModel>, PredictError> {
         let mut cache = self

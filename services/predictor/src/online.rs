@@ -355,6 +355,18 @@ impl OnlinePredictor {
         }
     }
 
+    /// Makes a window model's plans for every batch size up to `max_n` now
+    /// ([`WindowModel::warm_batch_plans`]); a stream model runs one row at a time and has none.
+    pub fn warm_batch_plans(&self, max_n: usize) -> Result<(), ModelError> {
+        match &self.engine {
+            Engine::Window(model) => model.warm_batch_plans(max_n).map_err(|e| ModelError::Onnx {
+                path: self.path.clone(),
+                message: e.to_string(),
+            }),
+            Engine::Stream { .. } => Ok(()),
+        }
+    }
+
     /// A rollout under `exogenous` and its sensitivity to blocked changes of the exogenous `controls`
     /// (see [`sensitivity_window`]). Window models run it batched in lockstep; the streamed TCN has no
     /// batched state, so it is refused here: an MPC on the TCN uses [`OnlinePredictor::linearise`].

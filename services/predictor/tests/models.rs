@@ -311,6 +311,27 @@ fn bad_models_and_inputs_are_refused_with_the_file_named() {
 }
 
 #[test]
+fn warmed_batch_plans_are_made_at_load_and_predict_as_cold_ones() {
+    let path = models_dir().join("rdm_cnn.batch.onnx");
+    let (warm, cold) = (
+        WindowModel::load(&path, Task::Rdm).unwrap(),
+        WindowModel::load(&path, Task::Rdm).unwrap(),
+    );
+    warm.warm_batch_plans(4).unwrap();
+    assert!((1..=4).all(|n| warm.has_batch_plan(n)));
+    assert!(!warm.has_batch_plan(5) && !cold.has_batch_plan(3));
+    let windows: Vec<f32> = (0..3 * warm.window() * Task::Rdm.inputs().len())
+        .map(|i| ((i as f32) * 0.21).cos())
+        .collect();
+    close(
+        &warm.predict_batch(&windows, 3).unwrap(),
+        &cold.predict_batch(&windows, 3).unwrap(),
+        "a batch of 3, warmed against made on use",
+    );
+    assert!(cold.has_batch_plan(3), "made on first use");
+}
+
+#[test]
 fn rollout_sensitivities_match_separate_rollouts() {
     use bvip_predictor::rollout::sensitivity_window;
     let model = WindowModel::load(&models_dir().join("hmp_cnn.batch.onnx"), Task::Hmp).unwrap();
