@@ -22,9 +22,8 @@ const WALKERS: [&str; 3] = ["v01", "v05", "v10"];
 /// asks for 15 %; measured 0.91-0.94 for these three on the default map, 0.90-0.91 for the slow and
 /// medium walker and 0.83-0.90 over 13 runs for the fast one on Willow Garage, simulated, 2026-12-18),
 /// and the robot keeps its distance to them within this standard deviation, m (asked 0.10; measured
-/// 0.02-0.06 on both maps). Looser than the
-/// measurements, so that a loaded machine does not fail them, and tight enough that a loop imposing
-/// one pace or swinging the robot about does.
+/// 0.02-0.06 on both maps). Looser than the measurements, so that a loaded machine does not fail
+/// them, and tight enough that a loop imposing one pace or swinging the robot about does.
 const SPEED_RATIO_BAND: f64 = 0.25;
 const DISTANCE_STD_MAX_M: f64 = 0.15;
 
@@ -275,7 +274,6 @@ fn killing_the_mpc_mid_run_stops_the_robot_and_its_restart_resumes_the_run() {
             .filter_map(|l| serde_json::from_str(l).ok())
             .collect()
     };
-    let all = parse(0);
     assert!(
         s["interventions_by_reason"]["INTERVENTION_REASON_DEADMAN"]
             .as_u64()
@@ -283,7 +281,7 @@ fn killing_the_mpc_mid_run_stops_the_robot_and_its_restart_resumes_the_run() {
             >= 1,
         "the gateway's deadman stopped the robot (the MPC was killed after record line {moving}); \
          gateway modes in the record: {}; summary: {s:#}",
-        gateway_modes(&all)
+        gateway_modes(&parse(0))
     );
     // After the kill, the first deadman status; within 1.5 s of it the robot is (almost) still.
     let lines = parse(moving);
