@@ -8,6 +8,7 @@ use std::collections::BTreeMap;
 
 use bvip_bench::{mean_std, summarize};
 use bvip_msgs as msgs;
+use bvip_msgs::defaults::PLANNING_STEP_S;
 
 /// Heading change, rad, beyond which a stretch of the path no longer counts as straight (5°).
 pub const STRAIGHT_HEADING_TOL_RAD: f64 = 0.087;
@@ -69,6 +70,14 @@ pub struct Summary {
     pub mpc_solve_p50_ms: Option<f64>,
     /// Its 99th percentile, ms.
     pub mpc_solve_p99_ms: Option<f64>,
+    /// Wall time of the MPC's preparation phases (the next period's linearisation, run once the
+    /// commands are out), p50, ms.
+    pub mpc_prepare_p50_ms: Option<f64>,
+    /// Its 99th percentile, ms.
+    pub mpc_prepare_p99_ms: Option<f64>,
+    /// Solved MPC periods whose work (the period and the preparation it used) took longer than the
+    /// sample interval T: on those the MPC falls behind its samples and the commands lag them.
+    pub mpc_overruns: u64,
     /// MPC periods solved.
     pub mpc_solved: u64,
     /// MPC periods that fell back to the previous plan.
@@ -158,6 +167,8 @@ pub struct RunMetrics {
     last_tension: Option<(f64, f64)>,
     latencies_ms: Vec<f64>,
     mpc_period_ms: Vec<f64>,
+    mpc_prepare_ms: Vec<f64>,
+    mpc_overruns: u64,
     mpc_solved: u64,
     fallbacks: u64,
     mpc_stops: u64,
@@ -304,6 +315,14 @@ impl RunMetrics {
             "solved" => {
                 self.mpc_solved += 1;
                 self.mpc_period_ms.push(status.period_time_s * 1e3);
+                let mut work_s = status.period_time_s;
+                if status.linearised_ahead {
+                    self.mpc_prepare_ms.push(status.prepare_time_s * 1e3);
+                    work_s += status.prepare_time_s;
+                }
+                if work_s > PLANNING_STEP_S {
+                    self.mpc_overruns += 1;
+                }
             }
             "fallback" => self.fallbacks += 1,
             "stop" => self.mpc_stops += 1,
@@ -335,6 +354,7 @@ impl RunMetrics {
         let straight = summarize(&self.straight_speeds).map(|s| s.p50);
         let latency = summarize(&self.latencies_ms);
         let period = summarize(&self.mpc_period_ms);
+        let prepare = summarize(&self.mpc_prepare_ms);
         let interventions_by_reason: BTreeMap<String, u64> = self
             .interventions_last
             .iter()
@@ -375,6 +395,9 @@ impl RunMetrics {
             control_latency_samples: self.latencies_ms.len(),
             mpc_solve_p50_ms: period.map(|s| s.p50),
             mpc_solve_p99_ms: period.map(|s| s.p99),
+            mpc_prepare_p50_ms: prepare.map(|s| s.p50),
+            mpc_prepare_p99_ms: prepare.map(|s| s.p99),
+            mpc_overruns: self.mpc_overruns,
             mpc_solved: self.mpc_solved,
             fallbacks: self.fallbacks,
             mpc_stops: self.mpc_stops,
@@ -551,17 +574,21 @@ mod tests {
                 ..Default::default()
             });
         }
-        for (outcome, period_s) in [
-            ("solved", 0.008),
-            ("released", 0.0),
-            ("released", 0.0),
-            ("solved", 0.012),
-            ("fallback", 0.0),
-            ("released", 0.0),
+        // (outcome, period, preparation it used): the second solved period's 12 + 9 ms is over T.
+        for (outcome, period_s, prepare_s) in [
+            ("solved", 0.008, None),
+            ("released", 0.0, None),
+            ("released", 0.0, None),
+            ("solved", 0.012, Some(0.009)),
+            ("solved", 0.002, Some(0.004)),
+            ("fallback", 0.0, None),
+            ("released", 0.0, None),
         ] {
             m.on_mpc_status(&msgs::MpcStatus {
                 outcome: outcome.into(),
                 period_time_s: period_s,
+                linearised_ahead: prepare_s.is_some(),
+                prepare_time_s: prepare_s.unwrap_or(0.0),
                 ..Default::default()
             });
         }
@@ -570,8 +597,10 @@ mod tests {
         assert_eq!(s.control_latency_samples, 4);
         assert_eq!(s.control_latency_p50_ms, Some(5.0));
         assert_eq!(s.control_latency_p99_ms, Some(30.0));
-        assert_eq!((s.mpc_solved, s.fallbacks, s.pull_releases), (2, 1, 2));
+        assert_eq!((s.mpc_solved, s.fallbacks, s.pull_releases), (3, 1, 2));
         assert_eq!(s.mpc_solve_p99_ms, Some(12.0));
+        assert_eq!(s.mpc_prepare_p99_ms, Some(9.0));
+        assert_eq!(s.mpc_overruns, 1);
         assert_eq!((s.interventions, s.clamped_ticks), (2, 7));
         assert_eq!(
             s.interventions_by_reason.get("INTERVENTION_REASON_DEADMAN"),

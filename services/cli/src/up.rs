@@ -28,6 +28,8 @@ pub const DEFAULT_GOAL: (f64, f64) = (17.5, 5.0);
 pub const DEFAULT_MODELS: &str = "onnx/models";
 /// How long the services have to come up and report their liveliness.
 const STARTUP_TIMEOUT: Duration = Duration::from_secs(60);
+/// How long the router may take to listen and accept the tool's session.
+const ROUTER_TIMEOUT: Duration = Duration::from_secs(15);
 
 /// The HMP the forecasts (and the MPC) use.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -276,7 +278,7 @@ pub async fn run(
         env: Vec::new(),
     })?;
     let result = start_and_watch(
-        &args, &run, &scenario, &models, &endpoint, &common, &programs, bus_config, &mut fleet,
+        &args, &run, &scenario, &models, port, &common, &programs, bus_config, &mut fleet,
     )
     .await;
     let killed = fleet.stop().await;
@@ -315,28 +317,45 @@ fn service_env(service: &str, args: &UpArgs, s: &Scenario, models: &Path) -> Vec
     }
 }
 
-/// Opens the tool's own session on the router, retrying while the router comes up.
-async fn open_bus(config: &BusConfig, endpoint: &str) -> anyhow::Result<Bus> {
-    let mut config = config.clone();
-    config.mode = Some(Mode::Client);
-    config.connect = Some(vec![endpoint.to_owned()]);
-    open_bus_retrying(&config, Duration::from_secs(15)).await
+/// Waits until the router accepts TCP connections on `port` of the loopback, at most `timeout`: a
+/// session opened before that fails and zenoh logs each failed attempt as a warning.
+async fn wait_for_router(port: u16, timeout: Duration) -> anyhow::Result<()> {
+    let started = std::time::Instant::now();
+    // A refused connection on the loopback returns at once, so the blocking call is brief.
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        if started.elapsed() > timeout {
+            anyhow::bail!("the router did not listen on 127.0.0.1:{port} within {timeout:?}");
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    Ok(())
 }
 
-/// Starts the five services on the router at `endpoint`, waits for them and watches the run.
+/// Opens the tool's own session on the router at `port`, once it listens.
+async fn open_bus(config: &BusConfig, port: u16) -> anyhow::Result<Bus> {
+    wait_for_router(port, ROUTER_TIMEOUT).await?;
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let mut config = config.clone();
+    config.mode = Some(Mode::Client);
+    config.connect = Some(vec![endpoint]);
+    open_bus_retrying(&config, ROUTER_TIMEOUT).await
+}
+
+/// Starts the five services on the router at `port` of the loopback, waits for them and watches the
+/// run.
 #[allow(clippy::too_many_arguments)]
 async fn start_and_watch(
     args: &UpArgs,
     run: &Run,
     scenario: &Scenario,
     models: &Path,
-    endpoint: &str,
+    port: u16,
     common: &[String],
     programs: &[(String, PathBuf)],
     bus_config: &BusConfig,
     fleet: &mut Fleet,
 ) -> anyhow::Result<Summary> {
-    let bus = open_bus(bus_config, endpoint).await?;
+    let bus = open_bus(bus_config, port).await?;
     for (name, program) in programs {
         fleet.start(Spec {
             name: name.clone(),

@@ -12,6 +12,7 @@ use anyhow::Context;
 use bvip_bus::{Bus, BusConfig, topics};
 use bvip_cli::run_metrics::{RunMetrics, Summary};
 use bvip_msgs as msgs;
+use bvip_msgs::defaults::PLANNING_STEP_S;
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::fleet::Fleet;
@@ -25,6 +26,9 @@ const GOAL_RESEND: Duration = Duration::from_secs(2);
 const SUPERVISE_EVERY: Duration = Duration::from_millis(250);
 /// How often the progress line is logged when there is no terminal.
 const HEADLESS_PROGRESS_EVERY: Duration = Duration::from_secs(5);
+/// The summary warns of a machine too busy for the loop when more than this share of the MPC's solved
+/// periods outlasted the sample interval (a few stalls of a shared machine are not worth a warning).
+const OVERRUN_WARN_SHARE: f64 = 0.05;
 
 /// What a run is asked to do.
 #[derive(Debug, Clone)]
@@ -437,7 +441,24 @@ fn print_summary(s: &Summary) {
         s.pull_releases
     );
     println!(
+        "  mpc preparation     p50 {}, p99 {}; {} of {} solved periods took longer than T = {:.0} ms with it",
+        opt(s.mpc_prepare_p50_ms, "ms"),
+        opt(s.mpc_prepare_p99_ms, "ms"),
+        s.mpc_overruns,
+        s.mpc_solved,
+        PLANNING_STEP_S * 1e3
+    );
+    println!(
         "  safety              {} interventions, {} clamped ticks {:?}, {} restarts {:?}",
         s.interventions, s.clamped_ticks, s.interventions_by_reason, restarts, s.service_restarts
     );
+    if s.mpc_overruns as f64 > OVERRUN_WARN_SHARE * s.mpc_solved as f64 {
+        println!(
+            "  warning: the MPC's work outlasted the {:.0} ms sample interval in {:.0}% of its periods: \
+             this machine is too busy for the 50 Hz loop, so commands lag their samples (the control \
+             latency above)",
+            PLANNING_STEP_S * 1e3,
+            100.0 * s.mpc_overruns as f64 / s.mpc_solved.max(1) as f64
+        );
+    }
 }
