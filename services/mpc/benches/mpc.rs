@@ -137,6 +137,8 @@ fn main() {
     let (mut human_iter, mut robot_iter) = (Vec::new(), Vec::new());
     let (mut fallbacks, mut stops, mut solved) = (0, 0, 0);
     let tracks = [closed_loop::straight(), closed_loop::turning()];
+    // The default run the peer below repeats with sensitivities made afresh every period.
+    let mut default_straight_medium = None;
     for (track, person) in tracks
         .iter()
         .flat_map(|t| chosen.iter().map(move |p| (t, p)))
@@ -173,6 +175,10 @@ fn main() {
         report.set(&format!("{run}_reached"), u64::from(o.reached));
         report.set(&format!("{run}_time_s"), o.time_s);
         report.set(&format!("{run}_collisions"), o.collisions);
+        if track.name == tracks[0].name && person.id == chosen[1].id {
+            default_straight_medium =
+                Some((mean_std(&o.prepare_us).0, distance_std_m, speed_ratio));
+        }
         periods.extend(o.period_us);
         prepares.extend(o.prepare_us);
         ahead += o.linearised_ahead;
@@ -205,5 +211,25 @@ fn main() {
     println!("closed loop: {ahead} of {solved} solved periods linearised a period ahead");
     report.set("closed_loop_fallbacks", fallbacks);
     report.set("closed_loop_stops", stops);
+    if let Some((prepare_us, distance_std_m, speed_ratio)) = default_straight_medium {
+        let config = bvip_mpc::Config {
+            sensitivity_refresh_periods: 1,
+            ..bvip_mpc::Config::default()
+        };
+        let o = closed_loop::run(&tracks[0], &chosen[1], config, CLOSED_LOOP_S);
+        let peer_prepare_us = mean_std(&o.prepare_us).0;
+        let peer_speed_ratio =
+            summarize(&o.speed_mps).map_or(0.0, |s| s.p50) / chosen[1].comfortable_speed_mps;
+        let ratio = prepare_us / peer_prepare_us.max(1e-9);
+        println!(
+            "peer: sensitivities afresh every period, straight track, {}: preparation mean {peer_prepare_us:8.1} µs; the default's (afresh every {} periods) {prepare_us:8.1} µs = {ratio:.2}x | [simulated] distance std {:.3} m vs {distance_std_m:.3} m, median speed {peer_speed_ratio:.2} vs {speed_ratio:.2} of comfortable",
+            chosen[1].id,
+            bvip_mpc::Config::default().sensitivity_refresh_periods,
+            mean_std(&o.distance_m).1,
+        );
+        report.set("closed_loop_prepare_mean_us", prepare_us);
+        report.set("peer_refresh_every_period_prepare_mean_us", peer_prepare_us);
+        report.set("prepare_mean_over_refresh_every_period", ratio);
+    }
     println!("wrote {}", report.write().expect("report").display());
 }

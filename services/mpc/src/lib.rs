@@ -52,6 +52,12 @@ pub struct Config {
     pub human_blocks: usize,
     /// Blocks of the robot plan.
     pub robot_blocks: usize,
+    /// The preparation makes the models' rollout sensitivities afresh every this many periods; in
+    /// between it runs only the two nominal rollouts along the new plan and keeps the last
+    /// sensitivities (1: afresh every period). 2, the default, costs about 0.7x the preparation of 1
+    /// and guides as well (the `mpc` benchmark's peer, simulated): a machine capped at 0.67 CPU then
+    /// keeps the control latency's p99 under 20 ms.
+    pub sensitivity_refresh_periods: u32,
     /// A state older than this is stale, s.
     pub input_timeout_s: f64,
     /// Waypoints older than this are stale: the robot then stops, s.
@@ -82,6 +88,7 @@ impl Default for Config {
             robot_horizon_steps: bvip_msgs::defaults::HORIZON_STEPS,
             human_blocks: 5,
             robot_blocks: 5,
+            sensitivity_refresh_periods: 2,
             input_timeout_s: 0.2,
             waypoints_timeout_s: 0.2,
             max_failures: 5,
@@ -135,6 +142,9 @@ impl Config {
         }
         if self.horizon_steps < 2 {
             return Err("mpc.horizon_steps must be at least 2".into());
+        }
+        if self.sensitivity_refresh_periods == 0 {
+            return Err("mpc.sensitivity_refresh_periods = 0: must be at least 1".into());
         }
         if !(2..=self.horizon_steps).contains(&self.robot_horizon_steps) {
             return Err(format!(
@@ -192,5 +202,41 @@ impl Config {
             }
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_defaults_validate_and_unusable_settings_are_refused_by_name() {
+        assert_eq!(Config::default().validate(), Ok(()));
+        for (broken, key) in [
+            (
+                Config {
+                    sensitivity_refresh_periods: 0,
+                    ..Config::default()
+                },
+                "mpc.sensitivity_refresh_periods",
+            ),
+            (
+                Config {
+                    human_blocks: 75,
+                    ..Config::default()
+                },
+                "mpc.human_blocks",
+            ),
+            (
+                Config {
+                    hmp_model: Architecture::Tcn,
+                    ..Config::default()
+                },
+                "mpc.hmp_model",
+            ),
+        ] {
+            let err = broken.validate().unwrap_err();
+            assert!(err.starts_with(key), "{err}");
+        }
     }
 }

@@ -3,14 +3,17 @@
 //! solves are the cheap one), so it can run a period ahead, as a real-time iteration's preparation
 //! phase: right after a period's commands are out, from the histories as they stand and one predicted
 //! step under the commands just sent, ready before the next sample arrives. That period then only
-//! builds and solves the two subproblems (the feedback phase) on its fresh state.
+//! builds and solves the two subproblems (the feedback phase) on its fresh state. The sensitivities
+//! need not be made every period: [`renominalise`] runs only the two nominal rollouts and keeps the
+//! Jacobians of an earlier linearisation.
 
 use std::ops::Range;
 
 use bvip_msgs as msgs;
 use bvip_predictor::features;
+use bvip_predictor::model::WindowModel;
 use bvip_predictor::online::OnlinePredictor;
-use bvip_predictor::rollout::{Sensitivity, sensitivity_window};
+use bvip_predictor::rollout::{Sensitivity, rollout_window, sensitivity_window};
 
 use crate::human::{block_ranges, per_step};
 
@@ -168,6 +171,67 @@ pub fn largest_batches(shape: &Shape) -> (usize, usize) {
     )
 }
 
+/// The models' exogenous inputs along `nominals` and the blocks they are perturbed over, as the
+/// rollouts of [`linearise`] and [`renominalise`] take them.
+struct RolloutInputs {
+    /// Rows of `ahead` before the period's own (0 or 1).
+    skip: usize,
+    /// The HMP's future rows' force, [M_h + skip - 1, 2].
+    exo_h: Vec<f32>,
+    /// The RDM's future rows' command and force, [M_r + skip - 1, 5].
+    exo_r: Vec<f32>,
+    ranges_h: Vec<Range<usize>>,
+    ranges_r: Vec<Range<usize>>,
+}
+
+impl RolloutInputs {
+    fn new(nominals: &Nominals, shape: &Shape, ahead: Option<&Ahead>) -> Self {
+        let (m, m_r) = (shape.human_steps, shape.robot_steps);
+        let skip = usize::from(ahead.is_some());
+        let shifted = |ranges: &[Range<usize>]| -> Vec<Range<usize>> {
+            ranges
+                .iter()
+                .map(|r| r.start + skip..r.end + skip)
+                .collect()
+        };
+        let mut exo_h: Vec<f32> = Vec::with_capacity(2 * m);
+        let mut exo_r: Vec<f32> = Vec::with_capacity(5 * m_r);
+        if let Some(a) = ahead {
+            exo_h.extend(a.force.map(|v| v as f32));
+            exo_r.extend(a.robot_row.map(|v| v as f32));
+        }
+        exo_h.extend(
+            per_step(&nominals.force, &nominals.ranges_h, m - 1)
+                .iter()
+                .flat_map(|f| [f[0] as f32, f[1] as f32]),
+        );
+        let [frx, fry] = nominals.force_on_robot.map(|v| v as f32);
+        exo_r.extend(
+            per_step(&nominals.command, &nominals.ranges_r, m_r - 1)
+                .iter()
+                .flat_map(|u| [u[0] as f32, u[1] as f32, u[2] as f32, frx, fry]),
+        );
+        Self {
+            skip,
+            exo_h,
+            exo_r,
+            ranges_h: shifted(&nominals.ranges_h),
+            ranges_r: shifted(&nominals.ranges_r),
+        }
+    }
+}
+
+/// `model`'s window model and its window now; an error names the model.
+fn window_of<'a>(
+    model: &'a OnlinePredictor,
+    name: &str,
+) -> Result<(&'a WindowModel, Vec<f32>), String> {
+    model
+        .window_inputs()
+        .map_err(|e| format!("{name}: {e}"))?
+        .ok_or_else(|| format!("{name}: the planner needs a window model"))
+}
+
 /// The HMP's sensitivity over M_h and the RDM's over M_r along `nominals`, each model from its own
 /// history, `ahead` rows further on when given. The RDM runs on a second thread beside the HMP: the
 /// two largest costs of a period. An error names the model.
@@ -179,47 +243,29 @@ pub fn linearise(
     ahead: Option<&Ahead>,
 ) -> Result<(Sensitivity, Sensitivity), String> {
     let (m, m_r) = (shape.human_steps, shape.robot_steps);
-    let skip = usize::from(ahead.is_some());
-    let shifted = |ranges: &[Range<usize>]| -> Vec<Range<usize>> {
-        ranges
-            .iter()
-            .map(|r| r.start + skip..r.end + skip)
-            .collect()
-    };
-    let mut exo_h: Vec<f32> = Vec::with_capacity(2 * m);
-    let mut exo_r: Vec<f32> = Vec::with_capacity(5 * m_r);
-    if let Some(a) = ahead {
-        exo_h.extend(a.force.map(|v| v as f32));
-        exo_r.extend(a.robot_row.map(|v| v as f32));
-    }
-    exo_h.extend(
-        per_step(&nominals.force, &nominals.ranges_h, m - 1)
-            .iter()
-            .flat_map(|f| [f[0] as f32, f[1] as f32]),
-    );
-    let [frx, fry] = nominals.force_on_robot.map(|v| v as f32);
-    exo_r.extend(
-        per_step(&nominals.command, &nominals.ranges_r, m_r - 1)
-            .iter()
-            .flat_map(|u| [u[0] as f32, u[1] as f32, u[2] as f32, frx, fry]),
-    );
-    let (ranges_h, ranges_r) = (shifted(&nominals.ranges_h), shifted(&nominals.ranges_r));
-    let (rdm_model, rdm_window) = rdm
-        .window_inputs()
-        .map_err(|e| format!("RDM: {e}"))?
-        .ok_or_else(|| "RDM: the planner needs a window model".to_string())?;
+    let inputs = RolloutInputs::new(nominals, shape, ahead);
+    let skip = inputs.skip;
+    let (hmp_model, hmp_window) = window_of(hmp, "HMP")?;
+    let (rdm_model, rdm_window) = window_of(rdm, "RDM")?;
     let (sens_h, sens_r) = std::thread::scope(|scope| {
         let rdm_job = scope.spawn(|| {
             sensitivity_window(
                 rdm_model,
                 &rdm_window,
-                &exo_r,
+                &inputs.exo_r,
                 m_r + skip,
                 &RDM_CONTROLS,
-                &ranges_r,
+                &inputs.ranges_r,
             )
         });
-        let sens_h = hmp.sensitivity(&exo_h, m + skip, &HMP_CONTROLS, &ranges_h);
+        let sens_h = sensitivity_window(
+            hmp_model,
+            &hmp_window,
+            &inputs.exo_h,
+            m + skip,
+            &HMP_CONTROLS,
+            &inputs.ranges_h,
+        );
         let sens_r = rdm_job
             .join()
             .map_err(|_| "RDM: its linearisation thread panicked".to_string());
@@ -228,6 +274,48 @@ pub fn linearise(
     let sens_h = sens_h.map_err(|e| format!("HMP: {e}"))?;
     let sens_r = sens_r?.map_err(|e| format!("RDM: {e}"))?;
     Ok((drop_steps(sens_h, skip, 2), drop_steps(sens_r, skip, 3)))
+}
+
+/// [`linearise`] with the sensitivities of an earlier linearisation `kept` (the HMP's, the RDM's):
+/// only the two nominal rollouts run, along `nominals`, and each is paired with its kept Jacobian —
+/// a multi-level real-time iteration, whose sensitivities are refreshed every few periods while the
+/// rollouts follow every one. The blocks stand at the same offsets from the period in both, so the
+/// Jacobians hold as long as the models respond as they did a few steps before.
+pub fn renominalise(
+    hmp: &OnlinePredictor,
+    rdm: &OnlinePredictor,
+    nominals: &Nominals,
+    shape: &Shape,
+    ahead: Option<&Ahead>,
+    kept: (&Sensitivity, &Sensitivity),
+) -> Result<(Sensitivity, Sensitivity), String> {
+    let (m, m_r) = (shape.human_steps, shape.robot_steps);
+    let inputs = RolloutInputs::new(nominals, shape, ahead);
+    let skip = inputs.skip;
+    let (hmp_model, hmp_window) = window_of(hmp, "HMP")?;
+    let (rdm_model, rdm_window) = window_of(rdm, "RDM")?;
+    let nominal_h = rollout_window(hmp_model, &hmp_window, &inputs.exo_h, m + skip)
+        .map_err(|e| format!("HMP: {e}"))?;
+    let nominal_r = rollout_window(rdm_model, &rdm_window, &inputs.exo_r, m_r + skip)
+        .map_err(|e| format!("RDM: {e}"))?;
+    let with_kept = |nominal: Vec<f32>, kept: &Sensitivity, outputs: usize, name: &str| {
+        let nominal = nominal[skip * outputs..].to_vec();
+        if nominal.len() != kept.nominal.len() {
+            return Err(format!(
+                "{name}: the kept sensitivity has {} values per column, the rollout {}",
+                kept.nominal.len(),
+                nominal.len()
+            ));
+        }
+        Ok(Sensitivity {
+            nominal,
+            jacobian: kept.jacobian.clone(),
+        })
+    };
+    Ok((
+        with_kept(nominal_h, kept.0, 2, "HMP")?,
+        with_kept(nominal_r, kept.1, 3, "RDM")?,
+    ))
 }
 
 /// `s` without its first `steps` steps (of `outputs` values each).

@@ -4,7 +4,9 @@
 //! Each period is one real-time iteration in two phases: the models are linearised along the previous
 //! plan shifted by one step (rollout sensitivities to move-blocked inputs, batched; the HMP about at
 //! least `linearisation_force_min_n`; see [`crate::linearise`]) — by [`MpcCore::prepare`] right after
-//! the previous period's commands, or by the period itself when that preparation does not apply —
+//! the previous period's commands, or by the period itself when that preparation does not apply; a
+//! preparation makes the sensitivities afresh every `sensitivity_refresh_periods` periods and in
+//! between only the nominal rollouts along the new plan (a multi-level iteration) —
 //! then, on the fresh sample, the human subproblem over M_h and the robot's over the first M_r of
 //! its targets are solved once, and the first step is commanded, with the tension at F_min while the
 //! measured leash pulls more than `pull_off_way_max_rad` off the person's way. A period that fails (a
@@ -28,7 +30,7 @@ use crate::Config;
 use crate::clearance::ClearanceField;
 use crate::human::{self, Clearance, HumanProblem, OpenSpace, per_step};
 use crate::linearise::{
-    Ahead, Nominals, Now, Previous, Shape, largest_batches, linearise, nominals,
+    Ahead, Nominals, Now, Previous, Shape, largest_batches, linearise, nominals, renominalise,
 };
 use crate::qp::{ConicQp, SolveLimits, solve_in};
 use crate::release::PullRelease;
@@ -83,6 +85,15 @@ struct Prepared {
     time_s: f64,
 }
 
+/// The last sensitivities made afresh, which preparations keep for
+/// `sensitivity_refresh_periods` periods (see [`renominalise`]).
+struct Kept {
+    sens_h: Sensitivity,
+    sens_r: Sensitivity,
+    /// Preparations that have kept them since.
+    uses: u32,
+}
+
 enum Skip {
     /// Nothing to do yet (stand still).
     Idle(String),
@@ -102,6 +113,7 @@ pub struct MpcCore {
     robot_qp: Option<ConicQp>,
     previous: Option<StepPlan>,
     prepared: Option<Prepared>,
+    kept: Option<Kept>,
     failures_in_row: u32,
     release: PullRelease,
     trigger: PeriodTrigger,
@@ -181,6 +193,7 @@ impl MpcCore {
             robot_qp: None,
             previous: None,
             prepared: None,
+            kept: None,
             failures_in_row: 0,
             release: PullRelease::default(),
             trigger: PeriodTrigger::new(STEP_S),
@@ -278,13 +291,30 @@ impl MpcCore {
         let pull = plan.forces[0];
         let scale = self.tension_n(plan, 0) / norm(&pull).max(1e-9);
         let ahead = Ahead::after(&now, [pull[0] * scale, pull[1] * scale]);
-        let Ok((sens_h, sens_r)) = linearise(
-            self.models.hmp(),
-            self.models.rdm(),
-            &nominals,
-            &shape,
-            Some(&ahead),
-        ) else {
+        let (hmp, rdm) = (self.models.hmp(), self.models.rdm());
+        let refresh_after = self.config.sensitivity_refresh_periods;
+        let linearised = match self.kept.as_mut().filter(|k| k.uses + 1 < refresh_after) {
+            Some(k) => {
+                k.uses += 1;
+                renominalise(
+                    hmp,
+                    rdm,
+                    &nominals,
+                    &shape,
+                    Some(&ahead),
+                    (&k.sens_h, &k.sens_r),
+                )
+            }
+            None => linearise(hmp, rdm, &nominals, &shape, Some(&ahead)).inspect(|(h, r)| {
+                self.kept = Some(Kept {
+                    sens_h: h.clone(),
+                    sens_r: r.clone(),
+                    uses: 0,
+                });
+            }),
+        };
+        let Ok((sens_h, sens_r)) = linearised else {
+            self.kept = None;
             return;
         };
         self.prepared = Some(Prepared {
@@ -393,6 +423,10 @@ impl MpcCore {
                 }
             }
         };
+        if self.previous.is_none() {
+            // Planning starts afresh: sensitivities along an old plan do not carry over.
+            self.kept = None;
+        }
         let twist = velocity.twist.unwrap_or_default();
         self.command_now = [twist.vx, twist.vy, twist.wz];
         status.period_time_s = started.elapsed().as_secs_f64();
@@ -551,6 +585,11 @@ impl MpcCore {
                 );
                 let (h, r) = linearise(self.models.hmp(), self.models.rdm(), &nom, &shape, None)
                     .map_err(Skip::Failed)?;
+                self.kept = Some(Kept {
+                    sens_h: h.clone(),
+                    sens_r: r.clone(),
+                    uses: 0,
+                });
                 (nom, h, r)
             }
         };

@@ -1,9 +1,13 @@
 //! The linearisation made a period ahead is the one made at that period, when the step it foresaw is
-//! the step that came: same nominal rollouts and sensitivities, step for step (committed CNN models).
+//! the step that came: same nominal rollouts and sensitivities, step for step; and one renominalised
+//! with kept sensitivities has the rollouts of a fresh one and the kept Jacobians (committed CNN
+//! models).
 
 use std::path::Path;
 
-use bvip_mpc::linearise::{Ahead, Now, Previous, Shape, linearise, nominals};
+use bvip_mpc::linearise::{
+    Ahead, Nominals, Now, Previous, Shape, linearise, nominals, renominalise,
+};
 use bvip_predictor::Architecture;
 use bvip_predictor::contract::Task;
 use bvip_predictor::online::OnlinePredictor;
@@ -20,17 +24,31 @@ fn fill(model: &mut OnlinePredictor, row: impl Fn(usize) -> Vec<f32>) {
     }
 }
 
-#[test]
-fn a_linearisation_made_ahead_equals_the_one_made_after_the_foreseen_step() {
+/// Rows in each task's order: a walk that speeds up under a growing pull.
+fn hmp_row(k: usize) -> Vec<f32> {
+    let s = 0.3 + 0.01 * k as f32;
+    vec![s, 0.02, 4.0 + 0.05 * k as f32, 0.3]
+}
+
+fn rdm_row(k: usize) -> Vec<f32> {
+    let s = 0.4 + 0.01 * k as f32;
+    vec![s, 0.0, 0.05, s + 0.1, 0.0, 0.05, -4.0, 0.2]
+}
+
+/// A period's inputs to a linearisation: both models filled, the shape, the nominals along a plan
+/// whose pull grows by `extra_force_n` over the one of the other periods, and the step ahead.
+struct Setup {
+    hmp: OnlinePredictor,
+    rdm: OnlinePredictor,
+    shape: Shape,
+    forces: Vec<[f64; 2]>,
+    now: Now,
+    nom: Nominals,
+    ahead: Ahead,
+}
+
+fn setup(extra_force_n: f64) -> Setup {
     let (mut hmp, mut rdm) = (load(Task::Hmp), load(Task::Rdm));
-    let hmp_row = |k: usize| {
-        let s = 0.3 + 0.01 * k as f32;
-        vec![s, 0.02, 4.0 + 0.05 * k as f32, 0.3]
-    };
-    let rdm_row = |k: usize| {
-        let s = 0.4 + 0.01 * k as f32;
-        vec![s, 0.0, 0.05, s + 0.1, 0.0, 0.05, -4.0, 0.2]
-    };
     fill(&mut hmp, hmp_row);
     fill(&mut rdm, rdm_row);
     let shape = Shape {
@@ -40,7 +58,9 @@ fn a_linearisation_made_ahead_equals_the_one_made_after_the_foreseen_step() {
         robot_blocks: 3,
         force_floor_n: 6.0,
     };
-    let forces: Vec<[f64; 2]> = (0..30).map(|k| [5.0 + 0.1 * k as f64, 0.5]).collect();
+    let forces: Vec<[f64; 2]> = (0..30)
+        .map(|k| [5.0 + extra_force_n + 0.1 * k as f64, 0.5])
+        .collect();
     let offsets = vec![[1.2, 0.1]; 30];
     let commands: Vec<[f64; 3]> = (0..12).map(|k| [0.6 + 0.01 * k as f64, 0.0, 0.1]).collect();
     let now = Now {
@@ -66,6 +86,38 @@ fn a_linearisation_made_ahead_equals_the_one_made_after_the_foreseen_step() {
             now.force_on_robot[1],
         ],
     };
+    Setup {
+        hmp,
+        rdm,
+        shape,
+        forces,
+        now,
+        nom,
+        ahead,
+    }
+}
+
+fn assert_close(what: &str, a: &[f32], b: &[f32]) {
+    assert_eq!(a.len(), b.len(), "{what}: lengths");
+    for (i, (x, y)) in a.iter().zip(b.iter()).enumerate() {
+        assert!(
+            (x - y).abs() <= 1e-4 * y.abs().max(1.0),
+            "{what}[{i}]: {x} against {y}"
+        );
+    }
+}
+
+#[test]
+fn a_linearisation_made_ahead_equals_the_one_made_after_the_foreseen_step() {
+    let Setup {
+        mut hmp,
+        mut rdm,
+        shape,
+        forces,
+        now: _,
+        nom,
+        ahead,
+    } = setup(0.0);
     let (early_h, early_r) = linearise(&hmp, &rdm, &nom, &shape, Some(&ahead)).unwrap();
 
     // The step comes as foreseen: each model's predicted velocity with the inputs sent.
@@ -84,13 +136,7 @@ fn a_linearisation_made_ahead_equals_the_one_made_after_the_foreseen_step() {
         ("RDM rollout", &early_r.nominal, &late_r.nominal),
         ("RDM sensitivity", &early_r.jacobian, &late_r.jacobian),
     ] {
-        assert_eq!(a.len(), b.len(), "{what}: lengths");
-        for (i, (x, y)) in a.iter().zip(b.iter()).enumerate() {
-            assert!(
-                (x - y).abs() <= 1e-4 * y.abs().max(1.0),
-                "{what}[{i}]: {x} ahead, {y} after the step"
-            );
-        }
+        assert_close(&format!("{what}, ahead and after the step"), a, b);
     }
     // Sizes: M_h steps of 2 outputs by 3 blocks × 2 controls; M_r of 3 by 3 × 3.
     assert_eq!(late_h.jacobian.len(), 30 * 2 * 6);
@@ -113,4 +159,80 @@ fn a_linearisation_made_ahead_equals_the_one_made_after_the_foreseen_step() {
         .zip(&early_h.nominal)
         .any(|(x, y)| (x - y).abs() > 1e-3);
     assert!(differs, "a different step must change the HMP rollout");
+}
+
+#[test]
+fn renominalising_keeps_the_sensitivities_and_follows_the_new_plan() {
+    let s = setup(0.0);
+    let kept = linearise(&s.hmp, &s.rdm, &s.nom, &s.shape, Some(&s.ahead)).unwrap();
+    // Along the same nominals: the fresh rollouts, the kept Jacobians.
+    let same = renominalise(
+        &s.hmp,
+        &s.rdm,
+        &s.nom,
+        &s.shape,
+        Some(&s.ahead),
+        (&kept.0, &kept.1),
+    )
+    .unwrap();
+    assert_close("HMP rollout, same plan", &same.0.nominal, &kept.0.nominal);
+    assert_close("RDM rollout, same plan", &same.1.nominal, &kept.1.nominal);
+    assert_eq!(same.0.jacobian, kept.0.jacobian);
+    assert_eq!(same.1.jacobian, kept.1.jacobian);
+
+    // Along a plan that pulls 2 N more: the rollouts are that plan's, as a fresh linearisation
+    // gives them, and differ from the kept ones; the Jacobians stay the kept ones.
+    let harder = setup(2.0);
+    let fresh = linearise(
+        &harder.hmp,
+        &harder.rdm,
+        &harder.nom,
+        &harder.shape,
+        Some(&harder.ahead),
+    )
+    .unwrap();
+    let renominalised = renominalise(
+        &harder.hmp,
+        &harder.rdm,
+        &harder.nom,
+        &harder.shape,
+        Some(&harder.ahead),
+        (&kept.0, &kept.1),
+    )
+    .unwrap();
+    assert_close(
+        "HMP rollout, harder plan",
+        &renominalised.0.nominal,
+        &fresh.0.nominal,
+    );
+    assert_close(
+        "RDM rollout, harder plan",
+        &renominalised.1.nominal,
+        &fresh.1.nominal,
+    );
+    assert_eq!(renominalised.0.jacobian, kept.0.jacobian);
+    let moved = renominalised
+        .0
+        .nominal
+        .iter()
+        .zip(&kept.0.nominal)
+        .any(|(x, y)| (x - y).abs() > 1e-3);
+    assert!(moved, "a harder pull must change the HMP rollout");
+
+    // Sensitivities of another horizon do not fit: the error names the model.
+    let longer = Shape {
+        human_steps: 40,
+        ..s.shape
+    };
+    let nom = nominals(None, &s.now, &longer);
+    let err = renominalise(
+        &s.hmp,
+        &s.rdm,
+        &nom,
+        &longer,
+        Some(&s.ahead),
+        (&kept.0, &kept.1),
+    )
+    .unwrap_err();
+    assert!(err.starts_with("HMP:"), "{err}");
 }
