@@ -398,6 +398,10 @@ fn opt(v: Option<f64>, unit: &str) -> String {
     v.map_or("n/a".to_owned(), |v| format!("{v:.2} {unit}"))
 }
 
+fn p50_p99_ms(p50: Option<f64>, p99: Option<f64>) -> String {
+    format!("p50 {}, p99 {}", opt(p50, "ms"), opt(p99, "ms"))
+}
+
 fn print_summary(s: &Summary) {
     let restarts: u64 = s.service_restarts.values().sum();
     println!("summary (simulated run, person {}):", s.person_id);
@@ -426,24 +430,21 @@ fn print_summary(s: &Summary) {
         s.tension_mean_n, s.tension_max_n, s.tension_rate_mean_nps, s.tension_rate_p99_nps
     );
     println!(
-        "  control latency     p50 {}, p99 {} ({} commands)",
-        opt(s.control_latency_p50_ms, "ms"),
-        opt(s.control_latency_p99_ms, "ms"),
+        "  control latency     {} ({} commands)",
+        p50_p99_ms(s.control_latency_p50_ms, s.control_latency_p99_ms),
         s.control_latency_samples
     );
     println!(
-        "  mpc period          p50 {}, p99 {} ({} solved, {} fallbacks, {} stops, {} pulls released)",
-        opt(s.mpc_solve_p50_ms, "ms"),
-        opt(s.mpc_solve_p99_ms, "ms"),
+        "  mpc period          {} ({} solved, {} fallbacks, {} stops, {} pulls released)",
+        p50_p99_ms(s.mpc_solve_p50_ms, s.mpc_solve_p99_ms),
         s.mpc_solved,
         s.fallbacks,
         s.mpc_stops,
         s.pull_releases
     );
     println!(
-        "  mpc preparation     p50 {}, p99 {}; {} of {} solved periods took longer than T = {:.0} ms with it",
-        opt(s.mpc_prepare_p50_ms, "ms"),
-        opt(s.mpc_prepare_p99_ms, "ms"),
+        "  mpc preparation     {}; {} of {} solved periods took longer than T = {:.0} ms with it",
+        p50_p99_ms(s.mpc_prepare_p50_ms, s.mpc_prepare_p99_ms),
         s.mpc_overruns,
         s.mpc_solved,
         PLANNING_STEP_S * 1e3

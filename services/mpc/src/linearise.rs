@@ -171,11 +171,15 @@ pub fn largest_batches(shape: &Shape) -> (usize, usize) {
     )
 }
 
-/// The models' exogenous inputs along `nominals` and the blocks they are perturbed over, as the
-/// rollouts of [`linearise`] and [`renominalise`] take them.
-struct RolloutInputs {
+/// What the rollouts of [`linearise`] and [`renominalise`] start from: each model's window now, its
+/// exogenous inputs along `nominals` and the blocks they are perturbed over, `ahead` rows first.
+struct RolloutInputs<'a> {
     /// Rows of `ahead` before the period's own (0 or 1).
     skip: usize,
+    /// The HMP's window model, its window now, and its rollout's steps (M_h + skip).
+    hmp: (&'a WindowModel, Vec<f32>, usize),
+    /// The RDM's, over M_r + skip.
+    rdm: (&'a WindowModel, Vec<f32>, usize),
     /// The HMP's future rows' force, [M_h + skip - 1, 2].
     exo_h: Vec<f32>,
     /// The RDM's future rows' command and force, [M_r + skip - 1, 5].
@@ -184,8 +188,15 @@ struct RolloutInputs {
     ranges_r: Vec<Range<usize>>,
 }
 
-impl RolloutInputs {
-    fn new(nominals: &Nominals, shape: &Shape, ahead: Option<&Ahead>) -> Self {
+impl<'a> RolloutInputs<'a> {
+    /// An error names the model.
+    fn new(
+        hmp: &'a OnlinePredictor,
+        rdm: &'a OnlinePredictor,
+        nominals: &Nominals,
+        shape: &Shape,
+        ahead: Option<&Ahead>,
+    ) -> Result<Self, String> {
         let (m, m_r) = (shape.human_steps, shape.robot_steps);
         let skip = usize::from(ahead.is_some());
         let shifted = |ranges: &[Range<usize>]| -> Vec<Range<usize>> {
@@ -194,6 +205,14 @@ impl RolloutInputs {
                 .map(|r| r.start + skip..r.end + skip)
                 .collect()
         };
+        let window_of = |model: &'a OnlinePredictor, name: &str| {
+            model
+                .window_inputs()
+                .map_err(|e| format!("{name}: {e}"))?
+                .ok_or_else(|| format!("{name}: the planner needs a window model"))
+        };
+        let (hmp_model, hmp_window) = window_of(hmp, "HMP")?;
+        let (rdm_model, rdm_window) = window_of(rdm, "RDM")?;
         let mut exo_h: Vec<f32> = Vec::with_capacity(2 * m);
         let mut exo_r: Vec<f32> = Vec::with_capacity(5 * m_r);
         if let Some(a) = ahead {
@@ -211,25 +230,16 @@ impl RolloutInputs {
                 .iter()
                 .flat_map(|u| [u[0] as f32, u[1] as f32, u[2] as f32, frx, fry]),
         );
-        Self {
+        Ok(Self {
             skip,
+            hmp: (hmp_model, hmp_window, m + skip),
+            rdm: (rdm_model, rdm_window, m_r + skip),
             exo_h,
             exo_r,
             ranges_h: shifted(&nominals.ranges_h),
             ranges_r: shifted(&nominals.ranges_r),
-        }
+        })
     }
-}
-
-/// `model`'s window model and its window now; an error names the model.
-fn window_of<'a>(
-    model: &'a OnlinePredictor,
-    name: &str,
-) -> Result<(&'a WindowModel, Vec<f32>), String> {
-    model
-        .window_inputs()
-        .map_err(|e| format!("{name}: {e}"))?
-        .ok_or_else(|| format!("{name}: the planner needs a window model"))
 }
 
 /// The HMP's sensitivity over M_h and the RDM's over M_r along `nominals`, each model from its own
@@ -242,27 +252,25 @@ pub fn linearise(
     shape: &Shape,
     ahead: Option<&Ahead>,
 ) -> Result<(Sensitivity, Sensitivity), String> {
-    let (m, m_r) = (shape.human_steps, shape.robot_steps);
-    let inputs = RolloutInputs::new(nominals, shape, ahead);
-    let skip = inputs.skip;
-    let (hmp_model, hmp_window) = window_of(hmp, "HMP")?;
-    let (rdm_model, rdm_window) = window_of(rdm, "RDM")?;
+    let inputs = RolloutInputs::new(hmp, rdm, nominals, shape, ahead)?;
+    let (hmp_model, hmp_window, steps_h) = &inputs.hmp;
+    let (rdm_model, rdm_window, steps_r) = &inputs.rdm;
     let (sens_h, sens_r) = std::thread::scope(|scope| {
         let rdm_job = scope.spawn(|| {
             sensitivity_window(
                 rdm_model,
-                &rdm_window,
+                rdm_window,
                 &inputs.exo_r,
-                m_r + skip,
+                *steps_r,
                 &RDM_CONTROLS,
                 &inputs.ranges_r,
             )
         });
         let sens_h = sensitivity_window(
             hmp_model,
-            &hmp_window,
+            hmp_window,
             &inputs.exo_h,
-            m + skip,
+            *steps_h,
             &HMP_CONTROLS,
             &inputs.ranges_h,
         );
@@ -273,6 +281,7 @@ pub fn linearise(
     });
     let sens_h = sens_h.map_err(|e| format!("HMP: {e}"))?;
     let sens_r = sens_r?.map_err(|e| format!("RDM: {e}"))?;
+    let skip = inputs.skip;
     Ok((drop_steps(sens_h, skip, 2), drop_steps(sens_r, skip, 3)))
 }
 
@@ -289,17 +298,16 @@ pub fn renominalise(
     ahead: Option<&Ahead>,
     kept: (&Sensitivity, &Sensitivity),
 ) -> Result<(Sensitivity, Sensitivity), String> {
-    let (m, m_r) = (shape.human_steps, shape.robot_steps);
-    let inputs = RolloutInputs::new(nominals, shape, ahead);
+    let inputs = RolloutInputs::new(hmp, rdm, nominals, shape, ahead)?;
     let skip = inputs.skip;
-    let (hmp_model, hmp_window) = window_of(hmp, "HMP")?;
-    let (rdm_model, rdm_window) = window_of(rdm, "RDM")?;
-    let nominal_h = rollout_window(hmp_model, &hmp_window, &inputs.exo_h, m + skip)
-        .map_err(|e| format!("HMP: {e}"))?;
-    let nominal_r = rollout_window(rdm_model, &rdm_window, &inputs.exo_r, m_r + skip)
-        .map_err(|e| format!("RDM: {e}"))?;
-    let with_kept = |nominal: Vec<f32>, kept: &Sensitivity, outputs: usize, name: &str| {
-        let nominal = nominal[skip * outputs..].to_vec();
+    let with_kept = |(model, window, steps): &(&WindowModel, Vec<f32>, usize),
+                     exogenous: &[f32],
+                     kept: &Sensitivity,
+                     outputs: usize,
+                     name: &str| {
+        let rollout =
+            rollout_window(model, window, exogenous, *steps).map_err(|e| format!("{name}: {e}"))?;
+        let nominal = rollout[skip * outputs..].to_vec();
         if nominal.len() != kept.nominal.len() {
             return Err(format!(
                 "{name}: the kept sensitivity has {} values per column, the rollout {}",
@@ -313,8 +321,8 @@ pub fn renominalise(
         })
     };
     Ok((
-        with_kept(nominal_h, kept.0, 2, "HMP")?,
-        with_kept(nominal_r, kept.1, 3, "RDM")?,
+        with_kept(&inputs.hmp, &inputs.exo_h, kept.0, 2, "HMP")?,
+        with_kept(&inputs.rdm, &inputs.exo_r, kept.1, 3, "RDM")?,
     ))
 }
 

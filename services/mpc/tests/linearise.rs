@@ -163,18 +163,22 @@ fn a_linearisation_made_ahead_equals_the_one_made_after_the_foreseen_step() {
 
 #[test]
 fn renominalising_keeps_the_sensitivities_and_follows_the_new_plan() {
+    let linearised =
+        |s: &Setup| linearise(&s.hmp, &s.rdm, &s.nom, &s.shape, Some(&s.ahead)).unwrap();
     let s = setup(0.0);
-    let kept = linearise(&s.hmp, &s.rdm, &s.nom, &s.shape, Some(&s.ahead)).unwrap();
+    let kept = linearised(&s);
+    let kept_along = |s: &Setup| {
+        renominalise(
+            &s.hmp,
+            &s.rdm,
+            &s.nom,
+            &s.shape,
+            Some(&s.ahead),
+            (&kept.0, &kept.1),
+        )
+    };
     // Along the same nominals: the fresh rollouts, the kept Jacobians.
-    let same = renominalise(
-        &s.hmp,
-        &s.rdm,
-        &s.nom,
-        &s.shape,
-        Some(&s.ahead),
-        (&kept.0, &kept.1),
-    )
-    .unwrap();
+    let same = kept_along(&s).unwrap();
     assert_close("HMP rollout, same plan", &same.0.nominal, &kept.0.nominal);
     assert_close("RDM rollout, same plan", &same.1.nominal, &kept.1.nominal);
     assert_eq!(same.0.jacobian, kept.0.jacobian);
@@ -183,23 +187,7 @@ fn renominalising_keeps_the_sensitivities_and_follows_the_new_plan() {
     // Along a plan that pulls 2 N more: the rollouts are that plan's, as a fresh linearisation
     // gives them, and differ from the kept ones; the Jacobians stay the kept ones.
     let harder = setup(2.0);
-    let fresh = linearise(
-        &harder.hmp,
-        &harder.rdm,
-        &harder.nom,
-        &harder.shape,
-        Some(&harder.ahead),
-    )
-    .unwrap();
-    let renominalised = renominalise(
-        &harder.hmp,
-        &harder.rdm,
-        &harder.nom,
-        &harder.shape,
-        Some(&harder.ahead),
-        (&kept.0, &kept.1),
-    )
-    .unwrap();
+    let (fresh, renominalised) = (linearised(&harder), kept_along(&harder).unwrap());
     assert_close(
         "HMP rollout, harder plan",
         &renominalised.0.nominal,
@@ -224,15 +212,11 @@ fn renominalising_keeps_the_sensitivities_and_follows_the_new_plan() {
         human_steps: 40,
         ..s.shape
     };
-    let nom = nominals(None, &s.now, &longer);
-    let err = renominalise(
-        &s.hmp,
-        &s.rdm,
-        &nom,
-        &longer,
-        Some(&s.ahead),
-        (&kept.0, &kept.1),
-    )
+    let err = kept_along(&Setup {
+        nom: nominals(None, &s.now, &longer),
+        shape: longer,
+        ..s
+    })
     .unwrap_err();
     assert!(err.starts_with("HMP:"), "{err}");
 }
