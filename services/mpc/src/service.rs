@@ -78,6 +78,8 @@ impl StepPlan {
 struct Prepared {
     /// The period it was made after.
     period: u64,
+    /// It kept the sensitivities of an earlier preparation.
+    kept: bool,
     nominals: Nominals,
     sens_h: Sensitivity,
     sens_r: Sensitivity,
@@ -86,12 +88,26 @@ struct Prepared {
 }
 
 /// The last sensitivities made afresh, which preparations keep for
-/// `sensitivity_refresh_periods` periods (see [`renominalise`]).
+/// `sensitivity_refresh_periods` periods (see [`renominalise`]). Every linearisation that does not keep
+/// them makes them afresh, a period's own included; and a period linearises itself after any period
+/// that did not solve and was prepared for (idle, released, failed), so kept sensitivities always
+/// belong to the plan being followed.
 struct Kept {
     sens_h: Sensitivity,
     sens_r: Sensitivity,
     /// Preparations that have kept them since.
     uses: u32,
+}
+
+impl Kept {
+    /// The sensitivities of a linearisation just made afresh.
+    fn fresh(sens_h: &Sensitivity, sens_r: &Sensitivity) -> Self {
+        Self {
+            sens_h: sens_h.clone(),
+            sens_r: sens_r.clone(),
+            uses: 0,
+        }
+    }
 }
 
 enum Skip {
@@ -293,7 +309,11 @@ impl MpcCore {
         let ahead = Ahead::after(&now, [pull[0] * scale, pull[1] * scale]);
         let (hmp, rdm) = (self.models.hmp(), self.models.rdm());
         let refresh_after = self.config.sensitivity_refresh_periods;
-        let linearised = match self.kept.as_mut().filter(|k| k.uses + 1 < refresh_after) {
+        let keep = self
+            .kept
+            .as_ref()
+            .is_some_and(|k| k.uses + 1 < refresh_after);
+        let linearised = match self.kept.as_mut().filter(|_| keep) {
             Some(k) => {
                 k.uses += 1;
                 renominalise(
@@ -305,20 +325,15 @@ impl MpcCore {
                     (&k.sens_h, &k.sens_r),
                 )
             }
-            None => linearise(hmp, rdm, &nominals, &shape, Some(&ahead)).inspect(|(h, r)| {
-                self.kept = Some(Kept {
-                    sens_h: h.clone(),
-                    sens_r: r.clone(),
-                    uses: 0,
-                });
-            }),
+            None => linearise(hmp, rdm, &nominals, &shape, Some(&ahead))
+                .inspect(|(h, r)| self.kept = Some(Kept::fresh(h, r))),
         };
         let Ok((sens_h, sens_r)) = linearised else {
-            self.kept = None;
             return;
         };
         self.prepared = Some(Prepared {
             period: self.periods,
+            kept: keep,
             nominals,
             sens_h,
             sens_r,
@@ -423,10 +438,6 @@ impl MpcCore {
                 }
             }
         };
-        if self.previous.is_none() {
-            // Planning starts afresh: sensitivities along an old plan do not carry over.
-            self.kept = None;
-        }
         let twist = velocity.twist.unwrap_or_default();
         self.command_now = [twist.vx, twist.vy, twist.wz];
         status.period_time_s = started.elapsed().as_secs_f64();
@@ -575,6 +586,7 @@ impl MpcCore {
             Some(p) => {
                 status.linearised_ahead = true;
                 status.prepare_time_s = p.time_s;
+                status.sensitivities_kept = p.kept;
                 (p.nominals, p.sens_h, p.sens_r)
             }
             None => {
@@ -585,11 +597,7 @@ impl MpcCore {
                 );
                 let (h, r) = linearise(self.models.hmp(), self.models.rdm(), &nom, &shape, None)
                     .map_err(Skip::Failed)?;
-                self.kept = Some(Kept {
-                    sens_h: h.clone(),
-                    sens_r: r.clone(),
-                    uses: 0,
-                });
+                self.kept = Some(Kept::fresh(&h, &r));
                 (nom, h, r)
             }
         };

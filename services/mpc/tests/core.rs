@@ -250,3 +250,53 @@ fn a_linearisation_made_ahead_is_used_only_by_the_period_right_after_it() {
     let p = core.step(late + T);
     assert!(!p.status.linearised_ahead, "{:?}", p.status);
 }
+
+#[test]
+fn preparations_keep_the_sensitivities_between_refreshes() {
+    // Each period's status, a preparation after each solved period but the one at `unprepared`.
+    let statuses = |refresh: u32, periods: usize, unprepared: usize| {
+        let mut core = MpcCore::new(Config {
+            sensitivity_refresh_periods: refresh,
+            ..config()
+        })
+        .unwrap();
+        let mut out = Vec::new();
+        for k in 0..periods {
+            feed(&mut core, k);
+            let p = core.step(k as f64 * T);
+            if p.status.outcome == "solved" && k != unprepared {
+                core.prepare(k as f64 * T);
+            }
+            out.push(p.status);
+        }
+        out
+    };
+    // Whether each period that used a preparation kept the sensitivities.
+    let kept = |s: &[msgs::MpcStatus]| -> Vec<bool> {
+        s.iter()
+            .filter(|s| s.linearised_ahead)
+            .map(|s| s.sensitivities_kept)
+            .collect()
+    };
+    // Afresh every period: nothing is kept.
+    let every = kept(&statuses(1, 80, usize::MAX));
+    assert!(every.len() > 10 && every.iter().all(|k| !k), "{every:?}");
+    // Every third: the first solved period linearises itself, then two kept, one afresh, and so on.
+    let third = kept(&statuses(3, 80, usize::MAX));
+    assert!(third.len() > 10, "{third:?}");
+    for (i, k) in third.iter().enumerate() {
+        assert_eq!(*k, i % 3 != 2, "preparation {i} of {third:?}");
+    }
+    // A period without a preparation linearises itself afresh, and the count starts again there.
+    let s = statuses(3, 100, 75);
+    assert!(!s[76].linearised_ahead, "{:?}", s[76]);
+    let after: Vec<bool> = kept(&s[77..]);
+    assert!(after.len() > 10, "{after:?}");
+    for (i, k) in after.iter().enumerate() {
+        assert_eq!(
+            *k,
+            i % 3 != 2,
+            "preparation {i} after the restart: {after:?}"
+        );
+    }
+}
