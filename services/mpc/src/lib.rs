@@ -55,8 +55,8 @@ pub struct Config {
     /// The preparation makes the models' rollout sensitivities afresh every this many periods; in
     /// between it runs only the two nominal rollouts along the new plan and keeps the last
     /// sensitivities (1: afresh every period). 2, the default, costs about 0.7x the preparation of 1
-    /// and guides as well (the `mpc` benchmark's peer, simulated): a machine capped at 0.67 CPU then
-    /// keeps the control latency's p99 under 20 ms.
+    /// and guides as well (the `mpc` benchmark's peer, simulated); capped at 0.67 CPU, `bvip up`'s
+    /// control latency p99 was 15-27 ms with it against 18-72 ms with 1 (README).
     pub sensitivity_refresh_periods: u32,
     /// A state older than this is stale, s.
     pub input_timeout_s: f64,

@@ -89,9 +89,9 @@ struct Prepared {
 
 /// The last sensitivities made afresh, which preparations keep for
 /// `sensitivity_refresh_periods` periods (see [`renominalise`]). Every linearisation that does not keep
-/// them makes them afresh, a period's own included; and a period linearises itself after any period
-/// that did not solve and was prepared for (idle, released, failed), so kept sensitivities always
-/// belong to the plan being followed.
+/// them makes them afresh, a period's own included; and a period linearises itself whenever nothing
+/// was prepared for it (after a period that was idle, released or failed), so kept sensitivities
+/// always belong to the plan being followed.
 struct Kept {
     sens_h: Sensitivity,
     sens_r: Sensitivity,
@@ -309,11 +309,9 @@ impl MpcCore {
         let ahead = Ahead::after(&now, [pull[0] * scale, pull[1] * scale]);
         let (hmp, rdm) = (self.models.hmp(), self.models.rdm());
         let refresh_after = self.config.sensitivity_refresh_periods;
-        let keep = self
-            .kept
-            .as_ref()
-            .is_some_and(|k| k.uses + 1 < refresh_after);
-        let linearised = match self.kept.as_mut().filter(|_| keep) {
+        let kept = self.kept.as_mut().filter(|k| k.uses + 1 < refresh_after);
+        let keep = kept.is_some();
+        let linearised = match kept {
             Some(k) => {
                 k.uses += 1;
                 renominalise(
