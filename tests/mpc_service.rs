@@ -63,12 +63,12 @@ fn plans_commands_from_states_and_waypoints_on_the_bus() {
             .line(Duration::from_secs(30))
             .expect("an MPC status");
         let status: serde_json::Value = serde_json::from_str(&line).unwrap();
-        if status["outcome"] == "solved" || Instant::now() > deadline {
+        if status["outcome"] == "MPC_OUTCOME_SOLVED" || Instant::now() > deadline {
             break status;
         }
         std::thread::sleep(Duration::from_millis(200));
     };
-    assert_eq!(status["outcome"], "solved", "{status}");
+    assert_eq!(status["outcome"], "MPC_OUTCOME_SOLVED", "{status}");
     // Ten commands in a row: every one within the bounds and spanning M_r, and on average forward
     // (one period may brake: these states are held still while the waypoints move on).
     const COMMANDS: u32 = 10;

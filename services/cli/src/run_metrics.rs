@@ -84,7 +84,7 @@ pub struct Summary {
     pub fallbacks: u64,
     /// MPC periods that commanded a controlled stop.
     pub mpc_stops: u64,
-    /// Times the MPC released a strong pull that did not move the person (outcome "released").
+    /// Times the MPC released a strong pull that did not move the person (outcome `MPC_OUTCOME_RELEASED`).
     pub pull_releases: u64,
     /// Safety-layer interventions of the gateway during the run that overrode or refused the planner:
     /// deadman and e-stop stops, rejected commands (clamps are counted apart, in `clamped_ticks`).
@@ -311,8 +311,9 @@ impl RunMetrics {
         if self.started_s.is_none() || self.reached() {
             return;
         }
-        match status.outcome.as_str() {
-            "solved" => {
+        let outcome = status.outcome();
+        match outcome {
+            msgs::MpcOutcome::Solved => {
                 self.mpc_solved += 1;
                 self.mpc_period_ms.push(status.period_time_s * 1e3);
                 let mut work_s = status.period_time_s;
@@ -324,12 +325,12 @@ impl RunMetrics {
                     self.mpc_overruns += 1;
                 }
             }
-            "fallback" => self.fallbacks += 1,
-            "stop" => self.mpc_stops += 1,
-            "released" if !self.in_release => self.pull_releases += 1,
+            msgs::MpcOutcome::Fallback => self.fallbacks += 1,
+            msgs::MpcOutcome::Stop => self.mpc_stops += 1,
+            msgs::MpcOutcome::Released if !self.in_release => self.pull_releases += 1,
             _ => {}
         }
-        self.in_release = status.outcome == "released";
+        self.in_release = outcome == msgs::MpcOutcome::Released;
     }
 
     /// The simulation backend's account (`sim/status`).
@@ -575,17 +576,18 @@ mod tests {
             });
         }
         // (outcome, period, preparation it used): the second solved period's 12 + 9 ms is over T.
+        use msgs::MpcOutcome::{Fallback, Released, Solved};
         for (outcome, period_s, prepare_s) in [
-            ("solved", 0.008, None),
-            ("released", 0.0, None),
-            ("released", 0.0, None),
-            ("solved", 0.012, Some(0.009)),
-            ("solved", 0.002, Some(0.004)),
-            ("fallback", 0.0, None),
-            ("released", 0.0, None),
+            (Solved, 0.008, None),
+            (Released, 0.0, None),
+            (Released, 0.0, None),
+            (Solved, 0.012, Some(0.009)),
+            (Solved, 0.002, Some(0.004)),
+            (Fallback, 0.0, None),
+            (Released, 0.0, None),
         ] {
             m.on_mpc_status(&msgs::MpcStatus {
-                outcome: outcome.into(),
+                outcome: outcome as i32,
                 period_time_s: period_s,
                 linearised_ahead: prepare_s.is_some(),
                 prepare_time_s: prepare_s.unwrap_or(0.0),

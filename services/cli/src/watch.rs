@@ -258,7 +258,7 @@ pub async fn watch(
                 record(&mut recorder, topics::MPC_STATUS.name, &m)?;
                 metrics.on_mpc_status(&m);
                 live.mpc_ms = m.period_time_s * 1e3;
-                live.mpc_outcome = m.outcome.clone();
+                live.mpc_outcome = m.outcome();
             }
             r = sim.recv() => {
                 let m = r?.message;
@@ -343,8 +343,15 @@ struct Live {
     robot_speed_mps: f64,
     leash: (f64, f64),
     mpc_ms: f64,
-    mpc_outcome: String,
+    mpc_outcome: msgs::MpcOutcome,
     gateway_mode: String,
+}
+
+/// The outcome as the live line shows it: `solved`, `fallback`, ...
+fn outcome_word(o: msgs::MpcOutcome) -> String {
+    o.as_str_name()
+        .trim_start_matches("MPC_OUTCOME_")
+        .to_lowercase()
 }
 
 impl Live {
@@ -359,7 +366,7 @@ impl Live {
             self.leash.0,
             self.leash.1,
             self.mpc_ms,
-            self.mpc_outcome,
+            outcome_word(self.mpc_outcome),
             self.gateway_mode
         )
     }

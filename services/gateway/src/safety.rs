@@ -274,7 +274,7 @@ impl SafetyLayer {
         let Some(header) = cmd.header.as_ref() else {
             return Err(self.intervene(InterventionReason::OutOfRangeRejected));
         };
-        if ![cmd.target_tension_n, cmd.target_length_m, cmd.valid_for_s]
+        if ![cmd.target_tension_n, cmd.payout_limit_m, cmd.valid_for_s]
             .iter()
             .all(|v| v.is_finite())
         {
@@ -283,8 +283,8 @@ impl SafetyLayer {
         let l = self.limits.clone();
         if cmd.target_tension_n < 0.0
             || cmd.target_tension_n > l.reject_factor * l.max_tension_n
-            || cmd.target_length_m < 0.0
-            || cmd.target_length_m > l.reject_factor * l.max_length_m
+            || cmd.payout_limit_m < 0.0
+            || cmd.payout_limit_m > l.reject_factor * l.max_length_m
             || cmd.valid_for_s < 0.0
         {
             return Err(self.intervene(InterventionReason::OutOfRangeRejected));
@@ -296,10 +296,10 @@ impl SafetyLayer {
             self.hit("tension", InterventionReason::TensionClamped);
         }
         self.commanded_tension_n = cmd.target_tension_n.min(l.max_tension_n);
-        self.commanded_length_m = if cmd.target_length_m == 0.0 {
+        self.commanded_length_m = if cmd.payout_limit_m == 0.0 {
             l.max_length_m
         } else {
-            cmd.target_length_m.clamp(l.min_length_m, l.max_length_m)
+            cmd.payout_limit_m.clamp(l.min_length_m, l.max_length_m)
         };
         Ok(())
     }
@@ -462,7 +462,7 @@ mod tests {
         msgs::LeashCommand {
             header: header(seq, stamp_ns),
             target_tension_n: tension,
-            target_length_m: 1.5,
+            payout_limit_m: 1.5,
             valid_for_s: 0.0,
             ..Default::default()
         }

@@ -61,7 +61,7 @@ async fn run(bus: std::sync::Arc<bvip_bus::Bus>, mut core: MpcCore) -> anyhow::R
     let mut map_pending = true;
     let epoch = Instant::now();
     let now_s = || epoch.elapsed().as_secs_f64();
-    let mut last_outcome = String::new();
+    let mut last_outcome = bvip_msgs::MpcOutcome::Unspecified;
     loop {
         let deadline_s = core.period_deadline_s();
         let deadline = tokio::time::Instant::from_std(epoch) + Duration::from_secs_f64(deadline_s);
@@ -93,13 +93,14 @@ async fn run(bus: std::sync::Arc<bvip_bus::Bus>, mut core: MpcCore) -> anyhow::R
             let outcome: anyhow::Result<()> = async {
                 // Both planners take milliseconds: tell the runtime this worker is busy.
                 let mut period = tokio::task::block_in_place(|| core.step(now_s()));
-                if period.status.outcome != last_outcome {
+                let outcome = period.status.outcome();
+                if outcome != last_outcome {
                     tracing::info!(
-                        outcome = %period.status.outcome,
+                        outcome = outcome.as_str_name(),
                         detail = %period.status.detail,
                         "mpc outcome changed"
                     );
-                    last_outcome = period.status.outcome.clone();
+                    last_outcome = outcome;
                 }
                 let mut header = velocity_stamper.stamp();
                 header.source_stamp_ns = period.source_stamp_ns;

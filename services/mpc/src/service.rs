@@ -14,8 +14,8 @@
 //! previous plan shifted by the periods since it was made is commanded instead, and after
 //! `max_failures` failures in a row, or with no plan left, a controlled stop (zero velocity, the leash
 //! held at F_min). Without fresh waypoints or while the models fill their history, the robot stands
-//! (outcome "idle"). A strong pull that has not moved the person for a while is released (outcome
-//! "released", see [`crate::release`]): the robot stands and the leash holds F_min, then planning
+//! (`MpcOutcome::Idle`). A strong pull that has not moved the person for a while is released
+//! (`MpcOutcome::Released`, see [`crate::release`]): the robot stands and the leash holds F_min, then planning
 //! starts afresh.
 
 use std::time::Instant;
@@ -389,7 +389,7 @@ impl MpcCore {
         let (velocity, leash) = match outcome {
             Ok(plan) => {
                 self.failures_in_row = 0;
-                status.outcome = "solved".into();
+                status.set_outcome(msgs::MpcOutcome::Solved);
                 let commands = self.commands_from(&plan, 0);
                 self.previous = Some(plan);
                 commands
@@ -398,7 +398,7 @@ impl MpcCore {
                 let r = &self.config.release;
                 self.failures_in_row = 0;
                 self.previous = None;
-                status.outcome = "released".into();
+                status.set_outcome(msgs::MpcOutcome::Released);
                 status.detail = format!(
                     "the person did not move (under {:.2} m/s) under a pull of {:.1} N or more for {:.1} s: \
                      the pull is released for {:.1} s",
@@ -409,7 +409,7 @@ impl MpcCore {
             Err(Skip::Idle(why)) => {
                 self.failures_in_row = 0;
                 self.previous = None;
-                status.outcome = "idle".into();
+                status.set_outcome(msgs::MpcOutcome::Idle);
                 status.detail = why;
                 self.stop_commands(now_s)
             }
@@ -423,14 +423,14 @@ impl MpcCore {
                 match shifted {
                     Some(plan) if self.failures_in_row <= self.config.max_failures => {
                         self.fallbacks += 1;
-                        status.outcome = "fallback".into();
+                        status.set_outcome(msgs::MpcOutcome::Fallback);
                         let age = plan.age;
                         self.commands_from(&plan, age)
                     }
                     _ => {
                         self.stops += 1;
                         self.previous = None;
-                        status.outcome = "stop".into();
+                        status.set_outcome(msgs::MpcOutcome::Stop);
                         self.stop_commands(now_s)
                     }
                 }
@@ -494,9 +494,9 @@ impl MpcCore {
             header: None,
             target_tension_n: self.tension_n(plan, from),
             // No payout limit below the leash's own (0): the robot's motion makes the planned offset
-            // and the tension loop keeps the line taut. A limit at the planned offset made the line a
-            // rod tying the person to the robot's overshoots (issue 10's note, session 15).
-            target_length_m: 0.0,
+            // and the tension loop keeps the line taut. A limit at the planned offset makes the line a
+            // rod tying the person to the robot's overshoots.
+            payout_limit_m: 0.0,
             valid_for_s: valid,
             planned_tension_n: plan.forces[from..].iter().map(norm).collect(),
             planned_length_m: plan.offsets[from..].iter().map(norm).collect(),
@@ -524,7 +524,7 @@ impl MpcCore {
             },
             msgs::LeashCommand {
                 target_tension_n: h.force_min_n,
-                target_length_m: length,
+                payout_limit_m: length,
                 valid_for_s: self.config.command_valid_for_s,
                 ..Default::default()
             },

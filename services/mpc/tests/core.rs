@@ -7,7 +7,7 @@ use std::path::Path;
 
 use bvip_mpc::Config;
 use bvip_mpc::service::MpcCore;
-use bvip_msgs as msgs;
+use bvip_msgs::{self as msgs, MpcOutcome};
 
 const T: f64 = 0.02;
 
@@ -89,21 +89,31 @@ fn feed_walk(core: &mut MpcCore, k: usize, speed_mps: f64, tension_n: f64) {
 fn solves_each_period_and_falls_back_then_stops_on_failures() {
     let mut core = MpcCore::new(config()).unwrap();
     let first = core.step(0.0);
-    assert_eq!(first.status.outcome, "idle", "{:?}", first.status);
+    assert_eq!(
+        first.status.outcome(),
+        MpcOutcome::Idle,
+        "{:?}",
+        first.status
+    );
     assert_eq!(first.velocity.twist.unwrap(), msgs::Twist2D::default());
     let mut last = first;
     for k in 0..80 {
         feed(&mut core, k);
         last = core.step(k as f64 * T);
     }
-    assert_eq!(last.status.outcome, "solved", "{:?}", last.status);
+    assert_eq!(
+        last.status.outcome(),
+        MpcOutcome::Solved,
+        "{:?}",
+        last.status
+    );
     let u = last.velocity.twist.unwrap();
     let leash = &last.leash;
     assert!(u.vx.is_finite() && u.vx > 0.0 && u.vx <= 1.5, "{u:?}");
     assert!(u.vy.abs() <= 0.5 && u.wz.abs() <= 1.5, "{u:?}");
     assert!((2.0..=20.0).contains(&leash.target_tension_n), "{leash:?}");
     // A solved period sets no payout limit (the leash's own); the planned lengths are within bounds.
-    assert_eq!(leash.target_length_m, 0.0, "{leash:?}");
+    assert_eq!(leash.payout_limit_m, 0.0, "{leash:?}");
     assert!(
         leash
             .planned_length_m
@@ -127,23 +137,21 @@ fn solves_each_period_and_falls_back_then_stops_on_failures() {
     for k in 80..80 + 7 {
         feed(&mut core, k);
         let p = core.step(k as f64 * T);
-        outcomes.push(p.status.outcome.clone());
-        if p.status.outcome == "stop" {
+        outcomes.push(p.status.outcome());
+        if p.status.outcome() == MpcOutcome::Stop {
             assert_eq!(p.velocity.twist.unwrap(), msgs::Twist2D::default());
             assert_eq!(p.leash.target_tension_n, 2.0);
         }
     }
-    assert_eq!(
-        outcomes,
-        [
-            "fallback", "fallback", "fallback", "fallback", "fallback", "stop", "stop"
-        ],
-    );
+    assert_eq!(outcomes, {
+        use MpcOutcome::{Fallback, Stop};
+        [Fallback, Fallback, Fallback, Fallback, Fallback, Stop, Stop]
+    },);
     // Restored limits: solved again at once.
     core.set_solve_limits(50, 1.0);
     feed(&mut core, 87);
     let p = core.step(87.0 * T);
-    assert_eq!(p.status.outcome, "solved", "{:?}", p.status);
+    assert_eq!(p.status.outcome(), MpcOutcome::Solved, "{:?}", p.status);
     assert_eq!((p.status.fallbacks, p.status.stops), (5, 2));
 }
 
@@ -156,7 +164,7 @@ fn stale_waypoints_make_it_stand_and_bad_messages_are_refused() {
     }
     // No waypoints for 1 s (states keep coming): idle, standing.
     let p = core.step(60.0 * T + 1.0);
-    assert_eq!(p.status.outcome, "idle");
+    assert_eq!(p.status.outcome(), MpcOutcome::Idle);
     assert_eq!(p.status.detail, "no fresh waypoints");
     let bad = msgs::Waypoints {
         waypoints: vec![msgs::Waypoint {
@@ -197,29 +205,32 @@ fn a_strong_pull_that_does_not_move_the_person_is_released_then_planning_resumes
     for k in pinned_from..pinned_from + 300 {
         feed_walk(&mut core, k, 0.0, 18.0);
         let p = core.step(k as f64 * T);
-        if p.status.outcome == "released" {
+        if p.status.outcome() == MpcOutcome::Released {
             assert_eq!(p.velocity.twist.unwrap(), msgs::Twist2D::default());
             assert_eq!(p.leash.target_tension_n, config().human.force_min_n);
             assert!(p.status.detail.contains("released"), "{}", p.status.detail);
         }
-        outcomes.push((k, p.status.outcome.clone(), p.status.releases));
+        outcomes.push((k, p.status.outcome(), p.status.releases));
     }
     let first = outcomes
         .iter()
-        .find(|(_, o, _)| o == "released")
+        .find(|(_, o, _)| *o == MpcOutcome::Released)
         .expect("released");
     let released_after_s = (first.0 - pinned_from) as f64 * T;
     assert!(
         (released_after_s - release.after_s).abs() < 2.5 * T,
         "released after {released_after_s} s"
     );
-    let held = outcomes.iter().filter(|(_, o, _)| o == "released").count();
+    let held = outcomes
+        .iter()
+        .filter(|(_, o, _)| *o == MpcOutcome::Released)
+        .count();
     assert!(
         (held as f64 * T - release.for_s).abs() < 2.5 * T,
         "{held} periods"
     );
     let (_, after, releases) = outcomes.last().unwrap();
-    assert_ne!(after, "released");
+    assert_ne!(*after, MpcOutcome::Released);
     assert_eq!(*releases, 1);
 }
 
@@ -231,7 +242,7 @@ fn a_linearisation_made_ahead_is_used_only_by_the_period_right_after_it() {
         core.step(k as f64 * T)
     };
     for k in 0..70 {
-        if period(&mut core, k).status.outcome == "solved" {
+        if period(&mut core, k).status.outcome() == MpcOutcome::Solved {
             core.prepare(k as f64 * T);
         }
     }
@@ -245,7 +256,7 @@ fn a_linearisation_made_ahead_is_used_only_by_the_period_right_after_it() {
     core.prepare(71.0 * T);
     let late = 71.0 * T + config().waypoints_timeout_s + 0.1;
     let idle = core.step(late);
-    assert_eq!(idle.status.outcome, "idle", "{:?}", idle.status);
+    assert_eq!(idle.status.outcome(), MpcOutcome::Idle, "{:?}", idle.status);
     feed(&mut core, 72);
     let p = core.step(late + T);
     assert!(!p.status.linearised_ahead, "{:?}", p.status);
@@ -264,7 +275,7 @@ fn preparations_keep_the_sensitivities_between_refreshes() {
         for k in 0..periods {
             feed(&mut core, k);
             let p = core.step(k as f64 * T);
-            if p.status.outcome == "solved" && k != unprepared {
+            if p.status.outcome() == MpcOutcome::Solved && k != unprepared {
                 core.prepare(k as f64 * T);
             }
             out.push(p.status);

@@ -250,12 +250,12 @@ pub fn run(
         // As the service does: the next period's linearisation once the commands are out.
         let started = Instant::now();
         mpc.prepare(now);
-        if period.status.outcome == "solved" {
+        if period.status.outcome() == msgs::MpcOutcome::Solved {
             out.prepare_us.push(started.elapsed().as_secs_f64() * 1e6);
         }
         out.linearised_ahead += u64::from(period.status.linearised_ahead);
-        match period.status.outcome.as_str() {
-            "solved" => {
+        match period.status.outcome() {
+            msgs::MpcOutcome::Solved => {
                 out.solved += 1;
                 out.human_solve_us.push(period.status.human_solve_s * 1e6);
                 out.robot_solve_us.push(period.status.robot_solve_s * 1e6);
@@ -267,8 +267,8 @@ pub fn run(
                     .push(f64::from(period.status.robot_iterations));
                 check(&period, &weights, bounds, &mut out.violations);
             }
-            "fallback" => out.fallbacks += 1,
-            "stop" => out.stops += 1,
+            msgs::MpcOutcome::Fallback => out.fallbacks += 1,
+            msgs::MpcOutcome::Stop => out.stops += 1,
             _ => {}
         }
         let u = period.velocity.twist.unwrap_or_default();
@@ -282,10 +282,10 @@ pub fn run(
                 "t {now:5.1} person ({px:5.2},{py:5.2}) v {:.2} robot ({:5.2},{:5.2},{:5.2}) F {:5.2}->{:5.2} l {:.2} u ({:.2},{:.2},{:.2}) wp1 ({:5.2},{:5.2}) wpM ({:5.2},{:5.2}) {}",
                 truth.person_velocity_mps.0.hypot(truth.person_velocity_mps.1),
                 truth.robot_pose.x, truth.robot_pose.y, truth.robot_pose.yaw,
-                truth.tension_n, period.leash.target_tension_n, period.leash.target_length_m,
+                truth.tension_n, period.leash.target_tension_n, period.leash.payout_limit_m,
                 u.vx, u.vy, u.wz,
                 first.x, first.y,
-                last.x, last.y, period.status.outcome
+                last.x, last.y, period.status.outcome().as_str_name()
             ));
         }
         command = Twist {
@@ -296,7 +296,7 @@ pub fn run(
         // The leash command as the gateway applies it: the tension target and the payout limit.
         leash_target = LeashTarget {
             tension_n: period.leash.target_tension_n,
-            length_m: period.leash.target_length_m,
+            length_m: period.leash.payout_limit_m,
         };
         out.time_s = now;
     }
