@@ -74,8 +74,8 @@ services:
     <<: *service
     environment:
       <<: *env
-      BVIP_PREDICTOR__MODELS_DIR: /opt/bvip/onnx/models
-      BVIP_PREDICTOR__HMP_MODEL: ${BVIP_HMP_MODEL:-cnn}
+      BVIP_PREDICTOR__MODELS__DIR: /opt/bvip/onnx/models
+      BVIP_PREDICTOR__MODELS__HMP: ${BVIP_HMP_MODEL:-cnn}
     command: ["bvip-predictor"]
     healthcheck:
       <<: *health
@@ -85,8 +85,8 @@ services:
     <<: *service
     environment:
       <<: *env
-      BVIP_MPC__MODELS_DIR: /opt/bvip/onnx/models
-      BVIP_MPC__HMP_MODEL: cnn
+      BVIP_MPC__MODELS__DIR: /opt/bvip/onnx/models
+      BVIP_MPC__MODELS__HMP: cnn
     command: ["bvip-mpc"]
     healthcheck:
       <<: *health

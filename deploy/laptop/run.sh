@@ -13,8 +13,8 @@ root="$(dirname "$deploy")"
 PATH="$PATH:${CARGO_TARGET_DIR:-$root/target}/release"
 export BVIP_CONFIG="${BVIP_CONFIG:-$deploy/bvip.toml}"
 export BVIP_MAPPING__MAP="${BVIP_MAPPING__MAP:-$deploy/maps/hall.yaml}"
-export BVIP_PREDICTOR__MODELS_DIR="$root/onnx/models" BVIP_MPC__MODELS_DIR="$root/onnx/models"
-export BVIP_PREDICTOR__HMP_MODEL="${BVIP_HMP_MODEL:-cnn}" BVIP_MPC__HMP_MODEL=cnn
+export BVIP_PREDICTOR__MODELS__DIR="$root/onnx/models" BVIP_MPC__MODELS__DIR="$root/onnx/models"
+export BVIP_PREDICTOR__MODELS__HMP="${BVIP_HMP_MODEL:-cnn}" BVIP_MPC__MODELS__HMP=cnn
 # Every other BVIP_* variable is configuration to the services (BVIP_<TABLE>__<KEY>): this one is not.
 link="${BVIP_LINK:-quic}"
 port="${BVIP_PORT:-7447}"

@@ -306,12 +306,12 @@ fn service_env(service: &str, args: &UpArgs, s: &Scenario, models: &Path) -> Vec
         ],
         "mapping" => vec![kv("BVIP_MAPPING__MAP", s.map.display().to_string())],
         "predictor" => vec![
-            kv("BVIP_PREDICTOR__MODELS_DIR", models.display().to_string()),
-            kv("BVIP_PREDICTOR__HMP_MODEL", args.model.name().to_owned()),
+            kv("BVIP_PREDICTOR__MODELS__DIR", models.display().to_string()),
+            kv("BVIP_PREDICTOR__MODELS__HMP", args.model.name().to_owned()),
         ],
         "mpc" => vec![
-            kv("BVIP_MPC__MODELS_DIR", models.display().to_string()),
-            kv("BVIP_MPC__HMP_MODEL", args.model.mpc_name().to_owned()),
+            kv("BVIP_MPC__MODELS__DIR", models.display().to_string()),
+            kv("BVIP_MPC__MODELS__HMP", args.model.mpc_name().to_owned()),
         ],
         _ => Vec::new(),
     }

@@ -4,7 +4,7 @@
 
 use bvip_msgs::{self as msgs, GatewayMode, HeaderStamper};
 
-use crate::driver::{DriverError, LeashDriver, QuadrupedDriver, SimBackend};
+use crate::driver::{DriverError, LeashDriver, QuadrupedDriver};
 use crate::safety::{Limits, SafetyLayer};
 use crate::tension::{TensionGains, TensionLoop};
 
@@ -118,7 +118,7 @@ pub struct ControlLoop<B: Backend> {
     /// Safety events since the caller last took them (not bus messages: lines for the log).
     events: Vec<SafetyEvent>,
     /// The twist passed to the drivers in the previous tick.
-    last_twist: crate::safety::Twist,
+    last_twist: crate::driver::Twist,
 }
 
 impl<B: Backend> ControlLoop<B> {
@@ -212,32 +212,16 @@ impl<B: Backend> ControlLoop<B> {
             if let Ok(o) = self.backend.read_odometry() {
                 out.push(Outgoing::Odometry(msgs::RobotState {
                     header: Some(self.odom_stamper.stamp_at(now_ns)),
-                    pose: Some(msgs::Pose2D {
-                        x: o.x_m,
-                        y: o.y_m,
-                        yaw: o.yaw_rad,
-                    }),
-                    twist: Some(msgs::Twist2D {
-                        vx: o.twist.vx,
-                        vy: o.twist.vy,
-                        wz: o.twist.wz,
-                    }),
+                    pose: Some(o.pose.into()),
+                    twist: Some(o.twist.into()),
                     pose_covariance: None,
                     on_free_cell: true,
                 }));
             }
             if let Ok(l) = self.backend.read() {
-                out.push(Outgoing::Leash(msgs::LeashState {
-                    header: Some(self.leash_stamper.stamp_at(now_ns)),
-                    tension_n: l.tension_n,
-                    length_m: l.length_m,
-                    yaw_rad: l.yaw_rad,
-                    pitch_rad: l.pitch_rad,
-                    motor_current_a: l.current_a,
-                    slack: l.tension_n < bvip_sim::sensors::SLACK_BELOW_N,
-                    length_rate_mps: l.length_rate_mps,
-                    direction_yaw_rate_radps: l.yaw_rate_radps,
-                }));
+                out.push(Outgoing::Leash(
+                    l.to_message(self.leash_stamper.stamp_at(now_ns)),
+                ));
             }
             self.backend.extras(now_ns, out);
         }
@@ -254,11 +238,7 @@ impl<B: Backend> ControlLoop<B> {
                 limits_hit: self.safety.take_limits_hit(),
                 faults: self.faults.clone(),
                 backend: self.backend.name().to_owned(),
-                applied_twist: Some(msgs::Twist2D {
-                    vx: output.twist.vx,
-                    vy: output.twist.vy,
-                    wz: output.twist.wz,
-                }),
+                applied_twist: Some(output.twist.into()),
                 applied_tension_n: output.tension_n,
                 measured_tension_n: self.measured_tension_n,
                 control_latency_ms: std::mem::take(&mut self.control_latency_ms),
@@ -275,7 +255,7 @@ impl<B: Backend> ControlLoop<B> {
 
     /// Follows a deadman stop through braking, rest and resumption (`self.last_mode` is the previous
     /// tick's mode here).
-    fn follow_deadman(&mut self, mode: GatewayMode, twist: crate::safety::Twist, now_ns: u64) {
+    fn follow_deadman(&mut self, mode: GatewayMode, twist: crate::driver::Twist, now_ns: u64) {
         let command_age_s = self.safety.command_ages_s(now_ns).0;
         let before = std::mem::replace(&mut self.last_twist, twist);
         match (self.last_mode, mode, self.deadman) {
@@ -287,9 +267,7 @@ impl<B: Backend> ControlLoop<B> {
                     yaw_rate_radps: before.wz,
                 });
             }
-            (_, GatewayMode::DeadmanStop, Some((since, false)))
-                if twist.vx == 0.0 && twist.vy == 0.0 && twist.wz == 0.0 =>
-            {
+            (_, GatewayMode::DeadmanStop, Some((since, false))) if twist.is_zero() => {
                 self.deadman = Some((since, true));
                 self.events.push(SafetyEvent::AtRest { command_age_s });
             }
@@ -305,114 +283,10 @@ impl<B: Backend> ControlLoop<B> {
     }
 }
 
-/// The simulator's ground truth of the robot as a `RobotState` (map frame).
-pub fn truth_robot_state(truth: &bvip_sim::Truth, header: msgs::Header) -> msgs::RobotState {
-    msgs::RobotState {
-        header: Some(header),
-        pose: Some(msgs::Pose2D {
-            x: truth.robot_pose.x,
-            y: truth.robot_pose.y,
-            yaw: truth.robot_pose.yaw,
-        }),
-        twist: Some(msgs::Twist2D {
-            vx: truth.robot_twist.vx,
-            vy: truth.robot_twist.vy,
-            wz: truth.robot_twist.wz,
-        }),
-        pose_covariance: None,
-        on_free_cell: true,
-    }
-}
-
-/// The simulator's ground truth of the person as a `HumanState` (map frame), when there is a person.
-pub fn truth_human_state(
-    truth: &bvip_sim::Truth,
-    header: msgs::Header,
-) -> Option<msgs::HumanState> {
-    truth
-        .person_position_m
-        .0
-        .is_finite()
-        .then(|| msgs::HumanState {
-            header: Some(header),
-            position: Some(msgs::Vec2 {
-                x: truth.person_position_m.0,
-                y: truth.person_position_m.1,
-            }),
-            velocity: Some(msgs::Vec2 {
-                x: truth.person_velocity_mps.0,
-                y: truth.person_velocity_mps.1,
-            }),
-            source: msgs::HumanSource::GroundTruth as i32,
-            quality: 1.0,
-            ..Default::default()
-        })
-}
-
-impl Backend for SimBackend {
-    fn name(&self) -> &'static str {
-        "sim"
-    }
-
-    fn advance(&mut self) -> Result<(), DriverError> {
-        self.step();
-        Ok(())
-    }
-
-    fn extras(&mut self, stamp_ns: u64, out: &mut Vec<Outgoing>) {
-        let Some(truth) = self.world().truth().copied() else {
-            return;
-        };
-        let header = |frame: &str| msgs::Header {
-            stamp_ns,
-            frame_id: frame.to_owned(),
-            ..Default::default()
-        };
-        out.push(Outgoing::TruthRobot(truth_robot_state(
-            &truth,
-            header("map"),
-        )));
-        if let Some(human) = truth_human_state(&truth, header("map")) {
-            out.push(Outgoing::TruthHuman(human));
-        }
-        let person = &self.world().params().person;
-        out.push(Outgoing::SimStatus(msgs::SimStatus {
-            header: Some(header("")),
-            person_id: person.id.clone(),
-            comfortable_speed_mps: person.comfortable_speed_mps,
-            robot_collisions: truth.collisions.robot,
-            person_collisions: truth.collisions.person,
-            sim_time_s: truth.t_s,
-        }));
-        if let Some((x, y)) = self.frame().and_then(|f| f.tag_body_m) {
-            out.push(Outgoing::Torso(msgs::TorsoDetection {
-                header: Some(header("base_link")),
-                position: Some(msgs::Vec2 { x, y }),
-                sigma_m: self.world().params().sensors.tag_sigma_m,
-            }));
-        }
-        if let Some(scan) = self.take_scan() {
-            let s = &self.world().params().sensors;
-            out.push(Outgoing::Scan(msgs::LaserScan {
-                header: Some(header("base_link")),
-                angle_min_rad: scan.angle_min_rad,
-                angle_max_rad: scan.angle_min_rad
-                    + scan.angle_increment_rad * (scan.ranges_m.len().saturating_sub(1)) as f64,
-                angle_increment_rad: scan.angle_increment_rad,
-                time_increment_s: 0.0,
-                scan_time_s: 1.0 / s.lidar_hz.max(1e-9),
-                range_min_m: s.lidar_min_range_m,
-                range_max_m: s.lidar_max_range_m,
-                ranges_m: scan.ranges_m,
-                intensities: Vec::new(),
-            }));
-        }
-    }
-}
-
-#[cfg(test)]
+#[cfg(all(test, feature = "sim"))]
 mod tests {
     use super::*;
+    use crate::sim::SimBackend;
 
     const MS: u64 = 1_000_000;
 

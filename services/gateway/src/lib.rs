@@ -4,14 +4,15 @@
 //! - [`safety`]: the safety layer between commands and drivers (deadman, e-stop latch, clamps, rejection
 //!   of non-finite, out-of-range, stale and reordered commands, intervention counts).
 //! - [`tension`]: the leash motor's PI tension loop with feed-forward and anti-windup.
-//! - [`driver`]: the quadruped and leash drivers as traits, and the simulation backend.
-//!
-//! The service loop that runs them over the bus arrives with the rest of the gateway issue; the binary
-//! already joins the bus and reports its liveliness.
+//! - [`driver`]: the quadruped and leash drivers as traits: all the control loop knows of hardware.
+//! - [`control`]: the control loop, one tick from commands to drivers to outgoing messages.
+//! - `sim` (feature `sim`): the simulation backend behind the driver traits.
 
 pub mod control;
 pub mod driver;
 pub mod safety;
+#[cfg(feature = "sim")]
+pub mod sim;
 pub mod tension;
 
 use serde::{Deserialize, Serialize};
@@ -60,15 +61,5 @@ impl Default for SimSettings {
             robot_yaw_rad: 0.0,
             seed: 1,
         }
-    }
-}
-
-impl SimSettings {
-    /// The simulated person of this id.
-    pub fn person_params(&self) -> Option<bvip_sim::PersonParams> {
-        bvip_sim::population::volunteers()
-            .into_iter()
-            .chain(bvip_sim::population::held_out())
-            .find(|p| p.id == self.person)
     }
 }

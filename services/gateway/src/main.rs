@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use bvip_bus::{Bus, topics};
 use bvip_gateway::control::{ControlLoop, Incoming, Outgoing, Rates, SafetyEvent};
-use bvip_gateway::driver::SimBackend;
+use bvip_gateway::sim::SimBackend;
 use bvip_gateway::{Config, SERVICE};
 use bvip_msgs::clock::monotonic_ns;
 use clap::Parser;
@@ -27,7 +27,10 @@ async fn main() -> anyhow::Result<()> {
     let (node, config) =
         bvip_node::start::<Config>(SERVICE, env!("CARGO_PKG_VERSION"), &cli.node).await?;
     let settings: Config = config.service;
-    let backend = sim_backend(&settings).context("gateway: cannot start the simulation backend")?;
+    let backend = settings
+        .sim
+        .backend()
+        .context("gateway: cannot start the simulation backend")?;
     let rates = Rates::default();
     let control = ControlLoop::new(
         backend,
@@ -57,34 +60,6 @@ async fn main() -> anyhow::Result<()> {
     let _ = worker.join();
     node.stop().await?;
     result
-}
-
-fn sim_backend(settings: &Config) -> anyhow::Result<SimBackend> {
-    let sim = &settings.sim;
-    let person = sim.person_params().with_context(|| {
-        format!(
-            "no simulated person `{}` (use v01..v10 or h01..h10)",
-            sim.person
-        )
-    })?;
-    let grid = match &sim.map {
-        Some(path) => Arc::new(bvip_grid::load(path)?),
-        None => bvip_sim::protocol::hmp_hall(),
-    };
-    let mut params = bvip_sim::SimParams {
-        step_s: Rates::default().tick_s,
-        seed: sim.seed,
-        person,
-        ..Default::default()
-    };
-    params.sensors.lidar_hz = 10.0;
-    let robot = bvip_sim::Pose {
-        x: sim.robot_x_m,
-        y: sim.robot_y_m,
-        yaw: sim.robot_yaw_rad,
-    };
-    let person_at = bvip_sim::person_start(robot, &params.leash);
-    Ok(SimBackend::new(params, grid, robot, Some(person_at))?)
 }
 
 /// The control thread: one tick every period, commands drained before each tick.

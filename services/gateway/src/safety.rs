@@ -73,16 +73,7 @@ impl Default for Limits {
     }
 }
 
-/// A body twist, m/s and rad/s.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct Twist {
-    /// Forward, m/s.
-    pub vx: f64,
-    /// Left, m/s.
-    pub vy: f64,
-    /// Yaw rate, rad/s.
-    pub wz: f64,
-}
+pub use bvip_types::Twist;
 
 /// What the drivers get this tick.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -2,7 +2,8 @@
 
 use std::sync::Arc;
 
-use bvip_gateway::driver::{LeashDriver, SimBackend};
+use bvip_gateway::driver::LeashDriver;
+use bvip_gateway::sim::SimBackend;
 use bvip_gateway::tension::{TensionGains, TensionLoop};
 use bvip_grid::{FREE, Grid, Origin};
 use bvip_sim::{PersonParams, Pose, SimParams};

@@ -63,7 +63,7 @@ fn finite(message: &'static str, fields: &[(&'static str, f64)]) -> Result<(), R
 pub struct Locator {
     config: Config,
     layers: Option<Arc<MapLayers>>,
-    robot: Option<(person::Pose, person::BodyTwist)>,
+    robot: Option<(person::Pose, person::Twist)>,
     filter: PersonFilter,
     filter_stamp_ns: Option<u64>,
     robot_stamper: HeaderStamper,
@@ -113,7 +113,7 @@ impl Locator {
                 y: pose.y,
                 yaw: pose.yaw,
             },
-            person::BodyTwist {
+            person::Twist {
                 vx: twist.vx,
                 vy: twist.vy,
                 wz: twist.wz,
@@ -157,7 +157,7 @@ impl Locator {
         &mut self,
         message: &'static str,
         stamp_ns: u64,
-    ) -> Result<(person::Pose, person::BodyTwist), Rejected> {
+    ) -> Result<(person::Pose, person::Twist), Rejected> {
         let robot = self.robot.ok_or(Rejected::NoRobotPose { message })?;
         if !self.advance_to(stamp_ns) {
             return Err(Rejected::Stale { message, stamp_ns });
@@ -182,15 +182,7 @@ impl Locator {
             ],
         )?;
         let (robot, twist) = self.robot_at(M, header.stamp_ns)?;
-        let reading = person::LeashReading {
-            tension_n: leash.tension_n,
-            length_m: leash.length_m,
-            yaw_rad: leash.yaw_rad,
-            pitch_rad: leash.pitch_rad,
-            slack: leash.slack,
-            length_rate_mps: leash.length_rate_mps,
-            yaw_rate_radps: leash.direction_yaw_rate_radps,
-        };
+        let reading = person::LeashReading::from(leash);
         let fixed = person::fold_leash(
             &mut self.filter,
             &robot,

@@ -7,6 +7,7 @@
 //! A slack leash gives no fix: its direction and length then say nothing about where the hand is. The
 //! filter then predicts, its covariance grows and the reported quality falls.
 
+pub use bvip_types::{LeashReading, Pose, Twist};
 use nalgebra::{Matrix2, Matrix2x4, Matrix4, Vector2, Vector4};
 
 /// Where the leash leaves the robot.
@@ -16,47 +17,6 @@ pub struct LeashMount {
     pub attach_x_m: f64,
     /// Attachment point, lateral, m.
     pub attach_y_m: f64,
-}
-
-/// One reading of the leash's sensors.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct LeashReading {
-    /// Tension, N.
-    pub tension_n: f64,
-    /// Reeled length, m.
-    pub length_m: f64,
-    /// Direction yaw in the body frame, rad.
-    pub yaw_rad: f64,
-    /// Direction pitch (elevation), rad.
-    pub pitch_rad: f64,
-    /// The force sensor says slack.
-    pub slack: bool,
-    /// Reeled length rate from the motor's encoder, m/s.
-    pub length_rate_mps: f64,
-    /// Yaw rate of the leash direction in the map frame (leash IMU gyro), rad/s.
-    pub yaw_rate_radps: f64,
-}
-
-/// The robot's body twist from odometry, m/s and rad/s.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct BodyTwist {
-    /// Forward, m/s.
-    pub vx: f64,
-    /// Left, m/s.
-    pub vy: f64,
-    /// Yaw rate, rad/s.
-    pub wz: f64,
-}
-
-/// A planar pose, m and rad.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Pose {
-    /// x, m.
-    pub x: f64,
-    /// y, m.
-    pub y: f64,
-    /// Heading, rad.
-    pub yaw: f64,
 }
 
 /// A position measurement of the person with its covariance (map frame).
@@ -158,7 +118,7 @@ pub fn fix_from_leash(
 /// `None` when slack or a reading is not finite.
 pub fn velocity_from_leash(
     robot: &Pose,
-    twist: &BodyTwist,
+    twist: &Twist,
     mount: &LeashMount,
     leash: &LeashReading,
     noise: &FixNoise,
@@ -217,7 +177,7 @@ pub fn velocity_from_leash(
 pub fn fold_leash(
     filter: &mut PersonFilter,
     robot: &Pose,
-    twist: &BodyTwist,
+    twist: &Twist,
     mount: &LeashMount,
     leash: &LeashReading,
     noise: &FixNoise,
@@ -414,9 +374,7 @@ mod tests {
             length_m,
             yaw_rad,
             pitch_rad: 0.0,
-            slack: false,
-            length_rate_mps: 0.0,
-            yaw_rate_radps: 0.0,
+            ..LeashReading::default()
         }
     }
 

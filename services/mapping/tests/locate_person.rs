@@ -4,7 +4,7 @@ use std::sync::Arc;
 
 use bvip_grid::{FREE, Grid, Origin};
 use bvip_mapping::Config;
-use bvip_mapping::person::{BodyTwist, LeashReading, PersonFilter, Pose, fix_from_tag, fold_leash};
+use bvip_mapping::person::{PersonFilter, fix_from_tag, fold_leash};
 use bvip_sim::population::volunteers;
 use bvip_sim::{LeashTarget, SimParams, Twist, World};
 
@@ -60,26 +60,9 @@ fn run(person_index: usize, seconds: f64, use_tag: bool, robot_max_mps: f64) -> 
             },
         );
         let f = world.sense().unwrap();
-        let robot = Pose {
-            x: f.robot_pose.x,
-            y: f.robot_pose.y,
-            yaw: f.robot_pose.yaw,
-        };
-        let twist = BodyTwist {
-            vx: f.robot_twist.vx,
-            vy: f.robot_twist.vy,
-            wz: f.robot_twist.wz,
-        };
+        let (robot, twist) = (f.robot_pose, f.robot_twist);
         filter.predict(params.step_s);
-        let leash = LeashReading {
-            tension_n: f.leash.tension_n,
-            length_m: f.leash.length_m,
-            yaw_rad: f.leash.yaw_rad,
-            pitch_rad: f.leash.pitch_rad,
-            slack: f.leash.slack,
-            length_rate_mps: f.leash.length_rate_mps,
-            yaw_rate_radps: f.leash.yaw_rate_radps,
-        };
+        let leash = f.leash;
         let (mount, noise) = (config.leash_mount(), config.noise);
         fold_leash(&mut filter, &robot, &twist, &mount, &leash, &noise);
         if use_tag && let Some(tag) = f.tag_body_m.and_then(|t| fix_from_tag(&robot, t, &noise)) {

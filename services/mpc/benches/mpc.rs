@@ -10,10 +10,10 @@ use std::ops::Range;
 use std::path::Path;
 
 use bvip_bench::{Report, mean_std, summarize, time_us};
+use bvip_models::contract::Task;
+use bvip_models::{Architecture, OnlinePredictor};
 use bvip_mpc::human::{HumanProblem, HumanWeights, OpenSpace, block_ranges, build, plan_from};
 use bvip_mpc::qp::{SolveLimits, solve_in};
-use bvip_predictor::contract::Task;
-use bvip_predictor::{Architecture, OnlinePredictor};
 
 const M: usize = bvip_msgs::defaults::HUMAN_HORIZON_STEPS;
 const BLOCKS: usize = 5;

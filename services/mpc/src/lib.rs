@@ -18,10 +18,8 @@ pub mod robot;
 pub mod schedule;
 pub mod service;
 
-use std::path::PathBuf;
-
-use bvip_predictor::Architecture;
-use bvip_predictor::contract::Task;
+use bvip_models::contract::Task;
+use bvip_models::{InvalidSetting, ModelsConfig};
 use serde::{Deserialize, Serialize};
 
 use human::HumanWeights;
@@ -37,13 +35,12 @@ pub const SERVICE: &str = "mpc";
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Config {
-    /// Folder of the ONNX models and their sidecars.
-    pub models_dir: PathBuf,
-    /// HMP the planner linearises: a window model (`cnn`, `lstm`, `linear`, `geoc`), since its rollout
-    /// sensitivities run batched; the streamed TCN does not fit a period (see the mpc benchmark).
-    pub hmp_model: Architecture,
-    /// RDM the planner linearises (`cnn`, `lstm`, `vdcm`).
-    pub rdm_model: Architecture,
+    /// The HMP and RDM the planners linearise (`[mpc.models]`): window models only (`cnn`, `lstm` and
+    /// the baselines), since their rollout sensitivities run batched; the streamed TCN does not fit a
+    /// period (see the mpc benchmark). The MPC runs its own, in process, on the same inputs as the
+    /// predictor service: a forecast over the bus would arrive a period late and could not be
+    /// linearised.
+    pub models: ModelsConfig,
     /// Horizon M_h of the human motion planner, steps of T (the waypoints it tracks).
     pub horizon_steps: usize,
     /// Horizon M_r of the robot motion planner, steps of T (at most M_h).
@@ -58,8 +55,6 @@ pub struct Config {
     /// and guides as well (the `mpc` benchmark's peer, simulated); capped at 0.67 CPU, `bvip up`'s
     /// control latency p99 was 15-27 ms with it against 18-72 ms with 1 (README).
     pub sensitivity_refresh_periods: u32,
-    /// A state older than this is stale, s.
-    pub input_timeout_s: f64,
     /// Waypoints older than this are stale: the robot then stops, s.
     pub waypoints_timeout_s: f64,
     /// Failed periods in a row served by the shifted previous plan before a controlled stop.
@@ -81,15 +76,12 @@ pub struct Config {
 impl Default for Config {
     fn default() -> Self {
         Self {
-            models_dir: PathBuf::from("onnx/models"),
-            hmp_model: Architecture::Cnn,
-            rdm_model: Architecture::Cnn,
+            models: ModelsConfig::default(),
             horizon_steps: bvip_msgs::defaults::HUMAN_HORIZON_STEPS,
             robot_horizon_steps: bvip_msgs::defaults::HORIZON_STEPS,
             human_blocks: 5,
             robot_blocks: 5,
             sensitivity_refresh_periods: 2,
-            input_timeout_s: 0.2,
             waypoints_timeout_s: 0.2,
             max_failures: 5,
             command_valid_for_s: 0.1,
@@ -104,9 +96,9 @@ impl Default for Config {
 
 impl Config {
     /// Refuses settings no planner can use, naming the key.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), InvalidSetting> {
+        self.models.validate(SERVICE)?;
         let positive = [
-            ("mpc.input_timeout_s", self.input_timeout_s),
             ("mpc.waypoints_timeout_s", self.waypoints_timeout_s),
             ("mpc.command_valid_for_s", self.command_valid_for_s),
             ("mpc.solve_time_limit_s", self.solve_time_limit_s),
@@ -137,19 +129,31 @@ impl Config {
         ];
         for (key, v) in positive {
             if !(v.is_finite() && v > 0.0) {
-                return Err(format!("{key} = {v}: must be a positive number"));
+                return Err(invalid(key, v, "must be a positive number"));
             }
         }
         if self.horizon_steps < 2 {
-            return Err("mpc.horizon_steps must be at least 2".into());
+            return Err(invalid(
+                "mpc.horizon_steps",
+                self.horizon_steps,
+                "must be at least 2",
+            ));
         }
         if self.sensitivity_refresh_periods == 0 {
-            return Err("mpc.sensitivity_refresh_periods = 0: must be at least 1".into());
+            return Err(invalid(
+                "mpc.sensitivity_refresh_periods",
+                0,
+                "must be at least 1",
+            ));
         }
         if !(2..=self.horizon_steps).contains(&self.robot_horizon_steps) {
-            return Err(format!(
-                "mpc.robot_horizon_steps = {}: must be between 2 and horizon_steps = {}",
-                self.robot_horizon_steps, self.horizon_steps
+            return Err(invalid(
+                "mpc.robot_horizon_steps",
+                self.robot_horizon_steps,
+                format!(
+                    "must be between 2 and horizon_steps = {}",
+                    self.horizon_steps
+                ),
             ));
         }
         for (key, blocks, horizon) in [
@@ -161,9 +165,10 @@ impl Config {
             ),
         ] {
             if blocks == 0 || blocks >= horizon {
-                return Err(format!(
-                    "{key} = {blocks}: must be between 1 and its horizon - 1 = {}",
-                    horizon - 1
+                return Err(invalid(
+                    key,
+                    blocks,
+                    format!("must be between 1 and its horizon - 1 = {}", horizon - 1),
                 ));
             }
         }
@@ -173,14 +178,22 @@ impl Config {
             ("mpc.robot.reverse_max_mps", self.robot.reverse_max_mps),
         ] {
             if !(v.is_finite() && v >= 0.0) {
-                return Err(format!("{key} = {v}: must be a number of at least 0"));
+                return Err(invalid(key, v, "must be a number of at least 0"));
             }
         }
-        if self.human.force_min_n < 0.0 || self.human.force_min_n >= self.human.force_max_n {
-            return Err("mpc.human.force_min_n must be in [0, force_max_n)".into());
+        if !(self.human.force_min_n >= 0.0 && self.human.force_min_n < self.human.force_max_n) {
+            return Err(invalid(
+                "mpc.human.force_min_n",
+                self.human.force_min_n,
+                "must be in [0, force_max_n)",
+            ));
         }
-        if self.human.length_min_m <= 0.0 || self.human.length_min_m >= self.human.length_max_m {
-            return Err("mpc.human.length_min_m must be in (0, length_max_m)".into());
+        if !(self.human.length_min_m > 0.0 && self.human.length_min_m < self.human.length_max_m) {
+            return Err(invalid(
+                "mpc.human.length_min_m",
+                self.human.length_min_m,
+                "must be in (0, length_max_m)",
+            ));
         }
         if self
             .robot
@@ -188,20 +201,40 @@ impl Config {
             .iter()
             .any(|v| !(v.is_finite() && *v > 0.0))
         {
-            return Err("mpc.robot.command_max: each bound must be positive".into());
+            return Err(invalid(
+                "mpc.robot.command_max",
+                format!("{:?}", self.robot.command_max),
+                "each bound must be positive",
+            ));
         }
         for (key, arch, task) in [
-            ("mpc.hmp_model", self.hmp_model, Task::Hmp),
-            ("mpc.rdm_model", self.rdm_model, Task::Rdm),
+            ("mpc.models.hmp", self.models.hmp, Task::Hmp),
+            ("mpc.models.rdm", self.models.rdm, Task::Rdm),
         ] {
-            if !arch.serves(task) || arch.streams() {
-                return Err(format!(
-                    "{key} = {arch}: the MPC needs a window model of the {} (not tcn)",
-                    task.name()
+            if arch.streams() {
+                return Err(invalid(
+                    key,
+                    arch,
+                    format!(
+                        "the MPC needs a window model of the {} (not tcn)",
+                        task.name()
+                    ),
                 ));
             }
         }
         Ok(())
+    }
+}
+
+fn invalid(
+    key: &str,
+    value: impl std::fmt::Display,
+    expected: impl Into<String>,
+) -> InvalidSetting {
+    InvalidSetting {
+        key: key.into(),
+        value: value.to_string(),
+        expected: expected.into(),
     }
 }
 
@@ -229,14 +262,26 @@ mod tests {
             ),
             (
                 Config {
-                    hmp_model: Architecture::Tcn,
+                    models: ModelsConfig {
+                        hmp: bvip_models::Architecture::Tcn,
+                        ..ModelsConfig::default()
+                    },
                     ..Config::default()
                 },
-                "mpc.hmp_model",
+                "mpc.models.hmp",
+            ),
+            (
+                Config {
+                    models: ModelsConfig {
+                        rdm: bvip_models::Architecture::Linear,
+                        ..ModelsConfig::default()
+                    },
+                    ..Config::default()
+                },
+                "mpc.models.rdm",
             ),
         ] {
-            let err = broken.validate().unwrap_err();
-            assert!(err.starts_with(key), "{err}");
+            assert_eq!(broken.validate().unwrap_err().key, key);
         }
     }
 }

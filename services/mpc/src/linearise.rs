@@ -9,13 +9,50 @@
 
 use std::ops::Range;
 
+use bvip_models::features;
+use bvip_models::model::{PredictError, WindowModel};
+use bvip_models::online::OnlinePredictor;
+use bvip_models::rollout::{Sensitivity, rollout_window, sensitivity_window};
 use bvip_msgs as msgs;
-use bvip_predictor::features;
-use bvip_predictor::model::WindowModel;
-use bvip_predictor::online::OnlinePredictor;
-use bvip_predictor::rollout::{Sensitivity, rollout_window, sensitivity_window};
 
 use crate::human::{block_ranges, per_step};
+
+/// Why the models could not be linearised; each names the model (`HMP`, `RDM`).
+#[derive(Debug, thiserror::Error)]
+pub enum LinearisationError {
+    /// The model refused its inputs or failed to run.
+    #[error("{model}: {source}")]
+    Model {
+        /// `HMP` or `RDM`.
+        model: &'static str,
+        /// What the model said.
+        #[source]
+        source: PredictError,
+    },
+    /// The model is streamed: its rollout sensitivities cannot run batched.
+    #[error("{model}: the planner needs a window model")]
+    NotWindow {
+        /// `HMP` or `RDM`.
+        model: &'static str,
+    },
+    /// The RDM's thread panicked.
+    #[error("RDM: its linearisation thread panicked")]
+    Panicked,
+    /// Kept sensitivities do not fit the rollout they are paired with.
+    #[error("{model}: the kept sensitivity has {kept} values per column, the rollout {rollout}")]
+    KeptMismatch {
+        /// `HMP` or `RDM`.
+        model: &'static str,
+        /// Values per column of the kept Jacobian.
+        kept: usize,
+        /// Values of the rollout.
+        rollout: usize,
+    },
+}
+
+fn model_error(model: &'static str) -> impl Fn(PredictError) -> LinearisationError {
+    move |source| LinearisationError::Model { model, source }
+}
 
 /// The plan a linearisation follows, one value per step from the period it was made in (the previous
 /// plan), or none.
@@ -196,7 +233,7 @@ impl<'a> RolloutInputs<'a> {
         nominals: &Nominals,
         shape: &Shape,
         ahead: Option<&Ahead>,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, LinearisationError> {
         let (m, m_r) = (shape.human_steps, shape.robot_steps);
         let skip = usize::from(ahead.is_some());
         let shifted = |ranges: &[Range<usize>]| -> Vec<Range<usize>> {
@@ -205,11 +242,11 @@ impl<'a> RolloutInputs<'a> {
                 .map(|r| r.start + skip..r.end + skip)
                 .collect()
         };
-        let window_of = |model: &'a OnlinePredictor, name: &str| {
+        let window_of = |model: &'a OnlinePredictor, name: &'static str| {
             model
                 .window_inputs()
-                .map_err(|e| format!("{name}: {e}"))?
-                .ok_or_else(|| format!("{name}: the planner needs a window model"))
+                .map_err(model_error(name))?
+                .ok_or(LinearisationError::NotWindow { model: name })
         };
         let (hmp_model, hmp_window) = window_of(hmp, "HMP")?;
         let (rdm_model, rdm_window) = window_of(rdm, "RDM")?;
@@ -251,7 +288,7 @@ pub fn linearise(
     nominals: &Nominals,
     shape: &Shape,
     ahead: Option<&Ahead>,
-) -> Result<(Sensitivity, Sensitivity), String> {
+) -> Result<(Sensitivity, Sensitivity), LinearisationError> {
     let inputs = RolloutInputs::new(hmp, rdm, nominals, shape, ahead)?;
     let (hmp_model, hmp_window, steps_h) = &inputs.hmp;
     let (rdm_model, rdm_window, steps_r) = &inputs.rdm;
@@ -274,13 +311,11 @@ pub fn linearise(
             &HMP_CONTROLS,
             &inputs.ranges_h,
         );
-        let sens_r = rdm_job
-            .join()
-            .map_err(|_| "RDM: its linearisation thread panicked".to_string());
+        let sens_r = rdm_job.join().map_err(|_| LinearisationError::Panicked);
         (sens_h, sens_r)
     });
-    let sens_h = sens_h.map_err(|e| format!("HMP: {e}"))?;
-    let sens_r = sens_r?.map_err(|e| format!("RDM: {e}"))?;
+    let sens_h = sens_h.map_err(model_error("HMP"))?;
+    let sens_r = sens_r?.map_err(model_error("RDM"))?;
     let skip = inputs.skip;
     Ok((drop_steps(sens_h, skip, 2), drop_steps(sens_r, skip, 3)))
 }
@@ -297,23 +332,23 @@ pub fn renominalise(
     shape: &Shape,
     ahead: Option<&Ahead>,
     kept: (&Sensitivity, &Sensitivity),
-) -> Result<(Sensitivity, Sensitivity), String> {
+) -> Result<(Sensitivity, Sensitivity), LinearisationError> {
     let inputs = RolloutInputs::new(hmp, rdm, nominals, shape, ahead)?;
     let skip = inputs.skip;
     let with_kept = |(model, window, steps): &(&WindowModel, Vec<f32>, usize),
                      exogenous: &[f32],
                      kept: &Sensitivity,
                      outputs: usize,
-                     name: &str| {
+                     name: &'static str| {
         let rollout =
-            rollout_window(model, window, exogenous, *steps).map_err(|e| format!("{name}: {e}"))?;
+            rollout_window(model, window, exogenous, *steps).map_err(model_error(name))?;
         let nominal = rollout[skip * outputs..].to_vec();
         if nominal.len() != kept.nominal.len() {
-            return Err(format!(
-                "{name}: the kept sensitivity has {} values per column, the rollout {}",
-                kept.nominal.len(),
-                nominal.len()
-            ));
+            return Err(LinearisationError::KeptMismatch {
+                model: name,
+                kept: kept.nominal.len(),
+                rollout: nominal.len(),
+            });
         }
         Ok(Sensitivity {
             nominal,

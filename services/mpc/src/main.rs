@@ -20,7 +20,7 @@ use clap::Parser;
 struct Cli {
     #[command(flatten)]
     node: bvip_node::NodeArgs,
-    /// Folder of the ONNX models and sidecars; overrides [mpc].models_dir.
+    /// Folder of the ONNX models and sidecars; overrides [mpc.models].dir.
     #[arg(long, value_name = "DIR")]
     models: Option<std::path::PathBuf>,
 }
@@ -31,10 +31,8 @@ async fn main() -> anyhow::Result<()> {
     let (node, config) =
         bvip_node::start::<Config>(SERVICE, env!("CARGO_PKG_VERSION"), &cli.node).await?;
     let mut settings = config.service;
-    settings.models_dir = cli.models.unwrap_or(settings.models_dir);
-    settings
-        .validate()
-        .map_err(|e| anyhow::anyhow!("mpc: {e}"))?;
+    settings.models.dir = cli.models.unwrap_or(settings.models.dir);
+    settings.validate()?;
     let core = MpcCore::new(settings).context("loading the models")?;
     let result = tokio::select! {
         r = run(node.bus().clone(), core) => r,
@@ -69,16 +67,16 @@ async fn run(bus: std::sync::Arc<bvip_bus::Bus>, mut core: MpcCore) -> anyhow::R
             r = &mut fetched, if map_pending => {
                 map_pending = false;
                 match r {
-                    Ok(Ok(map)) => core.on_map(&map).map_err(anyhow::Error::msg),
+                    Ok(Ok(map)) => core.on_map(&map).map_err(Into::into),
                     Ok(Err(e)) => Err(e.context("fetching the map")),
                     Err(e) => Err(anyhow::anyhow!("map fetch task: {e}")),
                 }
             }
-            r = maps.recv() => core.on_map(&r?.message).map_err(anyhow::Error::msg),
-            r = waypoints.recv() => core.on_waypoints(&r?.message, now_s()).map_err(anyhow::Error::msg),
-            r = people.recv() => core.on_human(&r?.message, now_s()).map_err(anyhow::Error::msg),
-            r = robots.recv() => core.on_robot(&r?.message, now_s()).map_err(anyhow::Error::msg),
-            r = leashes.recv() => core.on_leash(&r?.message, now_s()).map_err(anyhow::Error::msg),
+            r = maps.recv() => core.on_map(&r?.message).map_err(Into::into),
+            r = waypoints.recv() => core.on_waypoints(&r?.message, now_s()).map_err(Into::into),
+            r = people.recv() => core.on_human(&r?.message, now_s()).map_err(Into::into),
+            r = robots.recv() => core.on_robot(&r?.message, now_s()).map_err(Into::into),
+            r = leashes.recv() => core.on_leash(&r?.message, now_s()).map_err(Into::into),
             _ = tokio::time::sleep_until(deadline), if deadline_s > 0.0 => Ok(()),
         };
         if let Err(e) = outcome {
@@ -157,7 +155,7 @@ fn drain(
         errors.extend(core.on_leash(&r.message, now_s).err());
     }
     match errors.pop() {
-        Some(e) => Err(anyhow::Error::msg(e)),
+        Some(e) => Err(e.into()),
         None => Ok(()),
     }
 }

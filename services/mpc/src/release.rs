@@ -123,6 +123,6 @@ mod tests {
             ..crate::Config::default()
         };
         let e = bad.validate().unwrap_err();
-        assert!(e.contains("mpc.release.for_s"), "{e}");
+        assert_eq!(e.key, "mpc.release.for_s", "{e}");
     }
 }

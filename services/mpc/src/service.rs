@@ -20,11 +20,12 @@
 
 use std::time::Instant;
 
+use bvip_models::Predictors;
+use bvip_models::contract::STEP_S;
+use bvip_models::features::FeatureError;
+use bvip_models::rollout::Sensitivity;
+use bvip_models::sidecar::ModelError;
 use bvip_msgs as msgs;
-use bvip_predictor::contract::STEP_S;
-use bvip_predictor::rollout::Sensitivity;
-use bvip_predictor::service::PredictorCore;
-use bvip_predictor::sidecar::ModelError;
 
 use crate::Config;
 use crate::clearance::ClearanceField;
@@ -36,6 +37,23 @@ use crate::qp::{ConicQp, SolveLimits, solve_in};
 use crate::release::PullRelease;
 use crate::robot::{self, RobotProblem};
 use crate::schedule::PeriodTrigger;
+
+/// A message the core refused; it keeps what it had.
+#[derive(Debug, thiserror::Error)]
+pub enum InputError {
+    /// A state message with a field missing or not finite.
+    #[error(transparent)]
+    Feature(#[from] FeatureError),
+    /// A waypoint whose position is not finite.
+    #[error("Waypoints.waypoints[{index}].position is not finite")]
+    Waypoint {
+        /// Its index in the message.
+        index: usize,
+    },
+    /// A map that is no grid.
+    #[error("map: {0}")]
+    Map(#[from] bvip_grid::GridError),
+}
 
 /// What a period commands.
 #[derive(Debug, Clone, PartialEq)]
@@ -122,7 +140,7 @@ enum Skip {
 /// The MPC service's state.
 pub struct MpcCore {
     config: Config,
-    models: PredictorCore,
+    models: Predictors,
     waypoints: Option<(msgs::Waypoints, f64)>,
     clearance: Option<ClearanceField>,
     human_qp: Option<ConicQp>,
@@ -188,15 +206,7 @@ fn finite(values: impl IntoIterator<Item = f64>) -> bool {
 impl MpcCore {
     /// Loads the models named by `config`.
     pub fn new(config: Config) -> Result<Self, ModelError> {
-        let models = PredictorCore::new(bvip_predictor::Config {
-            models_dir: config.models_dir.clone(),
-            hmp_model: config.hmp_model,
-            rdm_model: config.rdm_model,
-            horizon_steps: config.horizon_steps,
-            input_timeout_s: config.input_timeout_s,
-            // The MPC runs its own rollouts; it never asks for the forecasts.
-            ..bvip_predictor::Config::default()
-        })?;
+        let models = Predictors::new(config.models.clone())?;
         let (hmp_batch, rdm_batch) = largest_batches(&shape_of(&config));
         models.hmp().warm_batch_plans(hmp_batch)?;
         models.rdm().warm_batch_plans(rdm_batch)?;
@@ -221,11 +231,11 @@ impl MpcCore {
     }
 
     /// The person's waypoints (`plan/waypoints`); a message with a non-finite position is refused.
-    pub fn on_waypoints(&mut self, m: &msgs::Waypoints, now_s: f64) -> Result<(), String> {
-        for (i, w) in m.waypoints.iter().enumerate() {
+    pub fn on_waypoints(&mut self, m: &msgs::Waypoints, now_s: f64) -> Result<(), InputError> {
+        for (index, w) in m.waypoints.iter().enumerate() {
             let p = w.position.unwrap_or_default();
             if !(p.x.is_finite() && p.y.is_finite()) {
-                return Err(format!("Waypoints.waypoints[{i}].position is not finite"));
+                return Err(InputError::Waypoint { index });
             }
         }
         self.waypoints = Some((m.clone(), now_s));
@@ -233,29 +243,29 @@ impl MpcCore {
     }
 
     /// The map, for the clearance constraints.
-    pub fn on_map(&mut self, m: &msgs::OccupancyGrid) -> Result<(), String> {
-        let grid = bvip_grid::message::from_message(m).map_err(|e| format!("map: {e}"))?;
+    pub fn on_map(&mut self, m: &msgs::OccupancyGrid) -> Result<(), InputError> {
+        let grid = bvip_grid::message::from_message(m)?;
         self.clearance = Some(ClearanceField::new(grid));
         Ok(())
     }
 
     /// The located person.
-    pub fn on_human(&mut self, m: &msgs::HumanState, now_s: f64) -> Result<(), String> {
-        self.models.on_human(m, now_s).map_err(|e| e.to_string())?;
+    pub fn on_human(&mut self, m: &msgs::HumanState, now_s: f64) -> Result<(), InputError> {
+        self.models.on_human(m, now_s)?;
         self.trigger.on_human();
         Ok(())
     }
 
     /// The localized robot.
-    pub fn on_robot(&mut self, m: &msgs::RobotState, now_s: f64) -> Result<(), String> {
-        self.models.on_robot(m, now_s).map_err(|e| e.to_string())?;
+    pub fn on_robot(&mut self, m: &msgs::RobotState, now_s: f64) -> Result<(), InputError> {
+        self.models.on_robot(m, now_s)?;
         self.trigger.on_robot();
         Ok(())
     }
 
     /// The leash.
-    pub fn on_leash(&mut self, m: &msgs::LeashState, now_s: f64) -> Result<(), String> {
-        self.models.on_leash(m, now_s).map_err(|e| e.to_string())?;
+    pub fn on_leash(&mut self, m: &msgs::LeashState, now_s: f64) -> Result<(), InputError> {
+        self.models.on_leash(m, now_s)?;
         self.trigger.on_leash();
         Ok(())
     }
@@ -534,7 +544,7 @@ impl MpcCore {
     fn plan(
         &mut self,
         now_s: f64,
-        sampled: bvip_predictor::service::Sampled,
+        sampled: bvip_models::predictors::Sampled,
         status: &mut msgs::MpcStatus,
     ) -> Result<StepPlan, Skip> {
         let limits = self.limits();
@@ -594,7 +604,7 @@ impl MpcCore {
                     &shape,
                 );
                 let (h, r) = linearise(self.models.hmp(), self.models.rdm(), &nom, &shape, None)
-                    .map_err(Skip::Failed)?;
+                    .map_err(|e| Skip::Failed(e.to_string()))?;
                 self.kept = Some(Kept::fresh(&h, &r));
                 (nom, h, r)
             }

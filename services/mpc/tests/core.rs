@@ -13,7 +13,10 @@ const T: f64 = 0.02;
 
 fn config() -> Config {
     Config {
-        models_dir: Path::new(env!("CARGO_MANIFEST_DIR")).join("../../onnx/models"),
+        models: bvip_models::ModelsConfig {
+            dir: Path::new(env!("CARGO_MANIFEST_DIR")).join("../../onnx/models"),
+            ..bvip_models::ModelsConfig::default()
+        },
         // Debug builds solve several times slower than the release default of 8 ms allows for.
         solve_time_limit_s: 1.0,
         ..Config::default()
@@ -177,7 +180,7 @@ fn stale_waypoints_make_it_stand_and_bad_messages_are_refused() {
         ..Default::default()
     };
     let e = core.on_waypoints(&bad, 2.0).unwrap_err();
-    assert!(e.contains("waypoints[0].position"), "{e}");
+    assert!(e.to_string().contains("waypoints[0].position"), "{e}");
     let e = core
         .on_leash(
             &msgs::LeashState {
@@ -187,7 +190,7 @@ fn stale_waypoints_make_it_stand_and_bad_messages_are_refused() {
             2.0,
         )
         .unwrap_err();
-    assert!(e.contains("LeashState.tension_n"), "{e}");
+    assert!(e.to_string().contains("LeashState.tension_n"), "{e}");
 }
 
 #[test]

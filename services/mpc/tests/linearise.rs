@@ -5,12 +5,12 @@
 
 use std::path::Path;
 
+use bvip_models::Architecture;
+use bvip_models::contract::Task;
+use bvip_models::online::OnlinePredictor;
 use bvip_mpc::linearise::{
     Ahead, Nominals, Now, Previous, Shape, linearise, nominals, renominalise,
 };
-use bvip_predictor::Architecture;
-use bvip_predictor::contract::Task;
-use bvip_predictor::online::OnlinePredictor;
 
 fn load(task: Task) -> OnlinePredictor {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../onnx/models");
@@ -218,5 +218,12 @@ fn renominalising_keeps_the_sensitivities_and_follows_the_new_plan() {
         ..s
     })
     .unwrap_err();
-    assert!(err.starts_with("HMP:"), "{err}");
+    assert!(
+        matches!(
+            err,
+            bvip_mpc::linearise::LinearisationError::KeptMismatch { model: "HMP", .. }
+        ),
+        "{err}"
+    );
+    assert!(err.to_string().starts_with("HMP:"), "{err}");
 }

@@ -1,16 +1,16 @@
 //! `bvip-predictor`: runs the Human Motion Predictor (HMP) and the Robot Dynamics Model (RDM) on ONNX
 //! models and publishes their forecasts every model step. Subscribes to the person, the robot, the
 //! leash and the velocity commands; answers `srv/predictor/reload` and reloads on SIGHUP. The models
-//! and the row logic live in the library; this file only wires them to the bus.
+//! and the row logic live in bvip-models; this file only wires them to the bus.
 
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use bvip_bus::topics;
+use bvip_models::contract::STEP_S;
+use bvip_models::{Architecture, Predictors};
 use bvip_msgs::{self as msgs, HeaderStamper};
-use bvip_predictor::contract::STEP_S;
-use bvip_predictor::service::PredictorCore;
-use bvip_predictor::{Architecture, Config, SERVICE};
+use bvip_predictor::{Config, SERVICE};
 use clap::Parser;
 
 /// Runs the Human Motion Predictor (HMP) and the Robot Dynamics Model (RDM) on ONNX models and
@@ -20,13 +20,13 @@ use clap::Parser;
 struct Cli {
     #[command(flatten)]
     node: bvip_node::NodeArgs,
-    /// Folder of the ONNX models and sidecars; overrides [predictor].models_dir.
+    /// Folder of the ONNX models and sidecars; overrides [predictor.models].dir.
     #[arg(long, value_name = "DIR")]
     models: Option<std::path::PathBuf>,
-    /// HMP architecture (tcn, lstm, cnn, linear, geoc); overrides [predictor].hmp_model.
+    /// HMP architecture (tcn, lstm, cnn, linear, geoc); overrides [predictor.models].hmp.
     #[arg(long, value_name = "ARCH")]
     hmp_model: Option<Architecture>,
-    /// RDM architecture (tcn, lstm, cnn, vdcm); overrides [predictor].rdm_model.
+    /// RDM architecture (tcn, lstm, cnn, vdcm); overrides [predictor.models].rdm.
     #[arg(long, value_name = "ARCH")]
     rdm_model: Option<Architecture>,
 }
@@ -37,15 +37,14 @@ async fn main() -> anyhow::Result<()> {
     let (node, config) =
         bvip_node::start::<Config>(SERVICE, env!("CARGO_PKG_VERSION"), &cli.node).await?;
     let mut settings = config.service;
-    settings.models_dir = cli.models.unwrap_or(settings.models_dir);
-    settings.hmp_model = cli.hmp_model.unwrap_or(settings.hmp_model);
-    settings.rdm_model = cli.rdm_model.unwrap_or(settings.rdm_model);
-    settings
-        .validate()
-        .map_err(|e| anyhow::anyhow!("predictor: {e}"))?;
-    let core = PredictorCore::new(settings).context("loading the models")?;
+    let m = &mut settings.models;
+    m.dir = cli.models.unwrap_or(m.dir.clone());
+    m.hmp = cli.hmp_model.unwrap_or(m.hmp);
+    m.rdm = cli.rdm_model.unwrap_or(m.rdm);
+    settings.validate()?;
+    let core = Predictors::new(settings.models.clone()).context("loading the models")?;
     let result = tokio::select! {
-        r = run(node.bus().clone(), core, node.status().clone()) => r,
+        r = run(node.bus().clone(), core, &settings, node.status().clone()) => r,
         _ = bvip_node::shutdown_signal() => Ok(()),
     };
     node.stop().await?;
@@ -54,7 +53,8 @@ async fn main() -> anyhow::Result<()> {
 
 async fn run(
     bus: std::sync::Arc<bvip_bus::Bus>,
-    mut core: PredictorCore,
+    mut core: Predictors,
+    settings: &Config,
     status: bvip_node::NodeStatus,
 ) -> anyhow::Result<()> {
     let robots = bus.subscriber(topics::ROBOT_STATE).await?;
@@ -93,7 +93,7 @@ async fn run(
             }
             _ = tick.tick() => {
                 // A TCN rollout takes milliseconds: tell the runtime this worker is busy.
-                let forecasts = tokio::task::block_in_place(|| core.tick(now_s()))?;
+                let forecasts = tokio::task::block_in_place(|| core.tick(now_s(), settings.horizon_steps, settings.guide_tension_n))?;
                 let ready = forecasts.human.is_some() && forecasts.robot.is_some();
                 if ready != announced_ready {
                     announced_ready = ready;

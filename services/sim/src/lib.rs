@@ -19,6 +19,7 @@ pub mod robot;
 pub mod sensors;
 pub mod world;
 
+pub use bvip_types::{Pose, Twist};
 pub use params::{LeashParams, PersonParams, RobotParams, SensorParams, SimParams};
 pub use world::{Collisions, LeashTarget, Truth, World};
 
@@ -43,42 +44,6 @@ pub enum SimError {
         /// y, m.
         y: f64,
     },
-}
-
-/// A planar body twist: m/s and rad/s.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct Twist {
-    /// Forward, m/s.
-    pub vx: f64,
-    /// Left, m/s.
-    pub vy: f64,
-    /// Yaw rate, rad/s.
-    pub wz: f64,
-}
-
-/// A planar pose in the map frame: m and rad.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct Pose {
-    /// x, m.
-    pub x: f64,
-    /// y, m.
-    pub y: f64,
-    /// Heading, rad.
-    pub yaw: f64,
-}
-
-impl Pose {
-    /// The map-frame point of body-frame point (bx, by).
-    pub fn transform(&self, bx: f64, by: f64) -> (f64, f64) {
-        let (s, c) = self.yaw.sin_cos();
-        (self.x + c * bx - s * by, self.y + s * bx + c * by)
-    }
-
-    /// The body-frame components of map-frame vector (vx, vy).
-    pub fn to_body(&self, vx: f64, vy: f64) -> (f64, f64) {
-        let (s, c) = self.yaw.sin_cos();
-        (c * vx + s * vy, -s * vx + c * vy)
-    }
 }
 
 /// Where a guided walk starts the person: this far behind the leash's attachment point, along the
@@ -134,14 +99,5 @@ mod tests {
         assert!((wrap_angle(-0.5) + 0.5).abs() < 1e-12);
         assert_eq!(rate_limit(0.0, 5.0, 1.0), 1.0);
         assert_eq!(rate_limit(0.0, -0.5, 1.0), -0.5);
-        let p = Pose {
-            x: 1.0,
-            y: 2.0,
-            yaw: std::f64::consts::FRAC_PI_2,
-        };
-        let (x, y) = p.transform(1.0, 0.0);
-        assert!((x - 1.0).abs() < 1e-12 && (y - 3.0).abs() < 1e-12);
-        let (bx, by) = p.to_body(0.0, 1.0);
-        assert!((bx - 1.0).abs() < 1e-12 && by.abs() < 1e-12);
     }
 }

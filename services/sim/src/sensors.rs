@@ -2,6 +2,7 @@
 //! and direction IMU, the person's torso tag (when seen), and a 2D LiDAR by ray casting against the map.
 
 use bvip_grid::{Grid, distance, line};
+pub use bvip_types::LeashReading;
 
 use crate::noise::Noise;
 use crate::params::{SensorParams, SimParams};
@@ -24,27 +25,6 @@ pub struct Scan {
     pub angle_increment_rad: f64,
     /// Ranges, m; `f32::INFINITY` when nothing is hit within range.
     pub ranges_m: Vec<f32>,
-}
-
-/// The leash as its sensors read it.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct LeashReading {
-    /// Force sensor, N (≥ 0).
-    pub tension_n: f64,
-    /// Length encoder, m.
-    pub length_m: f64,
-    /// Direction IMU yaw in the body frame, rad.
-    pub yaw_rad: f64,
-    /// Direction IMU pitch (elevation), rad.
-    pub pitch_rad: f64,
-    /// Motor current, A.
-    pub motor_current_a: f64,
-    /// Slack as the force sensor sees it.
-    pub slack: bool,
-    /// Length rate from the motor's encoder, m/s.
-    pub length_rate_mps: f64,
-    /// Yaw rate of the leash direction in the map frame from the leash IMU's gyro, rad/s.
-    pub yaw_rate_radps: f64,
 }
 
 /// Everything the sensors give in one step.

@@ -7,12 +7,12 @@ use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
 
-use bvip_gateway::control::{truth_human_state, truth_robot_state};
+use bvip_gateway::sim::{truth_human_state, truth_robot_state};
 use bvip_grid::{Grid, Origin};
+use bvip_models::{Architecture, ModelsConfig, Predictors};
 use bvip_mpc::Config;
 use bvip_mpc::service::MpcCore;
 use bvip_msgs as msgs;
-use bvip_predictor::service::PredictorCore;
 use bvip_sim::world::{LeashTarget, World};
 use bvip_sim::{Pose, Twist};
 
@@ -172,16 +172,21 @@ pub fn run(
     let map = bvip_grid::message::to_message(&track.grid, track.name, msgs::Header::default());
     let mut planner = bvip_planner::service::PlannerCore::new(bvip_planner::Config::default());
     planner.on_map(&map).expect("map");
-    let mut predictor = PredictorCore::new(bvip_predictor::Config {
-        models_dir: models(),
-        hmp_model: bvip_predictor::Architecture::Cnn,
-        ..bvip_predictor::Config::default()
+    // The forecasts the planner spaces the waypoints by, as `bvip up` runs the predictor service.
+    let mut predictor = Predictors::new(ModelsConfig {
+        dir: models(),
+        hmp: Architecture::Cnn,
+        rdm: Architecture::Cnn,
+        ..ModelsConfig::default()
     })
     .expect("predictor");
     let weights = config.human;
     let bounds = config.robot.command_max;
     let mut mpc = MpcCore::new(Config {
-        models_dir: models(),
+        models: ModelsConfig {
+            dir: models(),
+            ..config.models.clone()
+        },
         ..config
     })
     .expect("mpc");
@@ -235,7 +240,15 @@ pub fn run(
         mpc.on_robot(&robot, now).unwrap();
         mpc.on_human(&human, now).unwrap();
         mpc.on_leash(&leash, now).unwrap();
-        if let Some(f) = predictor.tick(now).expect("forecast").human {
+        if let Some(f) = predictor
+            .tick(
+                now,
+                msgs::defaults::HORIZON_STEPS,
+                msgs::defaults::GUIDE_TENSION_N,
+            )
+            .expect("forecast")
+            .human
+        {
             planner.on_forecast(&f, now).expect("forecast");
         }
         let waypoints = planner.waypoints(now).expect("a plan").expect("waypoints");

@@ -1,27 +1,40 @@
-//! The prediction service's core on the committed models: forecasts once the history is full, bad
+//! Both models fed by bus messages, on the committed models: forecasts once the history is full, bad
 //! messages refused by name, stale inputs clearing the history, reloads that switch architecture
 //! without losing the history, and a broken model file refused with the old models kept.
 
 use std::path::{Path, PathBuf};
 
+use bvip_models::Predictors;
+use bvip_models::contract::STEP_S;
+use bvip_models::{Architecture, ModelsConfig};
 use bvip_msgs as msgs;
-use bvip_predictor::contract::STEP_S;
-use bvip_predictor::service::PredictorCore;
-use bvip_predictor::{Architecture, Config};
 
 fn models_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../onnx/models")
 }
 
-fn config(dir: &Path) -> Config {
-    Config {
-        models_dir: dir.to_path_buf(),
-        ..Config::default()
+/// The predictor service's models: the streamed TCN for the HMP, the CNN for the RDM.
+fn config(dir: &Path) -> ModelsConfig {
+    ModelsConfig {
+        dir: dir.to_path_buf(),
+        hmp: Architecture::Tcn,
+        rdm: Architecture::Cnn,
+        ..ModelsConfig::default()
     }
 }
 
+/// One step with the predictor service's forecast settings.
+fn tick(core: &mut Predictors, t: f64) -> bvip_models::predictors::Forecasts {
+    core.tick(
+        t,
+        msgs::defaults::HORIZON_STEPS,
+        msgs::defaults::GUIDE_TENSION_N,
+    )
+    .unwrap()
+}
+
 /// A robot walking at 0.8 m/s along +x leading a person 1.2 m behind on a 6 N leash.
-fn feed(core: &mut PredictorCore, t: f64) {
+fn feed(core: &mut Predictors, t: f64) {
     let x = 0.8 * t;
     core.on_robot(
         &msgs::RobotState {
@@ -75,19 +88,19 @@ fn feed(core: &mut PredictorCore, t: f64) {
 }
 
 /// Feeds and ticks `steps` steps from step `from`; returns the last tick's forecasts.
-fn run(core: &mut PredictorCore, from: usize, steps: usize) -> bvip_predictor::service::Forecasts {
+fn run(core: &mut Predictors, from: usize, steps: usize) -> bvip_models::predictors::Forecasts {
     let mut last = Default::default();
     for k in from..from + steps {
         let t = k as f64 * STEP_S;
         feed(core, t);
-        last = core.tick(t).unwrap();
+        last = tick(core, t);
     }
     last
 }
 
 #[test]
 fn forecasts_once_the_history_is_full_and_recovers_from_gaps() {
-    let mut core = PredictorCore::new(config(&models_dir())).unwrap();
+    let mut core = Predictors::new(config(&models_dir())).unwrap();
     let need = core.hmp().needed();
     assert_eq!(core.hmp().architecture(), Architecture::Tcn);
     let early = run(&mut core, 0, need - 1);
@@ -122,7 +135,7 @@ fn forecasts_once_the_history_is_full_and_recovers_from_gaps() {
 
     // No input for longer than the timeout: the histories are cleared, forecasts stop.
     let later = (need + 30) as f64 * STEP_S;
-    let gap = core.tick(later).unwrap();
+    let gap = tick(&mut core, later);
     assert!(gap.human.is_none() && gap.robot.is_none());
     assert_eq!(core.hmp().rows(), 0);
     assert_eq!(core.counters().gaps, 2);
@@ -133,7 +146,7 @@ fn forecasts_once_the_history_is_full_and_recovers_from_gaps() {
 
 #[test]
 fn reloads_switch_architecture_without_losing_the_history() {
-    let mut core = PredictorCore::new(config(&models_dir())).unwrap();
+    let mut core = Predictors::new(config(&models_dir())).unwrap();
     let need = core.hmp().needed();
     run(&mut core, 0, need + 10);
     let tcn_version = core.hmp().version().to_owned();
@@ -181,7 +194,7 @@ fn a_corrupt_model_on_disk_is_refused_and_the_old_models_kept() {
         let path = entry.unwrap().path();
         std::fs::copy(&path, dir.path().join(path.file_name().unwrap())).unwrap();
     }
-    let mut core = PredictorCore::new(config(dir.path())).unwrap();
+    let mut core = Predictors::new(config(dir.path())).unwrap();
     run(&mut core, 0, 300);
     let file = dir.path().join("hmp_tcn.stream.onnx");
     std::fs::write(&file, b"not an onnx model").unwrap();
@@ -197,10 +210,10 @@ fn a_corrupt_model_on_disk_is_refused_and_the_old_models_kept() {
         "the old model still runs"
     );
     // Missing models dir at start: a clear error naming the file.
-    let missing = Config {
-        models_dir: dir.path().join("nowhere"),
-        ..Config::default()
+    let missing = ModelsConfig {
+        dir: dir.path().join("nowhere"),
+        ..config(dir.path())
     };
-    let e = PredictorCore::new(missing).err().expect("no models there");
+    let e = Predictors::new(missing).err().expect("no models there");
     assert!(e.to_string().contains("nowhere/hmp_tcn.stream.onnx"), "{e}");
 }

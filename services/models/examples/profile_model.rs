@@ -1,7 +1,7 @@
 //! Where a model's time goes, node by node: a window model of the contract run as the predictor loads
 //! it (or through tract's own lowering, `--tract`), its nodes timed over many calls, the costliest
 //! first. A `stream` model (its sidecar says) is timed one pulse at a time, its state kept across calls.
-//! `cargo run --release -p bvip-predictor --example profile_model -- onnx/models/hmp_tcn.onnx`
+//! `cargo run --release -p bvip-models --example profile_model -- onnx/models/hmp_tcn.onnx`
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -10,8 +10,8 @@ use std::time::Instant;
 use clap::Parser;
 use tract_onnx::prelude::*;
 
-use bvip_predictor::contract::Task;
-use bvip_predictor::sidecar::Sidecar;
+use bvip_models::contract::Task;
+use bvip_models::sidecar::Sidecar;
 
 /// Profiles one window model of the contract, node by node.
 #[derive(Parser)]
@@ -62,7 +62,7 @@ fn main() -> anyhow::Result<()> {
         );
     }
     let (plan, x) = if stream {
-        let model = bvip_predictor::model::StreamModel::load(&args.model, task)?;
+        let model = bvip_models::model::StreamModel::load(&args.model, task)?;
         let x = Tensor::from_shape(&[1, 1, c], &vec![0.1f32; c])?;
         let plan = if args.jacobian {
             model.jacobian_plan().cloned().ok_or_else(|| {
@@ -76,9 +76,9 @@ fn main() -> anyhow::Result<()> {
         let framework = if args.tract {
             tract_onnx::onnx()
         } else {
-            bvip_predictor::framework::onnx()
+            bvip_models::ops::onnx()
         };
-        let plan = bvip_predictor::model::load_plan(&framework, &args.model, 1, w, c)?;
+        let plan = bvip_models::model::load_plan(&framework, &args.model, 1, w, c)?;
         (plan, Tensor::from_shape(&[1, w, c], &vec![0.1f32; w * c])?)
     };
     let mut per_node: BTreeMap<String, (f64, usize)> = BTreeMap::new();

@@ -1,6 +1,7 @@
-//! The prediction service without a bus: the latest person, robot, leash and command in; one input row
-//! per model step and the forecasts out; model reloads. `main.rs` feeds it messages and ticks it every
-//! step T; time is passed in (seconds on any monotonic clock) so that tests drive it directly.
+//! The HMP and RDM fed by the bus: the latest person, robot, leash and command in; one input row per
+//! model step, and the forecasts out; model reloads. The predictor service and the MPC each run one,
+//! fed the same topics; time is passed in (seconds on any monotonic clock) so that tests drive it
+//! directly.
 //!
 //! The inputs arrive at their own rates; each tick samples the latest of each (sample and hold) so the
 //! models see rows exactly T apart, as in training. An input older than `input_timeout_s` breaks the
@@ -11,7 +12,7 @@ use std::path::Path;
 
 use bvip_msgs as msgs;
 
-use crate::Config;
+use crate::ModelsConfig;
 use crate::contract::{STEP_S, Task};
 use crate::features::{self, FeatureError};
 use crate::model::PredictError;
@@ -71,9 +72,9 @@ pub struct Counters {
     pub reloads: u64,
 }
 
-/// The prediction service's state.
-pub struct PredictorCore {
-    config: Config,
+/// Both models and the latest inputs they are sampled from.
+pub struct Predictors {
+    config: ModelsConfig,
     hmp: OnlinePredictor,
     rdm: OnlinePredictor,
     robot: Option<Latest<msgs::RobotState>>,
@@ -96,11 +97,11 @@ fn load(dir: &Path, task: Task, arch: Architecture) -> Result<OnlinePredictor, M
     Ok(p)
 }
 
-impl PredictorCore {
+impl Predictors {
     /// Loads both models named by `config`.
-    pub fn new(config: Config) -> Result<Self, ModelError> {
-        let hmp = load(&config.models_dir, Task::Hmp, config.hmp_model)?;
-        let rdm = load(&config.models_dir, Task::Rdm, config.rdm_model)?;
+    pub fn new(config: ModelsConfig) -> Result<Self, ModelError> {
+        let hmp = load(&config.dir, Task::Hmp, config.hmp)?;
+        let rdm = load(&config.dir, Task::Rdm, config.rdm)?;
         Ok(Self {
             config,
             hmp,
@@ -233,12 +234,16 @@ impl PredictorCore {
         Ok(out)
     }
 
-    /// One model step: [`PredictorCore::sample`], then the forecasts over the horizon: the person's
-    /// under the guiding pull (`guide_tension_n`) along the leash now, the robot's with the command
-    /// held.
-    pub fn tick(&mut self, now_s: f64) -> Result<Forecasts, PredictError> {
+    /// One model step: [`Predictors::sample`], then the forecasts over `steps` steps: the person's
+    /// under the guiding pull `guide_tension_n` along the leash now (0: the pull felt now, held), the
+    /// robot's with the command held.
+    pub fn tick(
+        &mut self,
+        now_s: f64,
+        steps: usize,
+        guide_tension_n: f64,
+    ) -> Result<Forecasts, PredictError> {
         let sampled = self.sample(now_s)?;
-        let steps = self.config.horizon_steps;
         let mut out = Forecasts {
             source_stamp_ns: sampled.source_stamp_ns,
             ..Default::default()
@@ -248,7 +253,7 @@ impl PredictorCore {
                 .hmp
                 .last_exogenous()
                 .ok_or_else(|| PredictError::Run("the HMP has no row".into()))?;
-            let guided = guided_force(&felt, self.config.guide_tension_n);
+            let guided = guided_force(&felt, guide_tension_n);
             out.human = Some(human_forecast(
                 &self.hmp,
                 &self.hmp.rollout_under(&guided, steps)?,
@@ -328,7 +333,7 @@ impl PredictorCore {
             };
         let hmp_arch = pick(&request.hmp_model, self.hmp.architecture(), Task::Hmp)?;
         let rdm_arch = pick(&request.rdm_model, self.rdm.architecture(), Task::Rdm)?;
-        let dir = self.config.models_dir.clone();
+        let dir = self.config.dir.clone();
         let hmp = self
             .hmp
             .reloaded(&dir, hmp_arch)
@@ -344,8 +349,8 @@ impl PredictorCore {
         );
         self.hmp = hmp;
         self.rdm = rdm;
-        self.config.hmp_model = hmp_arch;
-        self.config.rdm_model = rdm_arch;
+        self.config.hmp = hmp_arch;
+        self.config.rdm = rdm_arch;
         Ok(())
     }
 

@@ -15,8 +15,8 @@
 
 use tract_onnx::model::ParsingContext;
 
-use crate::fit::{sigmoid, tanh};
-use crate::framework::same_bits;
+use super::fit::{sigmoid, tanh};
+use super::same_bits;
 use tract_onnx::ops::rec::common::CommonRec;
 use tract_onnx::ops::rec::lstm::LSTM;
 use tract_onnx::pb::NodeProto;
@@ -514,7 +514,7 @@ impl TypedOp for LstmSequence {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::framework::floats;
+    use crate::ops::floats;
 
     /// A small deterministic pseudo-random sequence in [-1, 1).
     fn values(n: usize, seed: u32) -> Vec<f32> {
@@ -695,7 +695,7 @@ mod tests {
             crate::model::load_plan(framework, &models.join(file), n, 50, c).unwrap()
         };
         for (file, c, n) in [("hmp_lstm.onnx", 4, 1), ("rdm_lstm.batch.onnx", 8, 5)] {
-            let ours = plan(&crate::framework::onnx(), file, n, c);
+            let ours = plan(&crate::ops::onnx(), file, n, c);
             let names: Vec<String> = ours
                 .model()
                 .nodes()

@@ -131,7 +131,7 @@ impl WindowModel {
         let sidecar = read_sidecar(path, task, &["fixed", "batch"])?;
         let (w, c) = (sidecar.window, task.inputs().len());
         let batched = sidecar.variant == "batch";
-        let plan = load_plan(&crate::framework::onnx(), path, 1, w, c)?;
+        let plan = load_plan(&crate::ops::onnx(), path, 1, w, c)?;
         Ok(Self {
             plan,
             batch_plans: PlanCache::default(),
@@ -230,7 +230,7 @@ impl WindowModel {
             return Ok(plan.clone());
         }
         let plan = load_plan(
-            &crate::framework::onnx(),
+            &crate::ops::onnx(),
             &self.path,
             n,
             self.window,
@@ -275,9 +275,7 @@ impl StreamModel {
         let sidecar = read_sidecar(path, task, &["stream"])?;
         let c = task.inputs().len();
         let err = onnx_err(path);
-        let mut model = crate::framework::onnx()
-            .model_for_path(path)
-            .map_err(&err)?;
+        let mut model = crate::ops::onnx().model_for_path(path).map_err(&err)?;
         let t = model.symbols.sym("time");
         model
             .set_input_fact(

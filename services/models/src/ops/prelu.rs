@@ -127,7 +127,7 @@ pub struct ChannelPrelu {
 /// Compared by the slopes' bits, which keeps equality reflexive, as tract's `Eq` needs.
 impl PartialEq for ChannelPrelu {
     fn eq(&self, other: &Self) -> bool {
-        self.axis == other.axis && crate::framework::same_bits(&self.slopes, &other.slopes)
+        self.axis == other.axis && super::same_bits(&self.slopes, &other.slopes)
     }
 }
 
@@ -269,7 +269,7 @@ mod tests {
                 Tensor::from_shape(&[1, 3, 4], x).unwrap().into_tvalue()
             ])
             .unwrap();
-        let values = crate::framework::floats(&result[0]);
+        let values = crate::ops::floats(&result[0]);
         (values, ops)
     }
 

@@ -1,21 +1,25 @@
 //! The ONNX framework every model is loaded with: tract-onnx's, with the builders of two operators
 //! replaced by faster lowerings of the same mathematics. Measured with tract 0.23.10 on the committed
-//! models (`cargo bench --bench predictor`; `cargo run --release -p bvip-predictor --example
+//! models (`cargo bench --bench predictor`; `cargo run --release -p bvip-models --example
 //! profile_model` shows where a model's time goes, node by node):
-//! - `LSTM` ([`crate::lstm`]): tract runs it as a `Scan`, its body dispatched once per timestep; one
+//! - `LSTM` ([`lstm`]): tract runs it as a `Scan`, its body dispatched once per timestep; one
 //!   whole-sequence op instead.
-//! - `PRelu` ([`crate::prelu`]): tract decomposes it into a multiplication, a comparison and a select,
+//! - `PRelu` ([`prelu`]): tract decomposes it into a multiplication, a comparison and a select,
 //!   three passes and two intermediate tensors; with a single constant slope it is a leaky ReLU, one
 //!   element-wise kernel.
 //!
 //! Anything these do not cover keeps tract's own lowering, and the model is still loaded, optimised and
 //! run by tract.
 
+pub mod fit;
+pub mod lstm;
+pub mod prelu;
+
 /// tract's ONNX framework with the `LSTM` and `PRelu` builders replaced.
 pub fn onnx() -> tract_onnx::Onnx {
     let mut onnx = tract_onnx::onnx();
-    onnx.op_register.insert("LSTM", crate::lstm::build);
-    onnx.op_register.insert("PRelu", crate::prelu::build);
+    onnx.op_register.insert("LSTM", lstm::build);
+    onnx.op_register.insert("PRelu", prelu::build);
     onnx
 }
 

@@ -9,13 +9,13 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
 
 use bvip_bench::{Report, samples_us, summarize, time_us};
-use bvip_predictor::contract::Task;
-use bvip_predictor::model::{StreamModel, WindowModel};
-use bvip_predictor::rollout::{
+use bvip_models::contract::Task;
+use bvip_models::model::{StreamModel, WindowModel};
+use bvip_models::rollout::{
     exogenous_channels, linearise_stream, linearise_stream_by_differences, linearise_window,
     rollout_stream, rollout_window,
 };
-use bvip_predictor::sidecar::Sidecar;
+use bvip_models::sidecar::Sidecar;
 
 /// Batch size of the throughput figure (the linearisation's C + 1 is at most 9).
 const BATCH: usize = 32;
@@ -192,7 +192,7 @@ fn scan_lowering_peer(
 ) {
     use tract_onnx::prelude::*;
     let w = window.len() / c;
-    let plan = bvip_predictor::model::load_plan(&tract_onnx::onnx(), path, 1, w, c)
+    let plan = bvip_models::model::load_plan(&tract_onnx::onnx(), path, 1, w, c)
         .expect("the LSTM through tract's Scan lowering");
     let x = Tensor::from_shape(&[1, w, c], window).unwrap();
     let run = || {

@@ -4,13 +4,13 @@
 
 use std::path::{Path, PathBuf};
 
-use bvip_predictor::contract::Task;
-use bvip_predictor::model::{PredictError, StreamModel, WindowModel};
-use bvip_predictor::rollout::{
+use bvip_models::contract::Task;
+use bvip_models::model::{PredictError, StreamModel, WindowModel};
+use bvip_models::rollout::{
     linearise_stream, linearise_stream_by_differences, linearise_window, rollout_stream,
     rollout_window,
 };
-use bvip_predictor::sidecar::ModelError;
+use bvip_models::sidecar::ModelError;
 
 fn models_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../onnx/models")
@@ -126,7 +126,7 @@ fn streaming_equals_the_full_window_and_rollouts_agree() {
             }
         }
         // A rollout on a branch of the stream equals the window model's rollout; the state is untouched.
-        let n_exo = bvip_predictor::rollout::exogenous_channels(task).len();
+        let n_exo = bvip_models::rollout::exogenous_channels(task).len();
         let steps = 10;
         let exo: Vec<f32> = (0..(steps - 1) * n_exo)
             .map(|i| (i as f32 * 0.3).cos())
@@ -333,7 +333,7 @@ fn warmed_batch_plans_are_made_at_load_and_predict_as_cold_ones() {
 
 #[test]
 fn rollout_sensitivities_match_separate_rollouts() {
-    use bvip_predictor::rollout::sensitivity_window;
+    use bvip_models::rollout::sensitivity_window;
     let model = WindowModel::load(&models_dir().join("hmp_cnn.batch.onnx"), Task::Hmp).unwrap();
     let c = 4;
     let window: Vec<f32> = (0..model.window() * c)
@@ -372,7 +372,7 @@ fn rollout_sensitivities_match_separate_rollouts() {
 fn every_sensitivity_column_is_the_difference_of_its_own_perturbed_rollout() {
     // The lockstep batch lets a perturbed rollout join only where its block starts; each column must
     // still be exactly what a separate rollout perturbed by the same step gives, on both tasks.
-    use bvip_predictor::rollout::{FD_STEP, exogenous_channels, sensitivity_window};
+    use bvip_models::rollout::{FD_STEP, exogenous_channels, sensitivity_window};
     for (file, task, controls) in [
         ("hmp_cnn.batch.onnx", Task::Hmp, vec![0, 1]),
         ("rdm_cnn.batch.onnx", Task::Rdm, vec![0, 1, 2]),

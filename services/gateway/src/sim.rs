@@ -1,0 +1,259 @@
+//! The simulation backend: a simulated world (bvip-sim) behind the driver traits, with the simulator's
+//! ground truth and status as extra messages for evaluation. Every number from it is simulated. Behind
+//! the `sim` feature: nothing else in the gateway knows the simulator.
+
+use std::sync::Arc;
+
+use bvip_grid::Grid;
+use bvip_msgs as msgs;
+use bvip_sim::{Pose, SimParams, World};
+
+use crate::SimSettings;
+use crate::control::{Backend, Outgoing, Rates};
+use crate::driver::{DriverError, LeashDriver, LeashReading, Odometry, QuadrupedDriver, Twist};
+
+/// Why the simulation backend cannot start.
+#[derive(Debug, thiserror::Error)]
+pub enum SimStartError {
+    /// No simulated person has the configured id.
+    #[error("gateway.sim.person = {person:?}: no such simulated person (use v01..v10 or h01..h10)")]
+    NoPerson {
+        /// The id asked for.
+        person: String,
+    },
+    /// The map file cannot be loaded.
+    #[error("gateway.sim.map: {0}")]
+    Map(#[from] bvip_grid::GridError),
+    /// The simulator refused its parameters or start.
+    #[error(transparent)]
+    Sim(#[from] bvip_sim::SimError),
+}
+
+impl SimSettings {
+    /// The simulated person of this id.
+    pub fn person_params(&self) -> Option<bvip_sim::PersonParams> {
+        bvip_sim::population::volunteers()
+            .into_iter()
+            .chain(bvip_sim::population::held_out())
+            .find(|p| p.id == self.person)
+    }
+
+    /// The backend these settings describe, stepped at the control loop's rate: the map (or the
+    /// built-in hall), the person behind the robot's start (`bvip_sim::person_start`), LiDAR at 10 Hz.
+    pub fn backend(&self) -> Result<SimBackend, SimStartError> {
+        let person = self
+            .person_params()
+            .ok_or_else(|| SimStartError::NoPerson {
+                person: self.person.clone(),
+            })?;
+        let grid = match &self.map {
+            Some(path) => Arc::new(bvip_grid::load(path)?),
+            None => bvip_sim::protocol::hmp_hall(),
+        };
+        let mut params = SimParams {
+            step_s: Rates::default().tick_s,
+            seed: self.seed,
+            person,
+            ..Default::default()
+        };
+        params.sensors.lidar_hz = 10.0;
+        let robot = Pose {
+            x: self.robot_x_m,
+            y: self.robot_y_m,
+            yaw: self.robot_yaw_rad,
+        };
+        let person_at = bvip_sim::person_start(robot, &params.leash);
+        Ok(SimBackend::new(params, grid, robot, Some(person_at))?)
+    }
+}
+
+/// The simulation backend: one simulated world stepped at the tension loop's rate; the robot takes the
+/// latest velocity command, the leash the latest current. Every number from it is simulated.
+pub struct SimBackend {
+    world: World,
+    twist: Twist,
+    current_a: f64,
+    max_length_m: f64,
+    frame: Option<bvip_sim::sensors::SensorFrame>,
+    pending_scan: Option<bvip_sim::sensors::Scan>,
+}
+
+impl SimBackend {
+    /// A world on `grid` with the robot at `robot` and the person at `person`, stepped every
+    /// `params.step_s` (the tension loop's period, e.g. 0.002 s).
+    pub fn new(
+        params: SimParams,
+        grid: Arc<Grid>,
+        robot: Pose,
+        person: Option<(f64, f64)>,
+    ) -> Result<Self, bvip_sim::SimError> {
+        let max_length_m = params.leash.max_length_m;
+        Ok(Self {
+            world: World::new(params, grid, robot, person)?,
+            twist: Twist::default(),
+            current_a: 0.0,
+            max_length_m,
+            frame: None,
+            pending_scan: None,
+        })
+    }
+
+    /// Advances the world one step with the commands given so far; returns the truth.
+    pub fn step(&mut self) -> bvip_sim::Truth {
+        let truth = self
+            .world
+            .step_current(self.twist, self.current_a, self.max_length_m);
+        self.frame = self.world.sense();
+        // Scans come at their own rate: keep the newest until it is taken.
+        if let Some(scan) = self.frame.as_mut().and_then(|f| f.scan.take()) {
+            self.pending_scan = Some(scan);
+        }
+        truth
+    }
+
+    /// The newest LiDAR scan not taken yet.
+    pub fn take_scan(&mut self) -> Option<bvip_sim::sensors::Scan> {
+        self.pending_scan.take()
+    }
+
+    /// The latest sensor frame (LiDAR scan included when one was due).
+    pub fn frame(&self) -> Option<&bvip_sim::sensors::SensorFrame> {
+        self.frame.as_ref()
+    }
+
+    /// The simulated world.
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+}
+
+impl QuadrupedDriver for SimBackend {
+    fn send_velocity(&mut self, twist: Twist) -> Result<(), DriverError> {
+        self.twist = twist;
+        Ok(())
+    }
+
+    fn read_odometry(&mut self) -> Result<Odometry, DriverError> {
+        let f = self.frame.as_ref().ok_or(DriverError::Timeout {
+            device: "sim quadruped",
+            timeout_ms: 0,
+        })?;
+        Ok(Odometry {
+            pose: f.robot_pose,
+            twist: f.robot_twist,
+        })
+    }
+}
+
+impl LeashDriver for SimBackend {
+    fn set_current(&mut self, current_a: f64, max_length_m: f64) -> Result<(), DriverError> {
+        self.current_a = current_a;
+        self.max_length_m = max_length_m;
+        Ok(())
+    }
+
+    fn read(&mut self) -> Result<LeashReading, DriverError> {
+        let f = self.frame.as_ref().ok_or(DriverError::Timeout {
+            device: "sim leash",
+            timeout_ms: 0,
+        })?;
+        Ok(f.leash)
+    }
+}
+
+/// The simulator's ground truth of the robot as a `RobotState` (map frame).
+pub fn truth_robot_state(truth: &bvip_sim::Truth, header: msgs::Header) -> msgs::RobotState {
+    msgs::RobotState {
+        header: Some(header),
+        pose: Some(truth.robot_pose.into()),
+        twist: Some(truth.robot_twist.into()),
+        pose_covariance: None,
+        on_free_cell: true,
+    }
+}
+
+/// The simulator's ground truth of the person as a `HumanState` (map frame), when there is a person.
+pub fn truth_human_state(
+    truth: &bvip_sim::Truth,
+    header: msgs::Header,
+) -> Option<msgs::HumanState> {
+    truth
+        .person_position_m
+        .0
+        .is_finite()
+        .then(|| msgs::HumanState {
+            header: Some(header),
+            position: Some(msgs::Vec2 {
+                x: truth.person_position_m.0,
+                y: truth.person_position_m.1,
+            }),
+            velocity: Some(msgs::Vec2 {
+                x: truth.person_velocity_mps.0,
+                y: truth.person_velocity_mps.1,
+            }),
+            source: msgs::HumanSource::GroundTruth as i32,
+            quality: 1.0,
+            ..Default::default()
+        })
+}
+
+impl Backend for SimBackend {
+    fn name(&self) -> &'static str {
+        "sim"
+    }
+
+    fn advance(&mut self) -> Result<(), DriverError> {
+        self.step();
+        Ok(())
+    }
+
+    fn extras(&mut self, stamp_ns: u64, out: &mut Vec<Outgoing>) {
+        let Some(truth) = self.world().truth().copied() else {
+            return;
+        };
+        let header = |frame: &str| msgs::Header {
+            stamp_ns,
+            frame_id: frame.to_owned(),
+            ..Default::default()
+        };
+        out.push(Outgoing::TruthRobot(truth_robot_state(
+            &truth,
+            header("map"),
+        )));
+        if let Some(human) = truth_human_state(&truth, header("map")) {
+            out.push(Outgoing::TruthHuman(human));
+        }
+        let person = &self.world().params().person;
+        out.push(Outgoing::SimStatus(msgs::SimStatus {
+            header: Some(header("")),
+            person_id: person.id.clone(),
+            comfortable_speed_mps: person.comfortable_speed_mps,
+            robot_collisions: truth.collisions.robot,
+            person_collisions: truth.collisions.person,
+            sim_time_s: truth.t_s,
+        }));
+        if let Some((x, y)) = self.frame().and_then(|f| f.tag_body_m) {
+            out.push(Outgoing::Torso(msgs::TorsoDetection {
+                header: Some(header("base_link")),
+                position: Some(msgs::Vec2 { x, y }),
+                sigma_m: self.world().params().sensors.tag_sigma_m,
+            }));
+        }
+        if let Some(scan) = self.take_scan() {
+            let s = &self.world().params().sensors;
+            out.push(Outgoing::Scan(msgs::LaserScan {
+                header: Some(header("base_link")),
+                angle_min_rad: scan.angle_min_rad,
+                angle_max_rad: scan.angle_min_rad
+                    + scan.angle_increment_rad * (scan.ranges_m.len().saturating_sub(1)) as f64,
+                angle_increment_rad: scan.angle_increment_rad,
+                time_increment_s: 0.0,
+                scan_time_s: 1.0 / s.lidar_hz.max(1e-9),
+                range_min_m: s.lidar_min_range_m,
+                range_max_m: s.lidar_max_range_m,
+                ranges_m: scan.ranges_m,
+                intensities: Vec::new(),
+            }));
+        }
+    }
+}
