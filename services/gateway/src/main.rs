@@ -6,11 +6,12 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use bvip_bus::{Bus, topics};
+use bvip_bus::topics;
 use bvip_gateway::control::{ControlLoop, Incoming, Outgoing, Rates, SafetyEvent};
 use bvip_gateway::sim::SimBackend;
 use bvip_gateway::{Config, SERVICE};
-use bvip_msgs::clock::monotonic_ns;
+use bvip_msgs::{self as msgs, clock::monotonic_ns};
+use bvip_node::{Output, Runtime};
 use clap::Parser;
 
 /// The robot's gateway: drives the quadruped and the leash motor, and is the last line of safety.
@@ -19,6 +20,33 @@ use clap::Parser;
 struct Cli {
     #[command(flatten)]
     node: bvip_node::NodeArgs,
+}
+
+/// What the runtime drives: the way to the control thread and the outputs of what it produces.
+struct Gateway {
+    commands: std::sync::mpsc::Sender<(Incoming, u64)>,
+    outputs: Outputs,
+}
+
+/// Every topic the gateway publishes.
+struct Outputs {
+    odom: Output<msgs::RobotState>,
+    leash: Output<msgs::LeashState>,
+    scan: Output<msgs::LaserScan>,
+    torso: Output<msgs::TorsoDetection>,
+    status: Output<msgs::GatewayStatus>,
+    truth_robot: Output<msgs::RobotState>,
+    truth_human: Output<msgs::HumanState>,
+    sim_status: Output<msgs::SimStatus>,
+}
+
+impl Gateway {
+    /// Hands a command to the control thread, stamped with its arrival time.
+    fn forward(&self, incoming: Incoming) -> anyhow::Result<()> {
+        self.commands
+            .send((incoming, monotonic_ns()))
+            .map_err(|_| anyhow::anyhow!("the control thread stopped"))
+    }
 }
 
 #[tokio::main]
@@ -39,8 +67,45 @@ async fn main() -> anyhow::Result<()> {
         rates,
         node.bus().keys().robot_id(),
     );
+    let mut rt = Runtime::new(node);
+    let outputs = Outputs {
+        odom: rt.output(topics::ROBOT_ODOM).await?,
+        leash: rt.output(topics::LEASH_STATE).await?,
+        scan: rt.output(topics::LASER_SCAN).await?,
+        torso: rt.output(topics::TORSO_DETECTION).await?,
+        status: rt.output(topics::GATEWAY_STATUS).await?,
+        truth_robot: rt.output(topics::SIM_TRUTH_ROBOT).await?,
+        truth_human: rt.output(topics::SIM_TRUTH_HUMAN).await?,
+        sim_status: rt.output(topics::SIM_STATUS).await?,
+    };
+    rt.on(topics::VELOCITY_COMMAND, |g: &mut Gateway, c, _| {
+        g.forward(Incoming::Velocity(c))
+    })
+    .await?;
+    rt.on(topics::LEASH_COMMAND, |g: &mut Gateway, c, _| {
+        g.forward(Incoming::Leash(c))
+    })
+    .await?;
+    rt.on(topics::ESTOP, |g: &mut Gateway, e, _| {
+        g.forward(Incoming::EStop(e))
+    })
+    .await?;
     let (cmd_tx, cmd_rx) = std::sync::mpsc::channel::<(Incoming, u64)>();
     let (out_tx, out_rx) = tokio::sync::mpsc::unbounded_channel::<Outgoing>();
+    rt.on_channel(out_rx, |g: &mut Gateway, m, ctx| {
+        let o = &g.outputs;
+        match m {
+            Outgoing::Odometry(x) => ctx.put(&o.odom, x),
+            Outgoing::Leash(x) => ctx.put(&o.leash, x),
+            Outgoing::Scan(x) => ctx.put(&o.scan, x),
+            Outgoing::Torso(x) => ctx.put(&o.torso, x),
+            Outgoing::Status(x) => ctx.put(&o.status, x),
+            Outgoing::TruthRobot(x) => ctx.put(&o.truth_robot, x),
+            Outgoing::TruthHuman(x) => ctx.put(&o.truth_human, x),
+            Outgoing::SimStatus(x) => ctx.put(&o.sim_status, x),
+        }
+        Ok(())
+    });
     let stop = Arc::new(AtomicBool::new(false));
     let worker = {
         let stop = stop.clone();
@@ -49,16 +114,15 @@ async fn main() -> anyhow::Result<()> {
             .spawn(move || run_loop(control, rates, cmd_rx, out_tx, stop))
             .context("gateway: cannot start the control thread")?
     };
-    let bus = node.bus().clone();
     tracing::info!(backend = "sim", person = %settings.sim.person, "control loop running at 500 Hz");
-    let result = tokio::select! {
-        r = receive(bus.clone(), cmd_tx) => r,
-        r = publish(bus.clone(), out_rx) => r,
-        _ = bvip_node::shutdown_signal() => Ok(()),
-    };
+    let result = rt
+        .run(Gateway {
+            commands: cmd_tx,
+            outputs,
+        })
+        .await;
     stop.store(true, Ordering::Relaxed);
     let _ = worker.join();
-    node.stop().await?;
     result
 }
 
@@ -96,54 +160,6 @@ fn run_loop(
             }
         }
     }
-}
-
-/// Forwards the command topics to the control thread, stamped with their arrival time.
-async fn receive(
-    bus: Arc<Bus>,
-    tx: std::sync::mpsc::Sender<(Incoming, u64)>,
-) -> anyhow::Result<()> {
-    let velocity = bus.subscriber(topics::VELOCITY_COMMAND).await?;
-    let leash = bus.subscriber(topics::LEASH_COMMAND).await?;
-    let estop = bus.subscriber(topics::ESTOP).await?;
-    loop {
-        let incoming = tokio::select! {
-            r = velocity.recv() => Incoming::Velocity(r?.message),
-            r = leash.recv() => Incoming::Leash(r?.message),
-            r = estop.recv() => Incoming::EStop(r?.message),
-        };
-        if tx.send((incoming, monotonic_ns())).is_err() {
-            anyhow::bail!("the control thread stopped");
-        }
-    }
-}
-
-/// Publishes what the control thread produces.
-async fn publish(
-    bus: Arc<Bus>,
-    mut rx: tokio::sync::mpsc::UnboundedReceiver<Outgoing>,
-) -> anyhow::Result<()> {
-    let odom = bus.publisher(topics::ROBOT_ODOM).await?;
-    let leash = bus.publisher(topics::LEASH_STATE).await?;
-    let scan = bus.publisher(topics::LASER_SCAN).await?;
-    let torso = bus.publisher(topics::TORSO_DETECTION).await?;
-    let status = bus.publisher(topics::GATEWAY_STATUS).await?;
-    let truth_robot = bus.publisher(topics::SIM_TRUTH_ROBOT).await?;
-    let truth_human = bus.publisher(topics::SIM_TRUTH_HUMAN).await?;
-    let sim_status = bus.publisher(topics::SIM_STATUS).await?;
-    while let Some(m) = rx.recv().await {
-        match &m {
-            Outgoing::Odometry(x) => odom.put(x).await?,
-            Outgoing::Leash(x) => leash.put(x).await?,
-            Outgoing::Scan(x) => scan.put(x).await?,
-            Outgoing::Torso(x) => torso.put(x).await?,
-            Outgoing::Status(x) => status.put(x).await?,
-            Outgoing::TruthRobot(x) => truth_robot.put(x).await?,
-            Outgoing::TruthHuman(x) => truth_human.put(x).await?,
-            Outgoing::SimStatus(x) => sim_status.put(x).await?,
-        }
-    }
-    anyhow::bail!("the control thread stopped")
 }
 
 /// One log line per stage of a deadman stop (what the operator and the partition test read).

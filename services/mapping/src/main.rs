@@ -4,10 +4,11 @@
 use std::sync::Arc;
 
 use anyhow::Context;
-use bvip_bus::{Bus, topics};
+use bvip_bus::topics;
 use bvip_mapping::locator::Locator;
 use bvip_mapping::{Config, MapLayers, SERVICE, load_map, to_message};
 use bvip_msgs::HeaderStamper;
+use bvip_node::Runtime;
 use clap::Parser;
 
 /// Serves the occupancy map, localizes the robot and locates the person (x_h = x_r + l e_l).
@@ -19,6 +20,13 @@ struct Cli {
     /// Map file (ROS .yaml or MovingAI .map); overrides [mapping].map.
     #[arg(long, value_name = "FILE")]
     map: Option<std::path::PathBuf>,
+}
+
+/// The map's layers, the locator and the stamp of the map replies.
+struct Mapping {
+    layers: Option<Arc<MapLayers>>,
+    locator: Locator,
+    map_stamper: HeaderStamper,
 }
 
 #[tokio::main]
@@ -49,75 +57,55 @@ async fn main() -> anyhow::Result<()> {
             None
         }
     };
-    let bus = node.bus().clone();
-    let server = tokio::spawn(serve_map(bus.clone(), layers.clone()));
-    let locator = tokio::spawn(localize(bus.clone(), settings, layers));
-    let result = tokio::select! {
-        r = server => r.context("map server task")?,
-        r = locator => r.context("locator task")?,
-        _ = bvip_node::shutdown_signal() => Ok(()),
-    };
-    node.stop().await?;
-    result
-}
-
-/// Publishes the map once and answers `srv/map` queries for its layers.
-async fn serve_map(bus: Arc<Bus>, layers: Option<Arc<MapLayers>>) -> anyhow::Result<()> {
-    let queryable = bus.queryable(topics::MAP_SERVICE).await?;
-    let mut stamper = HeaderStamper::new(bus.keys().robot_id(), "map");
+    let robot_id = node.bus().keys().robot_id().to_owned();
+    let mut map_stamper = HeaderStamper::new(robot_id.clone(), "map");
+    let mut rt = Runtime::new(node);
+    let robot_out = rt.output(topics::ROBOT_STATE).await?;
+    let human_out = rt.output(topics::HUMAN_STATE).await?;
+    rt.serve(topics::MAP_SERVICE, |m: &mut Mapping, request, _| {
+        let layers = m.layers.as_deref().ok_or_else(|| {
+            "no map is loaded: start bvip-mapping with --map FILE or [mapping].map".to_string()
+        })?;
+        let grid = layers.layer(&request.layer).ok_or_else(|| {
+            format!(
+                "no layer `{}`: use occupancy, robot or person",
+                request.layer
+            )
+        })?;
+        Ok(to_message(grid, &layers.source, m.map_stamper.stamp()))
+    })
+    .await?;
+    rt.on(topics::ROBOT_ODOM, move |m: &mut Mapping, odom, ctx| {
+        let state = m.locator.on_odometry(&odom).context("odometry not used")?;
+        ctx.put(&robot_out, state);
+        Ok(())
+    })
+    .await?;
+    rt.on(topics::LEASH_STATE, move |m: &mut Mapping, leash, ctx| {
+        match m.locator.on_leash(&leash) {
+            Ok(state) => ctx.put(&human_out, state),
+            Err(e) => tracing::debug!(error = %e, "leash reading not used"),
+        }
+        Ok(())
+    })
+    .await?;
+    rt.on(topics::TORSO_DETECTION, |m: &mut Mapping, torso, _| {
+        if let Err(e) = m.locator.on_torso(&torso) {
+            tracing::debug!(error = %e, "torso detection not used");
+        }
+        Ok(())
+    })
+    .await?;
+    // Published once; late joiners ask `srv/map`.
     if let Some(l) = &layers {
-        let publisher = bus.publisher(topics::MAP).await?;
-        publisher
-            .put(&to_message(&l.occupancy, &l.source, stamper.stamp()))
-            .await?;
+        let map = rt.output(topics::MAP).await?;
+        let message = to_message(&l.occupancy, &l.source, map_stamper.stamp());
+        map.publish_now(&message).await?;
     }
-    loop {
-        let request = queryable.recv().await?;
-        let layer = request.message.layer.clone();
-        let answer = match layers.as_deref() {
-            None => Err(
-                "no map is loaded: start bvip-mapping with --map FILE or [mapping].map".to_string(),
-            ),
-            Some(l) => l
-                .layer(&layer)
-                .map(|g| to_message(g, &l.source, stamper.stamp()))
-                .ok_or_else(|| format!("no layer `{layer}`: use occupancy, robot or person")),
-        };
-        let sent = match answer {
-            Ok(grid) => request.reply(&grid).await,
-            Err(text) => request.reply_error(&text).await,
-        };
-        if let Err(e) = sent {
-            tracing::warn!(error = %e, "map reply not sent");
-        }
-    }
-}
-
-/// Turns odometry, leash and torso messages into the robot's and the person's states.
-async fn localize(
-    bus: Arc<Bus>,
-    settings: Config,
-    layers: Option<Arc<MapLayers>>,
-) -> anyhow::Result<()> {
-    let odom = bus.subscriber(topics::ROBOT_ODOM).await?;
-    let leash = bus.subscriber(topics::LEASH_STATE).await?;
-    let torso = bus.subscriber(topics::TORSO_DETECTION).await?;
-    let robot_out = bus.publisher(topics::ROBOT_STATE).await?;
-    let human_out = bus.publisher(topics::HUMAN_STATE).await?;
-    let mut locator = Locator::new(settings, layers, bus.keys().robot_id());
-    loop {
-        tokio::select! {
-            r = odom.recv() => match locator.on_odometry(&r?.message) {
-                Ok(state) => robot_out.put(&state).await?,
-                Err(e) => tracing::warn!(error = %e, "odometry not used"),
-            },
-            r = leash.recv() => match locator.on_leash(&r?.message) {
-                Ok(state) => human_out.put(&state).await?,
-                Err(e) => tracing::debug!(error = %e, "leash reading not used"),
-            },
-            r = torso.recv() => if let Err(e) = locator.on_torso(&r?.message) {
-                tracing::debug!(error = %e, "torso detection not used");
-            },
-        }
-    }
+    let mapping = Mapping {
+        locator: Locator::new(settings, layers.clone(), &robot_id),
+        layers,
+        map_stamper,
+    };
+    rt.run(mapping).await
 }

@@ -6,10 +6,13 @@
 //! - [`init_tracing`]: logs to stderr, filtered by `RUST_LOG` (default `info`).
 //! - [`Node`]: joins the bus, declares the service's liveliness token and publishes its [`Heartbeat`]
 //!   at 1 Hz, until [`shutdown_signal`] (Ctrl-C or SIGTERM).
+//! - [`Runtime`]: the one event loop of every service: inputs and timers in, handlers on the core, outputs
+//!   out, one shutdown path.
 //!
 //! [`Heartbeat`]: bvip_msgs::Heartbeat
 
 mod config;
+pub mod runtime;
 
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -19,6 +22,7 @@ use bvip_msgs::{HeaderStamper, Heartbeat};
 use tokio::task::JoinHandle;
 
 pub use config::{ConfigError, NodeArgs, NodeConfig, load_config};
+pub use runtime::{Ctx, Output, Runtime};
 
 /// Everything a service binary does before its own work: logging, configuration, joining the bus.
 /// Returns the running node and the loaded configuration.

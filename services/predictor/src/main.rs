@@ -3,13 +3,14 @@
 //! leash and the velocity commands; answers `srv/predictor/reload` and reloads on SIGHUP. The models
 //! and the row logic live in bvip-models; this file only wires them to the bus.
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use anyhow::Context;
 use bvip_bus::topics;
 use bvip_models::contract::STEP_S;
 use bvip_models::{Architecture, Predictors};
 use bvip_msgs::{self as msgs, HeaderStamper};
+use bvip_node::Runtime;
 use bvip_predictor::{Config, SERVICE};
 use clap::Parser;
 
@@ -31,6 +32,16 @@ struct Cli {
     rdm_model: Option<Architecture>,
 }
 
+/// The models, the forecast settings and the stamps of what the service publishes.
+struct Predictor {
+    models: Predictors,
+    settings: Config,
+    ready: bool,
+    human_stamper: HeaderStamper,
+    robot_stamper: HeaderStamper,
+    reply_stamper: HeaderStamper,
+}
+
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
@@ -42,92 +53,89 @@ async fn main() -> anyhow::Result<()> {
     m.hmp = cli.hmp_model.unwrap_or(m.hmp);
     m.rdm = cli.rdm_model.unwrap_or(m.rdm);
     settings.validate()?;
-    let core = Predictors::new(settings.models.clone()).context("loading the models")?;
-    let result = tokio::select! {
-        r = run(node.bus().clone(), core, &settings, node.status().clone()) => r,
-        _ = bvip_node::shutdown_signal() => Ok(()),
+    let models = Predictors::new(settings.models.clone()).context("loading the models")?;
+    let robot_id = node.bus().keys().robot_id().to_owned();
+    let mut rt = Runtime::new(node);
+    let human_out = rt.output(topics::HUMAN_FORECAST).await?;
+    let robot_out = rt.output(topics::ROBOT_FORECAST).await?;
+    rt.on(topics::ROBOT_STATE, |p: &mut Predictor, m, ctx| {
+        Ok(p.models.on_robot(&m, ctx.now_s())?)
+    })
+    .await?;
+    rt.on(topics::HUMAN_STATE, |p: &mut Predictor, m, ctx| {
+        Ok(p.models.on_human(&m, ctx.now_s())?)
+    })
+    .await?;
+    rt.on(topics::LEASH_STATE, |p: &mut Predictor, m, ctx| {
+        Ok(p.models.on_leash(&m, ctx.now_s())?)
+    })
+    .await?;
+    rt.on(topics::VELOCITY_COMMAND, |p: &mut Predictor, m, ctx| {
+        Ok(p.models.on_command(&m, ctx.now_s())?)
+    })
+    .await?;
+    rt.serve(
+        topics::RELOAD_MODELS_SERVICE,
+        |p: &mut Predictor, request, _| {
+            let mut answer = p.models.reload(request);
+            report_reload(&answer);
+            answer.header = Some(p.reply_stamper.stamp());
+            Ok(answer)
+        },
+    )
+    .await?;
+    rt.on_channel(hangups()?, |p: &mut Predictor, (), _| {
+        report_reload(&p.models.reload(&msgs::ReloadModelsRequest::default()));
+        Ok(())
+    });
+    rt.every(
+        Duration::from_secs_f64(STEP_S),
+        move |p: &mut Predictor, ctx| {
+            let (steps, guide_n) = (p.settings.horizon_steps, p.settings.guide_tension_n);
+            let forecasts = p.models.tick(ctx.now_s(), steps, guide_n)?;
+            let ready = forecasts.human.is_some() && forecasts.robot.is_some();
+            if ready != p.ready {
+                p.ready = ready;
+                let (state, detail) = if ready {
+                    ("ok", "forecasting".to_owned())
+                } else {
+                    let (h, r) = (p.models.hmp(), p.models.rdm());
+                    let detail = format!(
+                        "history: HMP {}/{}, RDM {}/{} steps",
+                        h.rows(),
+                        h.needed(),
+                        r.rows(),
+                        r.needed()
+                    );
+                    ("starting", detail)
+                };
+                ctx.status().set(state, &detail);
+                tracing::info!(ready, "{detail}");
+            }
+            if let Some(mut f) = forecasts.human {
+                let mut header = p.human_stamper.stamp();
+                header.source_stamp_ns = forecasts.source_stamp_ns;
+                f.header = Some(header);
+                ctx.put(&human_out, f);
+            }
+            if let Some(mut f) = forecasts.robot {
+                let mut header = p.robot_stamper.stamp();
+                header.source_stamp_ns = forecasts.source_stamp_ns;
+                f.header = Some(header);
+                ctx.put(&robot_out, f);
+            }
+            Ok(())
+        },
+    );
+    let predictor = Predictor {
+        models,
+        settings,
+        ready: false,
+        human_stamper: HeaderStamper::new(robot_id.clone(), "map"),
+        robot_stamper: HeaderStamper::new(robot_id.clone(), "base_link"),
+        reply_stamper: HeaderStamper::new(robot_id, ""),
     };
-    node.stop().await?;
-    result
-}
-
-async fn run(
-    bus: std::sync::Arc<bvip_bus::Bus>,
-    mut core: Predictors,
-    settings: &Config,
-    status: bvip_node::NodeStatus,
-) -> anyhow::Result<()> {
-    let robots = bus.subscriber(topics::ROBOT_STATE).await?;
-    let people = bus.subscriber(topics::HUMAN_STATE).await?;
-    let leashes = bus.subscriber(topics::LEASH_STATE).await?;
-    let commands = bus.subscriber(topics::VELOCITY_COMMAND).await?;
-    let reloads = bus.queryable(topics::RELOAD_MODELS_SERVICE).await?;
-    let human_out = bus.publisher(topics::HUMAN_FORECAST).await?;
-    let robot_out = bus.publisher(topics::ROBOT_FORECAST).await?;
-    let robot_id = bus.keys().robot_id().to_owned();
-    let mut human_stamper = HeaderStamper::new(robot_id.clone(), "map");
-    let mut robot_stamper = HeaderStamper::new(robot_id.clone(), "base_link");
-    let mut reply_stamper = HeaderStamper::new(robot_id, "");
-    let mut hangups = hangup_signal()?;
-    let epoch = Instant::now();
-    let now_s = || epoch.elapsed().as_secs_f64();
-    let mut tick = tokio::time::interval(Duration::from_secs_f64(STEP_S));
-    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-    let mut announced_ready = false;
-    loop {
-        let outcome: anyhow::Result<()> = tokio::select! {
-            r = robots.recv() => core.on_robot(&r?.message, now_s()).map_err(Into::into),
-            r = people.recv() => core.on_human(&r?.message, now_s()).map_err(Into::into),
-            r = leashes.recv() => core.on_leash(&r?.message, now_s()).map_err(Into::into),
-            r = commands.recv() => core.on_command(&r?.message, now_s()).map_err(Into::into),
-            r = reloads.recv() => {
-                let request = r?;
-                let mut answer = core.reload(&request.message);
-                report_reload(&answer);
-                answer.header = Some(reply_stamper.stamp());
-                request.reply(&answer).await.context("reload reply")
-            }
-            _ = hangups.recv() => {
-                report_reload(&core.reload(&msgs::ReloadModelsRequest::default()));
-                Ok(())
-            }
-            _ = tick.tick() => {
-                // A TCN rollout takes milliseconds: tell the runtime this worker is busy.
-                let forecasts = tokio::task::block_in_place(|| core.tick(now_s(), settings.horizon_steps, settings.guide_tension_n))?;
-                let ready = forecasts.human.is_some() && forecasts.robot.is_some();
-                if ready != announced_ready {
-                    announced_ready = ready;
-                    let (state, detail) = if ready {
-                        ("ok", "forecasting".to_owned())
-                    } else {
-                        ("starting", format!(
-                            "history: HMP {}/{}, RDM {}/{} steps",
-                            core.hmp().rows(), core.hmp().needed(),
-                            core.rdm().rows(), core.rdm().needed()
-                        ))
-                    };
-                    status.set(state, &detail);
-                    tracing::info!(ready, "{detail}");
-                }
-                if let Some(mut f) = forecasts.human {
-                    let mut header = human_stamper.stamp();
-                    header.source_stamp_ns = forecasts.source_stamp_ns;
-                    f.header = Some(header);
-                    human_out.put(&f).await.context("publish the human forecast")?;
-                }
-                if let Some(mut f) = forecasts.robot {
-                    let mut header = robot_stamper.stamp();
-                    header.source_stamp_ns = forecasts.source_stamp_ns;
-                    f.header = Some(header);
-                    robot_out.put(&f).await.context("publish the robot forecast")?;
-                }
-                Ok(())
-            }
-        };
-        if let Err(e) = outcome {
-            tracing::warn!(error = %e, "predictor");
-        }
-    }
+    rt.run(predictor).await
 }
 
 fn report_reload(answer: &msgs::ReloadModelsResponse) {
@@ -140,8 +148,17 @@ fn report_reload(answer: &msgs::ReloadModelsResponse) {
     }
 }
 
-/// SIGHUP: reload the models, as daemons reload their configuration.
-fn hangup_signal() -> anyhow::Result<tokio::signal::unix::Signal> {
-    tokio::signal::unix::signal(tokio::signal::unix::SignalKind::hangup())
-        .context("installing the SIGHUP handler")
+/// SIGHUP, as daemons reload their configuration: one item per signal.
+fn hangups() -> anyhow::Result<tokio::sync::mpsc::UnboundedReceiver<()>> {
+    let mut signal = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::hangup())
+        .context("installing the SIGHUP handler")?;
+    let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
+    tokio::spawn(async move {
+        while signal.recv().await.is_some() {
+            if tx.send(()).is_err() {
+                break;
+            }
+        }
+    });
+    Ok(rx)
 }
