@@ -11,10 +11,18 @@ fn the_robot_stops_safely_when_its_commander_dies() {
     // The slowest volunteer (0.42 m/s at their own pace), so that the robot cruising at 0.6 m/s keeps
     // ahead of them as a guide does. The default medium walker (0.89 m/s) closes on a robot that slow,
     // and once, under the whole suite's load, the leash read 21.6 N (2026-12-18).
-    let _gateway = Proc::start_with_env(
+    let config = bvip_gateway::Config {
+        sim: bvip_gateway::SimSettings {
+            person: "v01".into(),
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let _gateway = Proc::start_configured(
         "bvip-gateway",
         &["--connect", &endpoint],
-        &[("BVIP_GATEWAY__SIM__PERSON", "v01")],
+        bvip_gateway::SERVICE,
+        &config,
     );
     let status = Proc::start(
         "bvip",

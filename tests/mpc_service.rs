@@ -12,10 +12,15 @@ fn plans_commands_from_states_and_waypoints_on_the_bus() {
     let models = Path::new(env!("CARGO_MANIFEST_DIR")).join("onnx/models");
     // A generous solver time limit: this debug build on a shared machine must not turn timing into
     // failures (the release timing is the mpc benchmark's business).
-    let _mpc = Proc::start_with_env(
+    let config = bvip_mpc::Config {
+        solve_time_limit_s: 0.1,
+        ..Default::default()
+    };
+    let _mpc = Proc::start_configured(
         "bvip-mpc",
         &["--connect", &endpoint, "--models", models.to_str().unwrap()],
-        &[("BVIP_MPC__SOLVE_TIME_LIMIT_S", "0.1")],
+        bvip_mpc::SERVICE,
+        &config,
     );
     std::thread::sleep(Duration::from_millis(500));
     // Waypoints over the human motion planner's horizon, at the person's 0.8 m/s.

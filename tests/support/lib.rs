@@ -6,6 +6,21 @@ use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
+/// A new TOML file under the system temp dir holding `config` as the table `service`.
+pub fn config_file<S: serde::Serialize>(service: &str, config: &S) -> PathBuf {
+    let mut file = toml::Table::new();
+    let table = toml::Table::try_from(config).expect("a configuration serialises to TOML");
+    file.insert(service.to_owned(), toml::Value::Table(table));
+    static FILES: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let n = FILES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let path = std::env::temp_dir().join(format!(
+        "bvip-test-{service}-{}-{n}.toml",
+        std::process::id()
+    ));
+    std::fs::write(&path, toml::to_string(&file).expect("TOML text")).expect("write the config");
+    path
+}
+
 /// The directory holding the workspace's binaries (the profile directory these tests were built in).
 pub fn bin_dir() -> PathBuf {
     let exe = std::env::current_exe().expect("current exe");
@@ -65,7 +80,22 @@ impl Proc {
         Self::start_with_env(name, args, &[])
     }
 
-    /// [`Proc::start`] with extra environment variables (e.g. `BVIP_*` config overrides).
+    /// [`Proc::start`] with a configuration file holding the service's own `config` as its table
+    /// `service` (`--config`): the typed way to set a service up.
+    pub fn start_configured<S: serde::Serialize>(
+        name: &str,
+        args: &[&str],
+        service: &str,
+        config: &S,
+    ) -> Self {
+        let path = config_file(service, config);
+        let mut all = args.to_vec();
+        let path = path.to_str().expect("a UTF-8 temp path").to_owned();
+        all.extend(["--config", &path]);
+        Self::start_with_env(name, &all, &[])
+    }
+
+    /// [`Proc::start`] with extra environment variables.
     pub fn start_with_env(name: &str, args: &[&str], env: &[(&str, &str)]) -> Self {
         Self::start_program(name, &bin(name), args, env)
     }

@@ -13,7 +13,9 @@ use tokio::process::{Child, Command};
 /// How long a process has after SIGTERM before it is killed.
 pub const STOP_GRACE: Duration = Duration::from_secs(5);
 
-/// What to start: a binary with its arguments and environment.
+/// What to start: a binary with its arguments. It inherits this process's environment but for the
+/// `BVIP_*` variables: `bvip up` has merged those into the configuration file it passes, and a
+/// variable left in place would override that file, this run's own settings included.
 #[derive(Debug, Clone)]
 pub struct Spec {
     /// The service's name (the log file's and the restart count's).
@@ -22,8 +24,6 @@ pub struct Spec {
     pub program: PathBuf,
     /// Its arguments.
     pub args: Vec<String>,
-    /// Extra environment variables.
-    pub env: Vec<(String, String)>,
 }
 
 struct Running {
@@ -70,9 +70,14 @@ impl Fleet {
             .open(&log_path)
             .with_context(|| format!("cannot open {}", log_path.display()))?;
         let err = log.try_clone().context("cannot share the log file")?;
-        Command::new(&spec.program)
+        let mut command = Command::new(&spec.program);
+        for (key, _) in std::env::vars_os() {
+            if key.to_string_lossy().starts_with(bvip_node::ENV_PREFIX) {
+                command.env_remove(key);
+            }
+        }
+        command
             .args(&spec.args)
-            .envs(spec.env.iter().map(|(k, v)| (k, v)))
             .stdin(std::process::Stdio::null())
             .stdout(log)
             .stderr(err)

@@ -10,7 +10,9 @@ use std::time::Duration;
 use anyhow::Context;
 use bvip_bus::{Bus, BusConfig, Mode};
 use bvip_cli::run_metrics::Summary;
+use bvip_models::Architecture;
 use bvip_msgs as msgs;
+use bvip_node::NodeConfig;
 
 use crate::fleet::{Fleet, Spec};
 use crate::parse_xy;
@@ -46,20 +48,21 @@ pub enum Model {
 }
 
 impl Model {
-    fn name(self) -> &'static str {
+    /// The HMP the predictor runs.
+    fn architecture(self) -> Architecture {
         match self {
-            Model::Tcn => "tcn",
-            Model::Lstm => "lstm",
-            Model::Cnn => "cnn",
-            Model::Linear => "linear",
+            Model::Tcn => Architecture::Tcn,
+            Model::Lstm => Architecture::Lstm,
+            Model::Cnn => Architecture::Cnn,
+            Model::Linear => Architecture::Linear,
         }
     }
 
     /// The HMP the MPC linearises: window models only.
-    fn mpc_name(self) -> &'static str {
+    fn mpc_architecture(self) -> Architecture {
         match self {
-            Model::Tcn => "cnn",
-            other => other.name(),
+            Model::Tcn => Architecture::Cnn,
+            other => other.architecture(),
         }
     }
 }
@@ -258,16 +261,19 @@ pub async fn run(
         scenario.person.1,
         scenario.goal.0,
         scenario.goal.1,
-        args.model.name(),
+        args.model.architecture(),
         log_dir.display()
     );
-    let mut common = vec!["--connect".to_owned(), endpoint.clone()];
-    if let Some(c) = &node.config {
-        common.extend(["--config".to_owned(), c.display().to_string()]);
-    }
-    if let Some(id) = &node.robot_id {
-        common.extend(["--robot-id".to_owned(), id.clone()]);
-    }
+    let config_path = log_dir.join("services.toml");
+    let config = run_config(&args, &scenario, &models, node)?;
+    std::fs::write(&config_path, toml::to_string(&config)?)
+        .with_context(|| format!("cannot write {}", config_path.display()))?;
+    let common = vec![
+        "--connect".to_owned(),
+        endpoint.clone(),
+        "--config".to_owned(),
+        config_path.display().to_string(),
+    ];
     let this = std::env::current_exe().context("cannot find this executable")?;
     let mut router_args = vec!["router".to_owned(), "--listen".to_owned(), endpoint.clone()];
     router_args.extend(common[2..].iter().cloned());
@@ -275,10 +281,9 @@ pub async fn run(
         name: "router".into(),
         program: this,
         args: router_args,
-        env: Vec::new(),
     })?;
     let result = start_and_watch(
-        &args, &run, &scenario, &models, port, &common, &programs, bus_config, &mut fleet,
+        &args, &run, port, &common, &programs, bus_config, &mut fleet,
     )
     .await;
     let killed = fleet.stop().await;
@@ -292,29 +297,59 @@ pub async fn run(
     report(&summary, &run, &format!("logs in {}", log_dir.display()))
 }
 
-/// The environment that sets each service up for this run.
-fn service_env(service: &str, args: &UpArgs, s: &Scenario, models: &Path) -> Vec<(String, String)> {
-    let kv = |k: &str, v: String| (k.to_owned(), v);
-    match service {
-        "gateway" => vec![
-            kv("BVIP_GATEWAY__SIM__MAP", s.map.display().to_string()),
-            kv("BVIP_GATEWAY__SIM__PERSON", args.person.clone()),
-            kv("BVIP_GATEWAY__SIM__ROBOT_X_M", s.robot.0.to_string()),
-            kv("BVIP_GATEWAY__SIM__ROBOT_Y_M", s.robot.1.to_string()),
-            kv("BVIP_GATEWAY__SIM__ROBOT_YAW_RAD", s.robot.2.to_string()),
-            kv("BVIP_GATEWAY__SIM__SEED", args.seed.to_string()),
-        ],
-        "mapping" => vec![kv("BVIP_MAPPING__MAP", s.map.display().to_string())],
-        "predictor" => vec![
-            kv("BVIP_PREDICTOR__MODELS__DIR", models.display().to_string()),
-            kv("BVIP_PREDICTOR__MODELS__HMP", args.model.name().to_owned()),
-        ],
-        "mpc" => vec![
-            kv("BVIP_MPC__MODELS__DIR", models.display().to_string()),
-            kv("BVIP_MPC__MODELS__HMP", args.model.mpc_name().to_owned()),
-        ],
-        _ => Vec::new(),
+/// The configuration of this run's router and services, as one file: each service's own `Config`,
+/// loaded as the service itself would load it (defaults < the `--config` file < `BVIP_*` environment <
+/// the common flags), with this run's settings — the map, the person, the start, the seed, the models —
+/// set on top as flags are. The children read this file alone: [`crate::fleet`] starts them without the
+/// `BVIP_*` variables already merged into it.
+fn run_config(
+    args: &UpArgs,
+    s: &Scenario,
+    models: &Path,
+    node: &bvip_node::NodeArgs,
+) -> anyhow::Result<toml::Table> {
+    fn load<S>(service: &str, node: &bvip_node::NodeArgs) -> anyhow::Result<NodeConfig<S>>
+    where
+        S: serde::Serialize + serde::de::DeserializeOwned + Default,
+    {
+        bvip_node::load_config::<S>(service, node)
+            .with_context(|| format!("the {service} configuration"))
     }
+    let mut gateway = load::<bvip_gateway::Config>(bvip_gateway::SERVICE, node)?;
+    let sim = &mut gateway.service.sim;
+    sim.map = Some(s.map.clone());
+    sim.person = args.person.clone();
+    (sim.robot_x_m, sim.robot_y_m, sim.robot_yaw_rad) = s.robot;
+    sim.seed = args.seed;
+    let mut mapping = load::<bvip_mapping::Config>(bvip_mapping::SERVICE, node)?.service;
+    mapping.map = Some(s.map.clone());
+    let mut predictor = load::<bvip_predictor::Config>(bvip_predictor::SERVICE, node)?.service;
+    predictor.models.dir = models.to_owned();
+    predictor.models.hmp = args.model.architecture();
+    let mut mpc = load::<bvip_mpc::Config>(bvip_mpc::SERVICE, node)?.service;
+    mpc.models.dir = models.to_owned();
+    mpc.models.hmp = args.model.mpc_architecture();
+    let planner = load::<bvip_planner::Config>(bvip_planner::SERVICE, node)?.service;
+    let mut node_table = toml::Table::new();
+    node_table.insert(
+        "heartbeat_period_s".into(),
+        gateway.heartbeat_period_s.into(),
+    );
+    let mut file = toml::Table::new();
+    let mut put = |name: &str, value: toml::Table| {
+        file.insert(name.to_owned(), toml::Value::Table(value));
+    };
+    put("bus", toml::Table::try_from(&gateway.bus)?);
+    put("node", node_table);
+    put(
+        bvip_gateway::SERVICE,
+        toml::Table::try_from(&gateway.service)?,
+    );
+    put(bvip_mapping::SERVICE, toml::Table::try_from(&mapping)?);
+    put(bvip_planner::SERVICE, toml::Table::try_from(&planner)?);
+    put(bvip_predictor::SERVICE, toml::Table::try_from(&predictor)?);
+    put(bvip_mpc::SERVICE, toml::Table::try_from(&mpc)?);
+    Ok(file)
 }
 
 /// Waits until the router accepts TCP connections on `port` of the loopback, at most `timeout`: a
@@ -343,12 +378,9 @@ async fn open_bus(config: &BusConfig, port: u16) -> anyhow::Result<Bus> {
 
 /// Starts the five services on the router at `port` of the loopback, waits for them and watches the
 /// run.
-#[allow(clippy::too_many_arguments)]
 async fn start_and_watch(
     args: &UpArgs,
     run: &Run,
-    scenario: &Scenario,
-    models: &Path,
     port: u16,
     common: &[String],
     programs: &[(String, PathBuf)],
@@ -361,7 +393,6 @@ async fn start_and_watch(
             name: name.clone(),
             program: program.clone(),
             args: common.to_vec(),
-            env: service_env(name, args, scenario, models),
         })?;
     }
     wait_for_services(&bus, STARTUP_TIMEOUT, Some(fleet)).await?;
@@ -420,5 +451,38 @@ mod tests {
             err.contains("robot's start") && err.contains("not free"),
             "{err}"
         );
+        // The children's configuration: the user's file, with this run's settings on top.
+        let dir = tempfile::tempdir().unwrap();
+        let user = dir.path().join("user.toml");
+        std::fs::write(
+            &user,
+            "[mpc]\nmax_iter = 40\n[mapping]\nmap = \"elsewhere.yaml\"\n[gateway.sim]\nperson = \"v09\"\n",
+        )
+        .unwrap();
+        let node = bvip_node::NodeArgs {
+            config: Some(user),
+            robot_id: Some("guide7".into()),
+            ..Default::default()
+        };
+        let mut a = args(None);
+        a.model = Model::Tcn;
+        let s = scenario(&a).unwrap();
+        let file = run_config(&a, &s, Path::new("/models"), &node).unwrap();
+        let text = toml::to_string(&file).unwrap();
+        let back: toml::Table = toml::from_str(&text).unwrap();
+        let get = |table: &str, key: &str| back[table][key].clone();
+        assert_eq!(get("mpc", "max_iter").as_integer(), Some(40));
+        assert_eq!(get("bus", "robot_id").as_str(), Some("guide7"));
+        let map = s.map.display().to_string();
+        assert_eq!(get("mapping", "map").as_str(), Some(map.as_str()));
+        assert_eq!(back["gateway"]["sim"]["person"].as_str(), Some("v05"));
+        assert_eq!(back["predictor"]["models"]["hmp"].as_str(), Some("tcn"));
+        assert_eq!(back["mpc"]["models"]["hmp"].as_str(), Some("cnn"));
+        assert_eq!(back["mpc"]["models"]["dir"].as_str(), Some("/models"));
+        // Each service reads its table back as its own Config.
+        let mpc: bvip_mpc::Config = back["mpc"].clone().try_into().unwrap();
+        mpc.validate().unwrap();
+        let gateway: bvip_gateway::Config = back["gateway"].clone().try_into().unwrap();
+        assert_eq!(gateway.sim.seed, 1);
     }
 }
