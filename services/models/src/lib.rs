@@ -60,22 +60,22 @@ impl ModelsConfig {
     /// Refuses settings no model can run with, naming the key under `table` (`predictor`, `mpc`).
     pub fn validate(&self, table: &str) -> Result<(), InvalidSetting> {
         if !(self.input_timeout_s.is_finite() && self.input_timeout_s > 0.0) {
-            return Err(InvalidSetting {
-                key: format!("{table}.models.input_timeout_s"),
-                value: self.input_timeout_s.to_string(),
-                expected: "must be a positive number of seconds".into(),
-            });
+            return Err(InvalidSetting::new(
+                format!("{table}.models.input_timeout_s"),
+                self.input_timeout_s,
+                "must be a positive number of seconds",
+            ));
         }
         for (key, arch, task) in [
             ("hmp", self.hmp, contract::Task::Hmp),
             ("rdm", self.rdm, contract::Task::Rdm),
         ] {
             if !arch.serves(task) {
-                return Err(InvalidSetting {
-                    key: format!("{table}.models.{key}"),
-                    value: arch.to_string(),
-                    expected: format!("must be a model of the {}", task.name()),
-                });
+                return Err(InvalidSetting::new(
+                    format!("{table}.models.{key}"),
+                    arch,
+                    format!("must be a model of the {}", task.name()),
+                ));
             }
         }
         Ok(())

@@ -129,25 +129,25 @@ impl Config {
         ];
         for (key, v) in positive {
             if !(v.is_finite() && v > 0.0) {
-                return Err(invalid(key, v, "must be a positive number"));
+                return Err(InvalidSetting::new(key, v, "must be a positive number"));
             }
         }
         if self.horizon_steps < 2 {
-            return Err(invalid(
+            return Err(InvalidSetting::new(
                 "mpc.horizon_steps",
                 self.horizon_steps,
                 "must be at least 2",
             ));
         }
         if self.sensitivity_refresh_periods == 0 {
-            return Err(invalid(
+            return Err(InvalidSetting::new(
                 "mpc.sensitivity_refresh_periods",
                 0,
                 "must be at least 1",
             ));
         }
         if !(2..=self.horizon_steps).contains(&self.robot_horizon_steps) {
-            return Err(invalid(
+            return Err(InvalidSetting::new(
                 "mpc.robot_horizon_steps",
                 self.robot_horizon_steps,
                 format!(
@@ -165,7 +165,7 @@ impl Config {
             ),
         ] {
             if blocks == 0 || blocks >= horizon {
-                return Err(invalid(
+                return Err(InvalidSetting::new(
                     key,
                     blocks,
                     format!("must be between 1 and its horizon - 1 = {}", horizon - 1),
@@ -178,18 +178,22 @@ impl Config {
             ("mpc.robot.reverse_max_mps", self.robot.reverse_max_mps),
         ] {
             if !(v.is_finite() && v >= 0.0) {
-                return Err(invalid(key, v, "must be a number of at least 0"));
+                return Err(InvalidSetting::new(
+                    key,
+                    v,
+                    "must be a number of at least 0",
+                ));
             }
         }
         if !(self.human.force_min_n >= 0.0 && self.human.force_min_n < self.human.force_max_n) {
-            return Err(invalid(
+            return Err(InvalidSetting::new(
                 "mpc.human.force_min_n",
                 self.human.force_min_n,
                 "must be in [0, force_max_n)",
             ));
         }
         if !(self.human.length_min_m > 0.0 && self.human.length_min_m < self.human.length_max_m) {
-            return Err(invalid(
+            return Err(InvalidSetting::new(
                 "mpc.human.length_min_m",
                 self.human.length_min_m,
                 "must be in (0, length_max_m)",
@@ -201,7 +205,7 @@ impl Config {
             .iter()
             .any(|v| !(v.is_finite() && *v > 0.0))
         {
-            return Err(invalid(
+            return Err(InvalidSetting::new(
                 "mpc.robot.command_max",
                 format!("{:?}", self.robot.command_max),
                 "each bound must be positive",
@@ -212,7 +216,7 @@ impl Config {
             ("mpc.models.rdm", self.models.rdm, Task::Rdm),
         ] {
             if arch.streams() {
-                return Err(invalid(
+                return Err(InvalidSetting::new(
                     key,
                     arch,
                     format!(
@@ -223,18 +227,6 @@ impl Config {
             }
         }
         Ok(())
-    }
-}
-
-fn invalid(
-    key: &str,
-    value: impl std::fmt::Display,
-    expected: impl Into<String>,
-) -> InvalidSetting {
-    InvalidSetting {
-        key: key.into(),
-        value: value.to_string(),
-        expected: expected.into(),
     }
 }
 

@@ -13,6 +13,7 @@ pub mod smooth;
 pub mod spline;
 pub mod waypoints;
 
+use bvip_types::InvalidSetting;
 use serde::{Deserialize, Serialize};
 
 /// Name of this service: its liveliness token, heartbeat instance and config table.
@@ -83,7 +84,7 @@ impl Default for Config {
 
 impl Config {
     /// Refuses settings no planner can use, naming the key.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), InvalidSetting> {
         let positive = [
             ("planner.knot_spacing_m", self.knot_spacing_m),
             ("planner.path_step_m", self.path_step_m),
@@ -105,16 +106,20 @@ impl Config {
         ];
         for (key, v) in positive {
             if !(v.is_finite() && v > 0.0) {
-                return Err(format!("{key} = {v}: must be positive"));
+                return Err(InvalidSetting::new(key, v, "must be positive"));
             }
         }
         for (key, v) in non_negative {
             if !(v.is_finite() && v >= 0.0) {
-                return Err(format!("{key} = {v}: must be zero or positive"));
+                return Err(InvalidSetting::new(key, v, "must be zero or positive"));
             }
         }
         if self.horizon_steps == 0 {
-            return Err("planner.horizon_steps = 0: must be at least 1".into());
+            return Err(InvalidSetting::new(
+                "planner.horizon_steps",
+                0,
+                "must be at least 1",
+            ));
         }
         Ok(())
     }

@@ -35,7 +35,7 @@ async fn main() -> anyhow::Result<()> {
     let (node, config) =
         bvip_node::start::<Config>(SERVICE, env!("CARGO_PKG_VERSION"), &cli.node).await?;
     let settings = config.service;
-    settings.validate().map_err(anyhow::Error::msg)?;
+    settings.validate()?;
     let robot_id = node.bus().keys().robot_id().to_owned();
     let period = Duration::from_secs_f64(1.0 / settings.waypoint_rate_hz);
     let mut rt = Runtime::new(node);

@@ -45,18 +45,18 @@ impl Config {
     pub fn validate(&self) -> Result<(), InvalidSetting> {
         self.models.validate(SERVICE)?;
         if self.horizon_steps == 0 {
-            return Err(InvalidSetting {
-                key: "predictor.horizon_steps".into(),
-                value: "0".into(),
-                expected: "must be at least 1".into(),
-            });
+            return Err(InvalidSetting::new(
+                "predictor.horizon_steps",
+                0,
+                "must be at least 1",
+            ));
         }
         if !(self.guide_tension_n.is_finite() && self.guide_tension_n >= 0.0) {
-            return Err(InvalidSetting {
-                key: "predictor.guide_tension_n".into(),
-                value: self.guide_tension_n.to_string(),
-                expected: "must be a pull of at least 0 N".into(),
-            });
+            return Err(InvalidSetting::new(
+                "predictor.guide_tension_n",
+                self.guide_tension_n,
+                "must be a pull of at least 0 N",
+            ));
         }
         Ok(())
     }

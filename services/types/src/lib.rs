@@ -156,6 +156,21 @@ pub struct InvalidSetting {
     pub expected: String,
 }
 
+impl InvalidSetting {
+    /// `key` = `value`, refused: it `expected`.
+    pub fn new(
+        key: impl Into<String>,
+        value: impl std::fmt::Display,
+        expected: impl Into<String>,
+    ) -> Self {
+        Self {
+            key: key.into(),
+            value: value.to_string(),
+            expected: expected.into(),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
