@@ -4,7 +4,7 @@
 //!
 //! Every number obtained from a simulated run is simulated.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, VecDeque};
 
 use bvip_bench::{mean_std, summarize};
 use bvip_msgs as msgs;
@@ -98,6 +98,17 @@ pub struct Summary {
     pub deadman_status_count: u64,
     /// Services restarted by `bvip up` after they exited, by name.
     pub service_restarts: BTreeMap<String, u64>,
+    /// The predictor's RDM forecasts (`forecast/robot`) scored against the simulator's truth: the
+    /// error of the robot's planar velocity at the forecast's last step (its horizon, with the
+    /// command held, which the MPC changes every period: the model's error and the plan's changes
+    /// together), p50, m/s.
+    pub rdm_forecast_error_p50_mps: Option<f64>,
+    /// Its 99th percentile, m/s.
+    pub rdm_forecast_error_p99_mps: Option<f64>,
+    /// Forecasts scored.
+    pub rdm_forecast_samples: usize,
+    /// Their horizon, s.
+    pub rdm_forecast_horizon_s: f64,
 }
 
 /// A straight stretch of a path, as arc-length bounds, m.
@@ -179,6 +190,10 @@ pub struct RunMetrics {
     deadman_status_count: u64,
     sim: Option<msgs::SimStatus>,
     collisions_at_start: Option<(u64, u64)>,
+    /// RDM forecasts waiting for their last step: when it falls due, s, and the velocity it predicts.
+    rdm_pending: VecDeque<(f64, (f64, f64))>,
+    rdm_errors: Vec<f64>,
+    rdm_horizon_s: f64,
 }
 
 impl RunMetrics {
@@ -243,6 +258,46 @@ impl RunMetrics {
         };
         if [p.x, p.y, v.vx, v.vy].iter().all(|x| x.is_finite()) {
             self.robot = Some((v.vx.hypot(v.vy), p.x, p.y));
+            if let Some(t) = stamp_s(state.header.as_ref()) {
+                self.score_rdm(t, (v.vx, v.vy));
+            }
+        }
+    }
+
+    /// The predictor's forecast of the robot (`forecast/robot`), scored once the truth reaches its last
+    /// step. Its start is the sensor stamp behind it (`source_stamp_ns`, on the robot's clock like the
+    /// truth, so the score holds when the predictor runs on another host), up to a step before the
+    /// predictor sampled it.
+    pub fn on_robot_forecast(&mut self, forecast: &msgs::RobotForecast) {
+        if self.started_s.is_none() || self.reached() {
+            return;
+        }
+        let Some(start_s) = forecast
+            .header
+            .as_ref()
+            .map(|h| h.source_stamp_ns as f64 * 1e-9)
+            .filter(|t| *t > 0.0)
+        else {
+            return;
+        };
+        let Some(last) = forecast.twists.last() else {
+            return;
+        };
+        if !(forecast.step_s > 0.0 && last.vx.is_finite() && last.vy.is_finite()) {
+            return;
+        }
+        self.rdm_horizon_s = forecast.step_s * forecast.twists.len() as f64;
+        self.rdm_pending
+            .push_back((start_s + self.rdm_horizon_s, (last.vx, last.vy)));
+    }
+
+    fn score_rdm(&mut self, t_s: f64, (vx, vy): (f64, f64)) {
+        while let Some(&(due_s, (px, py))) = self.rdm_pending.front() {
+            if due_s > t_s {
+                break;
+            }
+            self.rdm_pending.pop_front();
+            self.rdm_errors.push((px - vx).hypot(py - vy));
         }
     }
 
@@ -356,6 +411,7 @@ impl RunMetrics {
         let latency = summarize(&self.latencies_ms);
         let period = summarize(&self.mpc_period_ms);
         let prepare = summarize(&self.mpc_prepare_ms);
+        let rdm = summarize(&self.rdm_errors);
         let interventions_by_reason: BTreeMap<String, u64> = self
             .interventions_last
             .iter()
@@ -416,6 +472,10 @@ impl RunMetrics {
             interventions_by_reason,
             deadman_status_count: self.deadman_status_count,
             service_restarts: restarts.clone(),
+            rdm_forecast_error_p50_mps: rdm.map(|s| s.p50),
+            rdm_forecast_error_p99_mps: rdm.map(|s| s.p99),
+            rdm_forecast_samples: self.rdm_errors.len(),
+            rdm_forecast_horizon_s: self.rdm_horizon_s,
         }
     }
 }
@@ -484,6 +544,63 @@ mod tests {
             samples,
             ..Default::default()
         }
+    }
+
+    #[test]
+    fn the_rdm_forecast_is_scored_at_its_horizon_against_the_truth() {
+        let mut m = RunMetrics::new((10.0, 0.0), 0.5);
+        let truth = |t_s: f64, vx: f64| msgs::RobotState {
+            header: Some(msgs::Header {
+                stamp_ns: (t_s * 1e9) as u64,
+                ..Default::default()
+            }),
+            pose: Some(msgs::Pose2D::default()),
+            twist: Some(msgs::Twist2D {
+                vx,
+                ..Default::default()
+            }),
+            ..Default::default()
+        };
+        let forecast = |start_s: f64, last_vx: f64| msgs::RobotForecast {
+            header: Some(msgs::Header {
+                source_stamp_ns: (start_s * 1e9) as u64,
+                ..Default::default()
+            }),
+            twists: vec![
+                msgs::Twist2D {
+                    vx: last_vx,
+                    ..Default::default()
+                };
+                25
+            ],
+            step_s: 0.02,
+            ..Default::default()
+        };
+        // Before the run starts nothing is scored.
+        m.on_robot_forecast(&forecast(1.0, 0.5));
+        m.on_person(&msgs::HumanState {
+            header: Some(msgs::Header {
+                stamp_ns: 2_000_000_000,
+                ..Default::default()
+            }),
+            position: Some(msgs::Vec2::default()),
+            velocity: Some(msgs::Vec2::default()),
+            ..Default::default()
+        });
+        m.on_robot_forecast(&forecast(2.0, 0.8));
+        m.on_robot_forecast(&forecast(2.1, 0.7));
+        m.on_robot(&truth(2.49, 0.75));
+        assert_eq!(m.rdm_errors, Vec::<f64>::new(), "not due before 2.5 s");
+        m.on_robot(&truth(2.55, 0.75));
+        m.on_robot(&truth(2.65, 0.6));
+        let s = m.summary(&BTreeMap::new());
+        assert_eq!(s.rdm_forecast_samples, 2);
+        assert!((s.rdm_forecast_horizon_s - 0.5).abs() < 1e-12);
+        let errors: Vec<f64> = m.rdm_errors.clone();
+        assert!(
+            (errors[0] - 0.05).abs() < 1e-9 && (errors[1] - 0.1).abs() < 1e-9,
+            "{errors:?}"
+        );
     }
 
     #[test]

@@ -173,6 +173,7 @@ pub async fn watch(
     let tool = run.tool;
     let truth_human = bus.subscriber(topics::SIM_TRUTH_HUMAN).await?;
     let truth_robot = bus.subscriber(topics::SIM_TRUTH_ROBOT).await?;
+    let robot_forecast = bus.subscriber(topics::ROBOT_FORECAST).await?;
     let leash = bus.subscriber(topics::LEASH_STATE).await?;
     let path = bus.subscriber(topics::PATH).await?;
     let gateway = bus.subscriber(topics::GATEWAY_STATUS).await?;
@@ -233,6 +234,7 @@ pub async fn watch(
                 metrics.on_robot(&m);
                 live.robot_speed_mps = m.twist.map_or(0.0, |v| v.vx.hypot(v.vy));
             }
+            r = robot_forecast.recv() => metrics.on_robot_forecast(&r?.message),
             r = leash.recv() => {
                 let m = r?.message;
                 record(&mut recorder, topics::LEASH_STATE.name, &m)?;
@@ -455,6 +457,15 @@ fn print_summary(s: &Summary) {
         s.mpc_overruns,
         s.mpc_solved,
         PLANNING_STEP_S * 1e3
+    );
+    println!(
+        "  RDM forecast        velocity error at its {:.2} s horizon {} ({} forecasts; the command held)",
+        s.rdm_forecast_horizon_s,
+        match (s.rdm_forecast_error_p50_mps, s.rdm_forecast_error_p99_mps) {
+            (Some(a), Some(b)) => format!("p50 {a:.3} m/s, p99 {b:.3} m/s"),
+            _ => "n/a".to_owned(),
+        },
+        s.rdm_forecast_samples
     );
     println!(
         "  safety              {} interventions, {} clamped ticks {:?}, {} restarts {:?}",
