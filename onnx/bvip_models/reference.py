@@ -1,5 +1,5 @@
-"""Reference inputs and onnxruntime outputs for every model file, so that the Rust predictor's tract
-runs can be checked against onnxruntime without Python at test time (`models/reference.json`)."""
+"""Reference inputs and onnxruntime outputs for every model file, so that the Rust models crate's
+tract runs can be checked against onnxruntime without Python at test time (`models/reference.json`)."""
 
 import json
 from pathlib import Path

@@ -1,7 +1,8 @@
 """The model contract: features, windows, rates and units, in one place.
 
-The Rust predictor reads the same facts from each model's JSON sidecar and refuses a model that
-disagrees with what it expects; keep this module and `services/predictor` in step.
+The Rust models crate (`services/models`, run by the predictor and the MPC) reads the same facts from
+each model's JSON sidecar and refuses a model that disagrees with what it expects; keep this module and
+`services/models/src/contract.rs` in step.
 """
 
 from dataclasses import dataclass
