@@ -22,13 +22,8 @@ struct Cli {
     node: bvip_node::NodeArgs,
 }
 
-/// What the runtime drives: the way to the control thread and the outputs of what it produces.
-struct Gateway {
-    commands: std::sync::mpsc::Sender<(Incoming, u64)>,
-    outputs: Outputs,
-}
-
-/// Every topic the gateway publishes.
+/// What the runtime drives: every topic the gateway publishes, fed by the control thread. Commands go
+/// to the control thread straight from their inputs ([`Runtime::forward`]), never through the loop.
 struct Outputs {
     odom: Output<msgs::RobotState>,
     leash: Output<msgs::LeashState>,
@@ -40,11 +35,15 @@ struct Outputs {
     sim_status: Output<msgs::SimStatus>,
 }
 
-impl Gateway {
-    /// Hands a command to the control thread, stamped with its arrival time.
-    fn forward(&self, incoming: Incoming) -> anyhow::Result<()> {
-        self.commands
-            .send((incoming, monotonic_ns()))
+/// Hands commands to the control thread, each stamped with its arrival time.
+fn to_control<M: 'static>(
+    commands: &std::sync::mpsc::Sender<(Incoming, u64)>,
+    wrap: fn(M) -> Incoming,
+) -> impl Fn(M) -> anyhow::Result<()> + Send + Sync + 'static {
+    let commands = commands.clone();
+    move |c| {
+        commands
+            .send((wrap(c), monotonic_ns()))
             .map_err(|_| anyhow::anyhow!("the control thread stopped"))
     }
 }
@@ -78,22 +77,19 @@ async fn main() -> anyhow::Result<()> {
         truth_human: rt.output(topics::SIM_TRUTH_HUMAN).await?,
         sim_status: rt.output(topics::SIM_STATUS).await?,
     };
-    rt.on(topics::VELOCITY_COMMAND, |g: &mut Gateway, c, _| {
-        g.forward(Incoming::Velocity(c))
-    })
-    .await?;
-    rt.on(topics::LEASH_COMMAND, |g: &mut Gateway, c, _| {
-        g.forward(Incoming::Leash(c))
-    })
-    .await?;
-    rt.on(topics::ESTOP, |g: &mut Gateway, e, _| {
-        g.forward(Incoming::EStop(e))
-    })
-    .await?;
     let (cmd_tx, cmd_rx) = std::sync::mpsc::channel::<(Incoming, u64)>();
+    rt.forward(
+        topics::VELOCITY_COMMAND,
+        to_control(&cmd_tx, Incoming::Velocity),
+    )
+    .await?;
+    rt.forward(topics::LEASH_COMMAND, to_control(&cmd_tx, Incoming::Leash))
+        .await?;
+    rt.forward(topics::ESTOP, to_control(&cmd_tx, Incoming::EStop))
+        .await?;
+    drop(cmd_tx);
     let (out_tx, out_rx) = tokio::sync::mpsc::unbounded_channel::<Outgoing>();
-    rt.on_channel(out_rx, |g: &mut Gateway, m, ctx| {
-        let o = &g.outputs;
+    rt.on_channel(out_rx, |o: &mut Outputs, m, ctx| {
         match m {
             Outgoing::Odometry(x) => ctx.put(&o.odom, x),
             Outgoing::Leash(x) => ctx.put(&o.leash, x),
@@ -115,12 +111,7 @@ async fn main() -> anyhow::Result<()> {
             .context("gateway: cannot start the control thread")?
     };
     tracing::info!(backend = "sim", person = %settings.sim.person, "control loop running at 500 Hz");
-    let result = rt
-        .run(Gateway {
-            commands: cmd_tx,
-            outputs,
-        })
-        .await;
+    let result = rt.run(outputs).await;
     stop.store(true, Ordering::Relaxed);
     let _ = worker.join();
     result

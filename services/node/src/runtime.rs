@@ -31,6 +31,14 @@ enum Event<C> {
     Tick(usize),
 }
 
+/// Hands `work` on the core to the loop; false once the loop has stopped listening.
+fn hand<C>(
+    tx: &mpsc::UnboundedSender<Event<C>>,
+    work: impl FnOnce(&mut C, &mut Ctx<C>) -> anyhow::Result<()> + Send + 'static,
+) -> bool {
+    tx.send(Event::Input(Box::new(work))).is_ok()
+}
+
 /// A typed output of a service: a topic it publishes, shared by the handlers that queue messages on it.
 pub struct Output<M>(Arc<Publisher<M>>);
 
@@ -67,13 +75,9 @@ impl<C> Ctx<C> {
 
     /// Queues `message` on `output`.
     pub fn put<M: BusMessage + Send + Sync + 'static>(&mut self, output: &Output<M>, message: M) {
-        let publisher = output.0.clone();
-        self.io.push(Box::pin(async move {
-            publisher
-                .put(&message)
-                .await
-                .map_err(|e| anyhow::anyhow!("publish on {}: {e}", publisher.key()))
-        }));
+        let output = output.clone();
+        self.io
+            .push(Box::pin(async move { output.publish_now(&message).await }));
     }
 
     /// Runs `work` on the core once this batch's publications are out (the MPC's preparation of the
@@ -166,12 +170,27 @@ impl<C: Send + 'static> Runtime<C> {
             loop {
                 let message = subscriber.recv().await?.message;
                 let handler = handler.clone();
-                let event = Event::Input(Box::new(move |core: &mut C, ctx: &mut Ctx<C>| {
-                    handler(core, message, ctx)
-                }));
-                if tx.send(event).is_err() {
+                if !hand(&tx, move |core, ctx| handler(core, message, ctx)) {
                     return Ok(());
                 }
+            }
+        });
+        Ok(())
+    }
+
+    /// Every message on `topic` goes to `forward` at once, in its input's own task and without the core:
+    /// for a service that hands its inputs to a thread of its own (the gateway's control loop), so that
+    /// they wait for nothing the loop does (its publications). An error ends the service: it means the
+    /// inputs have nowhere left to go.
+    pub async fn forward<M, F>(&mut self, topic: Topic<M>, forward: F) -> anyhow::Result<()>
+    where
+        M: BusMessage + Send + 'static,
+        F: Fn(M) -> anyhow::Result<()> + Send + Sync + 'static,
+    {
+        let subscriber = self.bus().subscriber(topic).await?;
+        self.inputs.spawn(async move {
+            loop {
+                forward(subscriber.recv().await?.message)?;
             }
         });
         Ok(())
@@ -195,12 +214,12 @@ impl<C: Send + 'static> Runtime<C> {
             loop {
                 let request = queryable.recv().await?;
                 let handler = handler.clone();
-                let event = Event::Input(Box::new(move |core: &mut C, ctx: &mut Ctx<C>| {
+                let answered = hand(&tx, move |core, ctx| {
                     let answer = handler(core, &request.message, ctx);
                     ctx.reply(request, answer);
                     Ok(())
-                }));
-                if tx.send(event).is_err() {
+                });
+                if !answered {
                     return Ok(());
                 }
             }
@@ -226,9 +245,7 @@ impl<C: Send + 'static> Runtime<C> {
         let (bus, tx) = (self.bus().clone(), self.tx.clone());
         self.inputs.spawn(async move {
             let map = crate::fetch_map(bus).await?;
-            let _ = tx.send(Event::Input(Box::new(
-                move |core: &mut C, ctx: &mut Ctx<C>| handler(core, map, ctx),
-            )));
+            hand(&tx, move |core, ctx| handler(core, map, ctx));
             Ok(())
         });
         Ok(())
@@ -245,10 +262,7 @@ impl<C: Send + 'static> Runtime<C> {
         self.inputs.spawn(async move {
             while let Some(item) = channel.recv().await {
                 let handler = handler.clone();
-                let event = Event::Input(Box::new(move |core: &mut C, ctx: &mut Ctx<C>| {
-                    handler(core, item, ctx)
-                }));
-                if tx.send(event).is_err() {
+                if !hand(&tx, move |core, ctx| handler(core, item, ctx)) {
                     return Ok(());
                 }
             }
