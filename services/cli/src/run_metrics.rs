@@ -151,10 +151,14 @@ fn xy(v: Option<msgs::Vec2>) -> Option<(f64, f64)> {
         .map(|v| (v.x, v.y))
 }
 
+/// A header's stamp, s (None when absent or unset).
 fn stamp_s(header: Option<&msgs::Header>) -> Option<f64> {
-    header
-        .map(|h| h.stamp_ns as f64 * 1e-9)
-        .filter(|t| *t > 0.0)
+    header.and_then(|h| seconds(h.stamp_ns))
+}
+
+/// A stamp in ns as s, None when it is unset (0).
+fn seconds(ns: u64) -> Option<f64> {
+    (ns > 0).then_some(ns as f64 * 1e-9)
 }
 
 /// The accumulators of one run.
@@ -275,8 +279,7 @@ impl RunMetrics {
         let Some(start_s) = forecast
             .header
             .as_ref()
-            .map(|h| h.source_stamp_ns as f64 * 1e-9)
-            .filter(|t| *t > 0.0)
+            .and_then(|h| seconds(h.source_stamp_ns))
         else {
             return;
         };
