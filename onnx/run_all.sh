@@ -8,7 +8,7 @@ BVIP=${BVIP_BIN:-../target/release/bvip}
 # BVIP_* variables are the binary's configuration overrides, and BIN is no table of it.
 unset BVIP_BIN
 if [ ! -x "$BVIP" ]; then
-  cargo build --release -p bvip-cli
+  cargo build --release --locked -p bvip-cli
 fi
 MINUTES=${MINUTES:-10}
 FOLDS=${FOLDS:-5}

@@ -10,7 +10,7 @@ cd "$(dirname "$0")/../.."
 tag=${1:-bvip:local}
 bins=(bvip bvip-gateway bvip-mapping bvip-planner bvip-predictor bvip-mpc)
 if [[ "${BVIP_SKIP_CARGO:-0}" != 1 ]]; then
-  cargo build --release --workspace --bins
+  cargo build --release --locked --workspace --bins
 fi
 # Cargo's target directory: CARGO_TARGET_DIR when set (a shared one), else the checkout's own.
 release="${CARGO_TARGET_DIR:-target}/release"

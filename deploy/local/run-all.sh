@@ -3,7 +3,7 @@
 # `bvip topics`, then stops everything. Usage: deploy/local/run-all.sh [SECONDS] (default 3).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-cargo build --workspace --bins --quiet
+cargo build --locked --workspace --bins --quiet
 bin=target/debug
 seconds=${1:-3}
 pids=()

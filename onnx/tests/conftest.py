@@ -25,7 +25,7 @@ def bvip_binary():
     found = shutil.which("bvip")
     if found:
         return Path(found)
-    raise RuntimeError("no bvip binary: run `cargo build --release --workspace --bins` first, or set BVIP_BIN")
+    raise RuntimeError("no bvip binary: run `cargo build --release --locked --workspace --bins` first, or set BVIP_BIN")
 
 
 def make_dataset(out, protocol, people, minutes, seed=1, held_out=False):

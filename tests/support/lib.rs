@@ -36,7 +36,7 @@ pub fn bin(name: &str) -> PathBuf {
     let path = bin_dir().join(name);
     assert!(
         path.is_file(),
-        "{} is missing: build the binaries of this profile first (`cargo build [--release] --workspace --bins`)",
+        "{} is missing: build the binaries of this profile first (`cargo build [--release] --locked --workspace --bins`)",
         path.display()
     );
     path
@@ -53,7 +53,7 @@ pub fn release_bin(name: &str) -> PathBuf {
         .join(name);
     assert!(
         path.is_file(),
-        "{} is missing: build the release binaries first (`cargo build --release --workspace --bins`)",
+        "{} is missing: build the release binaries first (`cargo build --release --locked --workspace --bins`)",
         path.display()
     );
     path

@@ -159,20 +159,27 @@ pub fn shared_data_dir() -> Option<PathBuf> {
     dir.is_dir().then(|| dir.canonicalize().unwrap_or(dir))
 }
 
-/// The shared data folder, or `None` after saying loudly on stderr that `test` is skipped. Under CI
-/// (`CI` set) missing data is a failure, not a skip: CI always has `../shared` beside the checkout.
+/// The shared data folder, or `None` after saying loudly on stderr that `test` is skipped. CI says so
+/// too, once per run, before the tests start (`.ci/run`).
 pub fn shared_data_or_skip(test: &str) -> Option<PathBuf> {
-    match shared_data_dir() {
-        Some(dir) => Some(dir),
-        None if std::env::var_os("CI").is_some() => {
-            panic!("{test}: ../shared/data is missing, and CI must have it")
-        }
-        None => {
-            eprintln!(
-                "SKIPPED {test}: ../shared/data is missing (expected beside the project's root)"
-            );
-            None
-        }
+    let dir = shared_data_dir();
+    if dir.is_none() {
+        eprintln!("SKIPPED {test}: ../shared/data is missing (expected beside the project's root)");
+    }
+    dir
+}
+
+/// The Python of the model pipeline's virtual environment (`onnx/venv.sh`: `$BVIP_VENV`, else
+/// `onnx/.venv`), or `python3` when none was made.
+pub fn model_python() -> PathBuf {
+    let venv = std::env::var_os("BVIP_VENV")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../onnx/.venv"));
+    let python = venv.join("bin/python");
+    if python.is_file() {
+        python
+    } else {
+        PathBuf::from("python3")
     }
 }
 

@@ -55,7 +55,7 @@ impl Fleet {
         let path = bin_dir.join(name);
         anyhow::ensure!(
             path.is_file(),
-            "{} not found: build every binary first (`cargo build --release --workspace --bins`, or \
+            "{} not found: build every binary first (`cargo build --release --locked --workspace --bins`, or \
              without --release for a debug build) or point --bin-dir at them",
             path.display()
         );

@@ -56,7 +56,8 @@ fn task_of(sidecar: &Sidecar) -> Task {
     }
 }
 
-/// onnxruntime's timing server (`python3 -m bvip_models.ort_latency --serve`): one process for the
+/// onnxruntime's timing server (`python -m bvip_models.ort_latency --serve`, in the
+/// environment `onnx/venv.sh` makes): one process for the
 /// whole run, its sessions single-threaded, asked for a batch of timed calls at a time so that its
 /// batches interleave with tract's.
 struct OrtServer {
@@ -68,7 +69,8 @@ struct OrtServer {
 impl OrtServer {
     /// Starts the server on `dir`, or says loudly why the comparison is skipped.
     fn start(dir: &Path) -> Option<Self> {
-        let spawned = Command::new("python3")
+        let python = bvip_bench::model_python();
+        let spawned = Command::new(&python)
             .args([
                 "-m",
                 "bvip_models.ort_latency",
@@ -87,7 +89,10 @@ impl OrtServer {
         let mut child = match spawned {
             Ok(c) => c,
             Err(e) => {
-                eprintln!("!! onnxruntime comparison SKIPPED: cannot run python3: {e}");
+                eprintln!(
+                    "!! onnxruntime comparison SKIPPED: cannot run {}: {e}",
+                    python.display()
+                );
                 return None;
             }
         };
