@@ -1,13 +1,14 @@
 #!/usr/bin/env bash
 # Makes the model pipeline's Python environment: a virtual environment with onnx/requirements.txt
-# installed, at $BVIP_VENV (default onnx/.venv), and prints its python. Installs only when the
+# installed, at $ONNX_VENV (default onnx/.venv; not a BVIP_* name, since those configure the binaries),
+# and prints its python. Installs only when the
 # requirements changed since the last install, so it is cheap to call before every use. Needs Python
 # 3.11 or newer with its venv module (Debian/Ubuntu: apt install python3-venv).
 #
 # Usage: onnx/venv.sh            # e.g. "$(onnx/venv.sh)" -m bvip_models.train --help
 set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
-venv=${BVIP_VENV:-$here/.venv}
+venv=${ONNX_VENV:-$here/.venv}
 python=${PYTHON:-python3}
 requirements=$here/requirements.txt
 

@@ -169,10 +169,10 @@ pub fn shared_data_or_skip(test: &str) -> Option<PathBuf> {
     dir
 }
 
-/// The Python of the model pipeline's virtual environment (`onnx/venv.sh`: `$BVIP_VENV`, else
+/// The Python of the model pipeline's virtual environment (`onnx/venv.sh`: `$ONNX_VENV`, else
 /// `onnx/.venv`), or `python3` when none was made.
 pub fn model_python() -> PathBuf {
-    let venv = std::env::var_os("BVIP_VENV")
+    let venv = std::env::var_os("ONNX_VENV")
         .map(PathBuf::from)
         .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../onnx/.venv"));
     let python = venv.join("bin/python");
