@@ -146,6 +146,23 @@ pub struct BucketReport {
     pub mismatches: usize,
     /// Total search time, ms.
     pub time_ms: f64,
+    /// The scenarios behind `mismatches`, each with what was expected and found.
+    pub mismatched: Vec<Mismatch>,
+}
+
+/// A scenario whose found length differs from its optimal length by more than the tolerance.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Mismatch {
+    /// Start (x, y), MovingAI cells.
+    pub start: (i64, i64),
+    /// Goal (x, y), MovingAI cells.
+    pub goal: (i64, i64),
+    /// The file's optimal length, cells.
+    pub expected: f64,
+    /// The length found, cells; `None` when no path was found.
+    pub found: Option<f64>,
+    /// The tolerance it was compared with, cells.
+    pub tolerance: f64,
 }
 
 /// Runs `scenarios` on `grid` (a MovingAI map, raw: no inflation) and reports per bucket; `every` runs one
@@ -168,9 +185,16 @@ pub fn run_scenarios(
         });
         r.solved += 1;
         r.time_ms += elapsed;
-        let ok = found.is_ok_and(|p| (p.length_cells - s.optimal).abs() <= s.tolerance);
-        if !ok {
+        let found = found.ok().map(|p| p.length_cells);
+        if !found.is_some_and(|len| (len - s.optimal).abs() <= s.tolerance) {
             r.mismatches += 1;
+            r.mismatched.push(Mismatch {
+                start: s.start,
+                goal: s.goal,
+                expected: s.optimal,
+                found,
+                tolerance: s.tolerance,
+            });
         }
     }
     reports.into_values().collect()

@@ -1,6 +1,7 @@
 //! MovingAI scenario files (`.map.scen`): `version 1` (or `version 1.0`), then rows of bucket, map,
 //! width, height, start x, start y, goal x, goal y, optimal length. Older files put a path before the map
-//! name and print 2 or 5 decimals; lines that are not scenario rows (citation blocks) are skipped.
+//! name and print 2 or 5 decimals, or six significant digits truncated rather than rounded; lines that
+//! are not scenario rows (citation blocks) are skipped.
 
 use std::path::Path;
 
@@ -19,7 +20,8 @@ pub struct Scenario {
     pub goal: (i64, i64),
     /// Optimal octile length, cells.
     pub optimal: f64,
-    /// Tolerance for matching `optimal`: half a unit of its last printed decimal, at least 1e-6 relative.
+    /// Tolerance for matching `optimal`: one unit of its last printed decimal (a writer that truncates
+    /// leaves up to one unit out, one that rounds half a unit), at least 1e-6 relative.
     pub tolerance: f64,
 }
 
@@ -79,7 +81,7 @@ fn row(line: &str) -> Option<Scenario> {
     let optimal_text = f[8];
     let optimal: f64 = optimal_text.parse().ok()?;
     let decimals = optimal_text.split_once('.').map_or(0, |(_, d)| d.len());
-    let tolerance = (0.5 * 10f64.powi(-(decimals as i32))).max(1e-6 * optimal.abs());
+    let tolerance = 10f64.powi(-(decimals as i32)).max(1e-6 * optimal.abs());
     let map = f[1].rsplit(['/', '\\']).next().unwrap_or(f[1]).to_owned();
     Some(Scenario {
         bucket: f[0].parse().ok()?,
@@ -110,13 +112,25 @@ mod tests {
         let old = "version 1.0\n1 maps/dao/arena.map 49 49 1 11 1 13 2.00000\n2\tdir/x.map\t9\t9\t1\t1\t2\t2\t1.41\n";
         let s = parse("b.scen", old).unwrap();
         assert_eq!(s[0].map, "arena.map");
-        assert!((s[0].tolerance - 5e-6).abs() < 1e-12);
-        assert!((s[1].tolerance - 0.005).abs() < 1e-12);
+        assert!((s[0].tolerance - 1e-5).abs() < 1e-12);
+        assert!((s[1].tolerance - 0.01).abs() < 1e-12);
         assert!(
             parse("c.scen", "version 3\n")
                 .unwrap_err()
                 .to_string()
                 .contains("c.scen")
         );
+    }
+
+    #[test]
+    fn six_significant_digits_truncated_match_and_a_wrong_length_does_not() {
+        // An older DAO file prints 235.764502 as 235.764 (truncated): 0.000502 below the true length,
+        // more than half a unit of the last digit but less than one.
+        let truncated = "version 1\n58\tlak303d.map\t194\t194\t22\t43\t150\t176\t235.764\n";
+        let s = &parse("t.scen", truncated).unwrap()[0];
+        assert!((235.764502 - s.optimal).abs() <= s.tolerance);
+        // A length wrong by two units of the last digit is a mismatch.
+        assert!((235.766 - s.optimal).abs() > s.tolerance);
+        assert!((235.762 - s.optimal).abs() > s.tolerance);
     }
 }
