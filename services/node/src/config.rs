@@ -129,10 +129,30 @@ pub fn load_config<S>(service: &str, args: &NodeArgs) -> Result<NodeConfig<S>, C
 where
     S: Serialize + DeserializeOwned + Default,
 {
+    load_config_with_sources(service, args).map(|(config, _)| config)
+}
+
+/// [`load_config`], and where each value came from ([`Sources`]), for `bvip config`.
+pub fn load_config_with_sources<S>(
+    service: &str,
+    args: &NodeArgs,
+) -> Result<(NodeConfig<S>, Sources), ConfigError>
+where
+    S: Serialize + DeserializeOwned + Default,
+{
     let mut figment = Figment::new()
-        .merge(Serialized::default("bus", BusConfig::default()))
-        .merge(Serialized::default("node", NodeSettings::default()))
-        .merge(Serialized::default(service, S::default()));
+        .merge(Named::new(
+            DEFAULT,
+            Serialized::default("bus", BusConfig::default()),
+        ))
+        .merge(Named::new(
+            DEFAULT,
+            Serialized::default("node", NodeSettings::default()),
+        ))
+        .merge(Named::new(
+            DEFAULT,
+            Serialized::default(service, S::default()),
+        ));
     if let Some(path) = &args.config {
         if !path.is_file() {
             return Err(ConfigError::File {
@@ -143,7 +163,10 @@ where
         figment = figment.merge(Toml::file_exact(path));
     }
     figment = figment.merge(Env::prefixed(ENV_PREFIX).ignore(&["config"]).split("__"));
-    figment = figment.merge(Serialized::default("bus", flag_overrides(args)));
+    figment = figment.merge(Named::new(
+        FLAG,
+        Serialized::default("bus", flag_overrides(args)),
+    ));
 
     let top: BTreeMap<String, figment::value::Value> = figment.extract()?;
     if let Some(unknown) = top
@@ -165,11 +188,72 @@ where
         )));
     }
     bvip_bus::Keys::new(&bus.robot_id).map_err(|e| ConfigError::Invalid(format!("bus.{e}")))?;
-    Ok(NodeConfig {
+    let config = NodeConfig {
         bus,
         heartbeat_period_s: node.heartbeat_period_s,
         service: service_settings,
-    })
+    };
+    Ok((config, Sources { figment }))
+}
+
+/// The names `bvip config` gives the built-in defaults and the flags as sources.
+const DEFAULT: &str = "default";
+const FLAG: &str = "flag";
+
+/// A provider under a name of ours, so that a value's source reads as `default` or `flag`.
+struct Named<P> {
+    name: &'static str,
+    provider: P,
+}
+
+impl<P> Named<P> {
+    fn new(name: &'static str, provider: P) -> Self {
+        Self { name, provider }
+    }
+}
+
+impl<P: figment::Provider> figment::Provider for Named<P> {
+    fn metadata(&self) -> figment::Metadata {
+        figment::Metadata::named(self.name)
+    }
+
+    fn data(
+        &self,
+    ) -> Result<figment::value::Map<figment::Profile, figment::value::Dict>, figment::Error> {
+        self.provider.data()
+    }
+}
+
+/// Where each value of a loaded configuration came from.
+pub struct Sources {
+    figment: Figment,
+}
+
+impl Sources {
+    /// The source of the value at `key` (dotted, `mpc.models.hmp`): `default`, `file PATH`,
+    /// `env BVIP_MPC__MODELS__HMP` or `flag --robot-id`. A value the file or the environment left out
+    /// of a table they gave is the default's.
+    pub fn of(&self, key: &str) -> String {
+        let Some(md) = self.figment.find_metadata(key) else {
+            return DEFAULT.to_owned();
+        };
+        match (&md.source, md.name.as_ref()) {
+            (Some(figment::Source::File(path)), _) => format!("file {}", path.display()),
+            (_, FLAG) => format!(
+                "flag --{}",
+                key.rsplit('.').next().unwrap_or(key).replace('_', "-")
+            ),
+            (_, DEFAULT) => DEFAULT.to_owned(),
+            (_, name) if name.contains("environment") => format!(
+                "env {ENV_PREFIX}{}",
+                key.split('.')
+                    .map(str::to_ascii_uppercase)
+                    .collect::<Vec<_>>()
+                    .join("__")
+            ),
+            (_, name) => name.to_owned(),
+        }
+    }
 }
 
 /// The bus settings given as flags, as a partial table (unset flags are absent).
@@ -220,6 +304,36 @@ mod tests {
         let mut f = tempfile::Builder::new().suffix(".toml").tempfile().unwrap();
         f.write_all(text.as_bytes()).unwrap();
         f
+    }
+
+    #[test]
+    fn every_value_names_its_source() {
+        figment::Jail::expect_with(|jail| {
+            let f = file("[bus]\nrobot_id = \"filebot\"\n[demo]\nradius_m = 0.4\n");
+            jail.set_env("BVIP_NODE__HEARTBEAT_PERIOD_S", "0.25");
+            let args = NodeArgs {
+                config: Some(f.path().to_owned()),
+                connect: vec!["tcp/10.0.0.2:7447".into()],
+                ..Default::default()
+            };
+            let (c, sources) = load_config_with_sources::<Demo>("demo", &args).unwrap();
+            assert_eq!(c.heartbeat_period_s, 0.25);
+            assert_eq!(
+                sources.of("demo.radius_m"),
+                format!("file {}", f.path().display())
+            );
+            assert_eq!(
+                sources.of("bus.robot_id"),
+                format!("file {}", f.path().display())
+            );
+            assert_eq!(
+                sources.of("node.heartbeat_period_s"),
+                "env BVIP_NODE__HEARTBEAT_PERIOD_S"
+            );
+            assert_eq!(sources.of("bus.connect"), "flag --connect");
+            assert_eq!(sources.of("bus.mode"), "default");
+            Ok(())
+        });
     }
 
     #[test]

@@ -21,7 +21,9 @@ use bvip_bus::{Bus, topics};
 use bvip_msgs::{HeaderStamper, Heartbeat};
 use tokio::task::JoinHandle;
 
-pub use config::{ConfigError, ENV_PREFIX, NodeArgs, NodeConfig, load_config};
+pub use config::{
+    ConfigError, ENV_PREFIX, NodeArgs, NodeConfig, Sources, load_config, load_config_with_sources,
+};
 pub use runtime::{Ctx, Output, Runtime};
 
 /// Everything a service binary does before its own work: logging, configuration, joining the bus.
