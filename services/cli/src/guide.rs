@@ -1,13 +1,14 @@
 //! `bvip guide`: guides the simulated person to a goal through services that are already running
 //! (`docker compose up`, a robot and a laptop): waits for the five services on the bus, sends the goal,
-//! shows the run live and prints the same summary as `bvip up`. Exit status non-zero when the person did
-//! not reach the goal.
+//! shows the run live and prints the same summary as `bvip up`. Exit status 5 when the person did not
+//! reach the goal, 130 when interrupted.
 //!
 //! Every number it reports comes from the simulation and is simulated.
 
 use std::time::Duration;
 
 use bvip_bus::BusConfig;
+use bvip_cli::exit::Exit;
 
 use crate::parse_xy;
 use crate::up::DEFAULT_GOAL;
@@ -28,11 +29,12 @@ pub struct GuideArgs {
 
 /// Runs `bvip guide`.
 pub async fn run(args: GuideArgs, bus_config: &BusConfig) -> anyhow::Result<()> {
-    anyhow::ensure!(
-        args.wait.is_finite() && args.wait > 0.0,
-        "--wait must be a positive number, not {}",
-        args.wait
-    );
+    if !(args.wait.is_finite() && args.wait > 0.0) {
+        return Err(Exit::Config.error(format!(
+            "--wait must be a positive number, not {}",
+            args.wait
+        )));
+    }
     let wait = Duration::from_secs_f64(args.wait);
     let run = args
         .run
@@ -43,9 +45,9 @@ pub async fn run(args: GuideArgs, bus_config: &BusConfig) -> anyhow::Result<()> 
         "bvip guide: all five services are up; guiding to ({:.2}, {:.2})",
         run.goal.0, run.goal.1
     );
-    let summary = watch(&bus, &run, None).await;
+    let watched = watch(&bus, &run, None).await;
     bus.close().await?;
-    report(&summary?, &run, "see the services' logs")
+    report(&watched?, &run, "see the services' logs")
 }
 
 /// Flags of `bvip alive`.
@@ -61,10 +63,9 @@ pub struct AliveArgs {
 /// Runs `bvip alive`: prints the services holding a liveliness token; fails when a named one does not
 /// (a container healthcheck).
 pub async fn alive(args: AliveArgs, bus_config: &BusConfig) -> anyhow::Result<()> {
-    anyhow::ensure!(
-        args.wait.is_finite() && args.wait > 0.0,
-        "--wait must be a positive number of seconds"
-    );
+    if !(args.wait.is_finite() && args.wait > 0.0) {
+        return Err(Exit::Config.error("--wait must be a positive number of seconds"));
+    }
     let bus = open_bus_retrying(bus_config, Duration::from_secs_f64(args.wait)).await?;
     let alive = bus.alive_services(Duration::from_millis(500)).await;
     bus.close().await?;
@@ -75,6 +76,8 @@ pub async fn alive(args: AliveArgs, bus_config: &BusConfig) -> anyhow::Result<()
         .iter()
         .filter(|s| !alive.contains(s))
         .collect();
-    anyhow::ensure!(missing.is_empty(), "not alive: {missing:?}");
+    if !missing.is_empty() {
+        return Err(Exit::CheckFailed.error(format!("not alive: {missing:?}")));
+    }
     Ok(())
 }

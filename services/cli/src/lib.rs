@@ -1,7 +1,8 @@
 //! The pure parts of the `bvip` tools, no Zenoh here: turning any bvip payload into JSON and JSON into a
 //! payload, by the message's full name, with the contract's runtime descriptors (this file), and the
-//! metrics of a guided run ([`run_metrics`]).
+//! metrics of a guided run ([`run_metrics`]), and the exit statuses ([`exit`]).
 
+pub mod exit;
 pub mod run_metrics;
 
 use bvip_bus::CatalogEntry;

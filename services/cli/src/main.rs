@@ -8,8 +8,13 @@
 //! - `bvip sim people` / `bvip sim dataset`: the simulated volunteers and the paper's data protocols.
 //! - `bvip plan scen`: Dijkstra on a MovingAI benchmark, checked against its optimal lengths.
 //! - `bvip up`: the whole guiding loop, every service as its own process, with a simulated person.
+//! - `bvip guide` / `bvip alive`: guide through services already running; check who is alive.
+//! - `bvip config`: the services' effective configuration, each value with its source.
+//!
+//! Each kind of ending has its own exit status ([`bvip_cli::exit`]).
 
 mod call;
+mod config;
 mod echo;
 mod fleet;
 mod guide;
@@ -21,11 +26,17 @@ mod topics;
 mod up;
 mod watch;
 
+use std::process::ExitCode;
+
+use anyhow::Context;
+use bvip_cli::exit::{self, Exit};
 use clap::{Parser, Subcommand};
 
-/// The bvip guide's command-line tool: router, topic inspection and publishing.
+/// The bvip guide's command-line tool: the whole guiding loop with a simulated person (`up`), guiding
+/// through running services (`guide`), a router, the bus's topics, messages and services, the
+/// simulation, the planner's benchmarks and the effective configuration.
 #[derive(Debug, Parser)]
-#[command(name = "bvip", version)]
+#[command(name = "bvip", version, after_help = exit::HELP)]
 struct Cli {
     #[command(flatten)]
     node: bvip_node::NodeArgs,
@@ -58,6 +69,9 @@ enum Command {
     Guide(guide::GuideArgs),
     /// Print the live services; fail when a named one is not alive (a container healthcheck).
     Alive(guide::AliveArgs),
+    /// Print the services' effective configuration (defaults < file < environment < flags), each
+    /// value with where it came from; fail on a setting a service would refuse.
+    Config(config::ConfigArgs),
 }
 
 /// Settings of the tools: only `[bus]` and `[node]` apply, so the tools' own table is empty.
@@ -68,11 +82,28 @@ struct ToolSettings {}
 /// Name of the tools' config table and their liveliness identity when they run a node.
 const TOOL: &str = "cli";
 
-#[tokio::main]
-async fn main() -> anyhow::Result<()> {
+fn main() -> ExitCode {
+    // Usage errors exit here with clap's status 2 (Exit::Usage); --help and --version with 0.
     let cli = Cli::parse();
     bvip_node::init_tracing();
-    let config = bvip_node::load_config::<ToolSettings>(TOOL, &cli.node)?;
+    let runtime = match tokio::runtime::Runtime::new() {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("Error: cannot start the async runtime: {e}");
+            return ExitCode::from(Exit::Failed.code());
+        }
+    };
+    match runtime.block_on(run(cli)) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("Error: {e:?}");
+            ExitCode::from(Exit::of(&e).code())
+        }
+    }
+}
+
+async fn run(cli: Cli) -> anyhow::Result<()> {
+    let config = bvip_node::load_config::<ToolSettings>(TOOL, &cli.node).context(Exit::Config)?;
     match cli.command {
         Command::Router(args) => router::run(args, config).await,
         Command::Topics(args) => topics::run(args, &config.bus).await,
@@ -82,11 +113,13 @@ async fn main() -> anyhow::Result<()> {
         Command::Up(args) => up::run(args, &cli.node, &config.bus).await,
         Command::Guide(args) => guide::run(args, &config.bus).await,
         Command::Alive(args) => guide::alive(args, &config.bus).await,
-        // Offline: the simulation and the planner's tools need no bus.
+        // Offline: the simulation, the planner's tools and the configuration need no bus.
         Command::Sim(command) => sim::run(command),
+        Command::Config(args) => config::run(args, &cli.node),
         Command::Plan(args) => {
             let planner =
-                bvip_node::load_config::<bvip_planner::Config>(bvip_planner::SERVICE, &cli.node)?;
+                bvip_node::load_config::<bvip_planner::Config>(bvip_planner::SERVICE, &cli.node)
+                    .context(Exit::Config)?;
             plan::run(args, &planner.service)
         }
     }

@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
+use bvip_cli::exit::Exit;
 use bvip_planner::plan::GlobalPlanner;
 use bvip_planner::{run_scenarios, scen};
 
@@ -66,11 +67,10 @@ fn plan_one(args: &PlanArgs, settings: &bvip_planner::Config) -> anyhow::Result<
     let (Some(map), Some(from), Some(to)) = (&args.map, args.from, args.to) else {
         anyhow::bail!("--map, --from and --to are required");
     };
-    anyhow::ensure!(
-        args.step.is_finite() && args.step > 0.0,
-        "--step must be positive"
-    );
-    let grid = bvip_grid::load(map)?;
+    if !(args.step.is_finite() && args.step > 0.0) {
+        return Err(Exit::Config.error("--step must be positive"));
+    }
+    let grid = bvip_grid::load(map).context(Exit::Config)?;
     let movingai = map.extension().is_some_and(|e| e == "map");
     let h = grid.height() as f64;
     // MovingAI cells (row 0 at the top) to the grid's frame (row 0 at the bottom), and back.
@@ -89,10 +89,9 @@ fn plan_one(args: &PlanArgs, settings: &bvip_planner::Config) -> anyhow::Result<
         }
     };
     let radius_m = args.inflate.unwrap_or(settings.robot_radius_m);
-    anyhow::ensure!(
-        radius_m.is_finite() && radius_m >= 0.0,
-        "--inflate must be zero or positive"
-    );
+    if !(radius_m.is_finite() && radius_m >= 0.0) {
+        return Err(Exit::Config.error("--inflate must be zero or positive"));
+    }
     let params = bvip_planner::plan::PlanParams {
         radius_m,
         ..settings.plan_params()
@@ -151,12 +150,10 @@ fn scenarios(command: PlanCommand) -> anyhow::Result<()> {
         json,
         every,
     } = command;
-    let scenarios = scen::load(&file)?;
-    anyhow::ensure!(
-        !scenarios.is_empty(),
-        "{}: no scenario rows",
-        file.display()
-    );
+    let scenarios = scen::load(&file).context(Exit::Config)?;
+    if scenarios.is_empty() {
+        return Err(Exit::Config.error(format!("{}: no scenario rows", file.display())));
+    }
     let map = map.unwrap_or_else(|| {
         let beside = file.with_extension("");
         if beside.extension().is_some_and(|e| e == "map") {
@@ -166,6 +163,7 @@ fn scenarios(command: PlanCommand) -> anyhow::Result<()> {
         }
     });
     let grid = bvip_grid::movingai::load(&map)
+        .context(Exit::Config)
         .with_context(|| format!("the map of {}", file.display()))?;
     let reports = run_scenarios(&grid, &scenarios, every);
     let mismatches: usize = reports.iter().map(|r| r.mismatches).sum();
@@ -196,10 +194,22 @@ fn scenarios(command: PlanCommand) -> anyhow::Result<()> {
             );
         }
         println!("  total  {solved:>7} {mismatches:>10} {time_ms:>10.1}");
+        for r in &reports {
+            for m in &r.mismatched {
+                let found = m
+                    .found
+                    .map_or_else(|| "no path".to_owned(), |f| format!("{f:.6}"));
+                println!(
+                    "  mismatch: bucket {} start {:?} goal {:?}: expected {} (± {}), found {found}",
+                    r.bucket, m.start, m.goal, m.expected, m.tolerance
+                );
+            }
+        }
     }
-    anyhow::ensure!(
-        mismatches == 0,
-        "{mismatches} of {solved} lengths differ from the optimum"
-    );
+    if mismatches > 0 {
+        return Err(Exit::CheckFailed.error(format!(
+            "{mismatches} of {solved} lengths differ from the optimum"
+        )));
+    }
     Ok(())
 }

@@ -9,7 +9,7 @@ use std::time::Duration;
 
 use anyhow::Context;
 use bvip_bus::{Bus, BusConfig, Mode};
-use bvip_cli::run_metrics::Summary;
+use bvip_cli::exit::Exit;
 use bvip_models::Architecture;
 use bvip_msgs as msgs;
 use bvip_node::NodeConfig;
@@ -17,7 +17,8 @@ use bvip_node::NodeConfig;
 use crate::fleet::{Fleet, Spec};
 use crate::parse_xy;
 use crate::watch::{
-    Run, RunArgs, SERVICES, Supervised, open_bus_retrying, report, wait_for_services, watch,
+    Run, RunArgs, SERVICES, Supervised, Watched, open_bus_retrying, report, wait_for_services,
+    watch,
 };
 
 /// The default map, relative to the project: a hall made for the project (`deploy/maps/make_hall.py`).
@@ -74,9 +75,10 @@ pub struct UpArgs {
     /// map, give --start and --goal too.
     #[arg(long, value_name = "FILE")]
     pub map: Option<PathBuf>,
-    /// The simulated person (`bvip sim people` lists them): v01..v10, h01..h10.
-    #[arg(long, default_value = "v05")]
-    pub person: String,
+    /// The simulated person (`bvip sim people` lists them): v01..v10, h01..h10 [default: the
+    /// configured `gateway.sim.person`, v05].
+    #[arg(long)]
+    pub person: Option<String>,
     /// Where the robot starts, m; the person starts behind its leash attachment, on its heading
     /// [default on the default map: 3.2,3.0].
     #[arg(long, value_name = "X,Y", value_parser = parse_xy, allow_hyphen_values = true)]
@@ -87,9 +89,10 @@ pub struct UpArgs {
     /// Where to guide the person, m [default on the default map: 17.5,5.0].
     #[arg(long, value_name = "X,Y", value_parser = parse_xy, allow_hyphen_values = true)]
     pub goal: Option<(f64, f64)>,
-    /// HMP of the forecasts and the MPC.
-    #[arg(long, value_enum, default_value = "cnn")]
-    pub model: Model,
+    /// HMP of the forecasts and the MPC [default: the configured `predictor.models.hmp` and
+    /// `mpc.models.hmp`, the CNN].
+    #[arg(long, value_enum)]
+    pub model: Option<Model>,
     #[command(flatten)]
     pub run: RunArgs,
     /// Folder for the services' logs and `pids.json` [default: a new folder under the system temp dir].
@@ -104,9 +107,9 @@ pub struct UpArgs {
     /// TCP port of the router on 127.0.0.1 [default: a free one].
     #[arg(long)]
     pub port: Option<u16>,
-    /// Seed of the simulation.
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
+    /// Seed of the simulation [default: the configured `gateway.sim.seed`, 1].
+    #[arg(long)]
+    pub seed: Option<u64>,
     /// Stop the run when a service exits instead of restarting it.
     #[arg(long)]
     pub no_restart: bool,
@@ -137,7 +140,12 @@ struct Scenario {
     goal: (f64, f64),
 }
 
+/// The run's geometry from the flags, or a configuration error ([`Exit::Config`]) naming what is wrong.
 fn scenario(args: &UpArgs) -> anyhow::Result<Scenario> {
+    scenario_checked(args).context(Exit::Config)
+}
+
+fn scenario_checked(args: &UpArgs) -> anyhow::Result<Scenario> {
     let (map, start, goal) = match &args.map {
         None => (
             project_path(DEFAULT_MAP),
@@ -229,6 +237,7 @@ pub async fn run(
             .clone()
             .unwrap_or_else(|| project_path(DEFAULT_MODELS)),
     )
+    .context(Exit::Config)
     .context("the models folder (--models)")?;
     let log_dir = args
         .log_dir
@@ -250,23 +259,23 @@ pub async fn run(
         .collect::<anyhow::Result<_>>()?;
 
     let mut fleet = Fleet::new(&log_dir)?;
+    let config = run_config(&args, &scenario, &models, node)?;
     eprintln!(
         "bvip up: {} on {}: robot at ({:.2}, {:.2}), person {} at ({:.2}, {:.2}), goal ({:.2}, {:.2}), HMP {}; logs in {}",
         endpoint,
         scenario.map.display(),
         scenario.robot.0,
         scenario.robot.1,
-        args.person,
+        config.person,
         scenario.person.0,
         scenario.person.1,
         scenario.goal.0,
         scenario.goal.1,
-        args.model.architecture(),
+        config.hmp,
         log_dir.display()
     );
     let config_path = log_dir.join("services.toml");
-    let config = run_config(&args, &scenario, &models, node)?;
-    std::fs::write(&config_path, toml::to_string(&config)?)
+    std::fs::write(&config_path, toml::to_string(&config.file)?)
         .with_context(|| format!("cannot write {}", config_path.display()))?;
     let common = vec![
         "--connect".to_owned(),
@@ -293,42 +302,66 @@ pub async fn run(
             crate::fleet::STOP_GRACE
         );
     }
-    let summary = result?;
-    report(&summary, &run, &format!("logs in {}", log_dir.display()))
+    let watched = result?;
+    report(&watched, &run, &format!("logs in {}", log_dir.display()))
+}
+
+/// The children's configuration file, and the person and HMP it names.
+struct RunConfig {
+    file: toml::Table,
+    person: String,
+    hmp: Architecture,
 }
 
 /// The configuration of this run's router and services, as one file: each service's own `Config`,
 /// loaded as the service itself would load it (defaults < the `--config` file < `BVIP_*` environment <
-/// the common flags), with this run's settings — the map, the person, the start, the seed, the models —
-/// set on top as flags are. The children read this file alone: [`crate::fleet`] starts them without the
-/// `BVIP_*` variables already merged into it.
+/// the common flags), with this run's flags on top: the map, the start and the models folder always
+/// (they make the run), the person, the seed and the HMP when given. The children read this file
+/// alone: [`crate::fleet`] starts them without the `BVIP_*` variables already merged into it.
 fn run_config(
     args: &UpArgs,
     s: &Scenario,
     models: &Path,
     node: &bvip_node::NodeArgs,
-) -> anyhow::Result<toml::Table> {
+) -> anyhow::Result<RunConfig> {
     fn load<S>(service: &str, node: &bvip_node::NodeArgs) -> anyhow::Result<NodeConfig<S>>
     where
         S: serde::Serialize + serde::de::DeserializeOwned + Default,
     {
         bvip_node::load_config::<S>(service, node)
+            .context(Exit::Config)
             .with_context(|| format!("the {service} configuration"))
     }
     let mut gateway = load::<bvip_gateway::Config>(bvip_gateway::SERVICE, node)?;
     let sim = &mut gateway.service.sim;
     sim.map = Some(s.map.clone());
-    sim.person = args.person.clone();
+    if let Some(person) = &args.person {
+        sim.person = person.clone();
+    }
     (sim.robot_x_m, sim.robot_y_m, sim.robot_yaw_rad) = s.robot;
-    sim.seed = args.seed;
+    if let Some(seed) = args.seed {
+        sim.seed = seed;
+    }
+    let person = sim.person.clone();
     let mut mapping = load::<bvip_mapping::Config>(bvip_mapping::SERVICE, node)?.service;
     mapping.map = Some(s.map.clone());
     let mut predictor = load::<bvip_predictor::Config>(bvip_predictor::SERVICE, node)?.service;
     predictor.models.dir = models.to_owned();
-    predictor.models.hmp = args.model.architecture();
     let mut mpc = load::<bvip_mpc::Config>(bvip_mpc::SERVICE, node)?.service;
     mpc.models.dir = models.to_owned();
-    mpc.models.hmp = args.model.mpc_architecture();
+    if let Some(model) = args.model {
+        predictor.models.hmp = model.architecture();
+        mpc.models.hmp = model.mpc_architecture();
+    }
+    for (service, checked) in [
+        (bvip_predictor::SERVICE, predictor.validate()),
+        (bvip_mpc::SERVICE, mpc.validate()),
+    ] {
+        checked
+            .context(Exit::Config)
+            .with_context(|| format!("the {service} configuration"))?;
+    }
+    let hmp = predictor.models.hmp;
     let planner = load::<bvip_planner::Config>(bvip_planner::SERVICE, node)?.service;
     let mut node_table = toml::Table::new();
     node_table.insert(
@@ -349,7 +382,7 @@ fn run_config(
     put(bvip_planner::SERVICE, toml::Table::try_from(&planner)?);
     put(bvip_predictor::SERVICE, toml::Table::try_from(&predictor)?);
     put(bvip_mpc::SERVICE, toml::Table::try_from(&mpc)?);
-    Ok(file)
+    Ok(RunConfig { file, person, hmp })
 }
 
 /// Waits until the router accepts TCP connections on `port` of the loopback, at most `timeout`: a
@@ -359,7 +392,9 @@ async fn wait_for_router(port: u16, timeout: Duration) -> anyhow::Result<()> {
     // A refused connection on the loopback returns at once, so the blocking call is brief.
     while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
         if started.elapsed() > timeout {
-            anyhow::bail!("the router did not listen on 127.0.0.1:{port} within {timeout:?}");
+            return Err(Exit::ServiceFailed.error(format!(
+                "the router did not listen on 127.0.0.1:{port} within {timeout:?}"
+            )));
         }
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
@@ -377,7 +412,8 @@ async fn open_bus(config: &BusConfig, port: u16) -> anyhow::Result<Bus> {
 }
 
 /// Starts the five services on the router at `port` of the loopback, waits for them and watches the
-/// run.
+/// run. Ctrl-C while they start ends the run as interrupted; once they are up, [`watch`] handles it
+/// and the summary so far is printed.
 async fn start_and_watch(
     args: &UpArgs,
     run: &Run,
@@ -386,18 +422,27 @@ async fn start_and_watch(
     programs: &[(String, PathBuf)],
     bus_config: &BusConfig,
     fleet: &mut Fleet,
-) -> anyhow::Result<Summary> {
-    let bus = open_bus(bus_config, port).await?;
-    for (name, program) in programs {
-        fleet.start(Spec {
-            name: name.clone(),
-            program: program.clone(),
-            args: common.to_vec(),
-        })?;
-    }
-    wait_for_services(&bus, STARTUP_TIMEOUT, Some(fleet)).await?;
+) -> anyhow::Result<Watched> {
+    let starting = async {
+        let bus = open_bus(bus_config, port).await?;
+        for (name, program) in programs {
+            fleet.start(Spec {
+                name: name.clone(),
+                program: program.clone(),
+                args: common.to_vec(),
+            })?;
+        }
+        wait_for_services(&bus, STARTUP_TIMEOUT, Some(&mut *fleet)).await?;
+        anyhow::Ok(bus)
+    };
+    let bus = tokio::select! {
+        bus = starting => bus?,
+        _ = bvip_node::shutdown_signal() => {
+            return Err(Exit::Interrupted.error("interrupted while the services were starting"));
+        }
+    };
     eprintln!("bvip up: all five services are up; sending the goal");
-    let summary = watch(
+    let watched = watch(
         &bus,
         run,
         Some(Supervised {
@@ -407,7 +452,7 @@ async fn start_and_watch(
     )
     .await;
     bus.close().await?;
-    summary
+    watched
 }
 
 #[cfg(test)]
@@ -425,11 +470,11 @@ mod tests {
     fn the_default_scenario_is_free_and_a_start_in_the_cabinet_is_refused() {
         let args = |start: Option<(f64, f64)>| UpArgs {
             map: None,
-            person: "v05".into(),
+            person: None,
             start,
             start_yaw_deg: None,
             goal: None,
-            model: Model::Cnn,
+            model: None,
             run: RunArgs {
                 tolerance: 0.5,
                 timeout: 1.0,
@@ -440,13 +485,13 @@ mod tests {
             bin_dir: None,
             models: None,
             port: None,
-            seed: 1,
+            seed: None,
             no_restart: false,
         };
         let s = scenario(&args(None)).unwrap();
         assert_eq!(s.goal, DEFAULT_GOAL);
         assert!(s.person.0 < s.robot.0, "the person starts behind the robot");
-        let err = scenario(&args(Some((6.7, 0.7)))).unwrap_err().to_string();
+        let err = format!("{:#}", scenario(&args(Some((6.7, 0.7)))).unwrap_err());
         assert!(
             err.contains("robot's start") && err.contains("not free"),
             "{err}"
@@ -465,17 +510,22 @@ mod tests {
             ..Default::default()
         };
         let mut a = args(None);
-        a.model = Model::Tcn;
+        a.model = Some(Model::Tcn);
         let s = scenario(&a).unwrap();
-        let file = run_config(&a, &s, Path::new("/models"), &node).unwrap();
-        let text = toml::to_string(&file).unwrap();
+        let config = run_config(&a, &s, Path::new("/models"), &node).unwrap();
+        // The file's person stands, since --person was not given; the flag's model is on top.
+        assert_eq!(
+            (config.person.as_str(), config.hmp),
+            ("v09", Architecture::Tcn)
+        );
+        let text = toml::to_string(&config.file).unwrap();
         let back: toml::Table = toml::from_str(&text).unwrap();
         let get = |table: &str, key: &str| back[table][key].clone();
         assert_eq!(get("mpc", "max_iter").as_integer(), Some(40));
         assert_eq!(get("bus", "robot_id").as_str(), Some("guide7"));
         let map = s.map.display().to_string();
         assert_eq!(get("mapping", "map").as_str(), Some(map.as_str()));
-        assert_eq!(back["gateway"]["sim"]["person"].as_str(), Some("v05"));
+        assert_eq!(back["gateway"]["sim"]["person"].as_str(), Some("v09"));
         assert_eq!(back["predictor"]["models"]["hmp"].as_str(), Some("tcn"));
         assert_eq!(back["mpc"]["models"]["hmp"].as_str(), Some("cnn"));
         assert_eq!(back["mpc"]["models"]["dir"].as_str(), Some("/models"));
@@ -484,5 +534,12 @@ mod tests {
         mpc.validate().unwrap();
         let gateway: bvip_gateway::Config = back["gateway"].clone().try_into().unwrap();
         assert_eq!(gateway.sim.seed, 1);
+        // A flag beats the file.
+        a.person = Some("v02".into());
+        let config = run_config(&a, &s, Path::new("/models"), &node).unwrap();
+        assert_eq!(config.person, "v02");
+        // A start inside the cabinet is a configuration error (exit 3).
+        let err = scenario(&args(Some((6.7, 0.7)))).unwrap_err();
+        assert_eq!(Exit::of(&err), Exit::Config);
     }
 }

@@ -10,6 +10,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use bvip_bus::{Bus, BusConfig, topics};
+use bvip_cli::exit::Exit;
 use bvip_cli::run_metrics::{RunMetrics, Summary};
 use bvip_msgs as msgs;
 use bvip_msgs::defaults::PLANNING_STEP_S;
@@ -70,10 +71,11 @@ impl RunArgs {
     /// positive number.
     pub fn run_to(&self, goal: (f64, f64), tool: &'static str) -> anyhow::Result<Run> {
         for (name, value) in [("--tolerance", self.tolerance), ("--timeout", self.timeout)] {
-            anyhow::ensure!(
-                value.is_finite() && value > 0.0,
-                "{name} must be a positive number, not {value}"
-            );
+            if !(value.is_finite() && value > 0.0) {
+                return Err(
+                    Exit::Config.error(format!("{name} must be a positive number, not {value}"))
+                );
+            }
         }
         Ok(Run {
             goal,
@@ -101,7 +103,7 @@ pub async fn open_bus_retrying(config: &BusConfig, timeout: Duration) -> anyhow:
         match Bus::open(config).await {
             Ok(bus) => return Ok(bus),
             Err(e) if Instant::now() > deadline => {
-                return Err(e).context(format!(
+                return Err(e).context(Exit::ServiceFailed).context(format!(
                     "cannot reach the router at {:?} within {timeout:?}",
                     config.connect
                 ));
@@ -119,10 +121,10 @@ fn exited_error(fleet: &Fleet, name: &str, status: &str) -> anyhow::Error {
             lines[lines.len().saturating_sub(15)..].join("\n")
         })
         .unwrap_or_default();
-    anyhow::anyhow!(
+    Exit::ServiceFailed.error(format!(
         "{name} exited ({status}); its log {}:\n{tail}",
         log.display()
-    )
+    ))
 }
 
 /// Waits until every service of [`SERVICES`] holds its liveliness token, at most `timeout`; when the
@@ -148,19 +150,29 @@ pub async fn wait_for_services(
         if missing.is_empty() {
             return Ok(());
         }
-        anyhow::ensure!(
-            Instant::now() < deadline,
-            "{missing:?} not up within {timeout:?}{}",
-            fleet
-                .as_deref()
-                .map(|f| format!(
-                    "; see their logs in {}",
-                    f.log_path("").parent().unwrap_or(Path::new(".")).display()
-                ))
-                .unwrap_or_default()
-        );
+        if Instant::now() >= deadline {
+            return Err(Exit::ServiceFailed.error(format!(
+                "{missing:?} not up within {timeout:?}{}",
+                fleet
+                    .as_deref()
+                    .map(|f| format!(
+                        "; see their logs in {}",
+                        f.log_path("").parent().unwrap_or(Path::new(".")).display()
+                    ))
+                    .unwrap_or_default()
+            )));
+        }
         tokio::time::sleep(Duration::from_millis(250)).await;
     }
+}
+
+/// How a watched run ended.
+#[derive(Debug)]
+pub struct Watched {
+    /// The run's summary, up to its end.
+    pub summary: Summary,
+    /// Ended by Ctrl-C or SIGTERM rather than at the goal or the time limit.
+    pub interrupted: bool,
 }
 
 /// Sends the goal and watches the run until the person is there, the time is up or Ctrl-C; returns the
@@ -169,7 +181,7 @@ pub async fn watch(
     bus: &Bus,
     run: &Run,
     mut supervised: Option<Supervised<'_>>,
-) -> anyhow::Result<Summary> {
+) -> anyhow::Result<Watched> {
     let tool = run.tool;
     let truth_human = bus.subscriber(topics::SIM_TRUTH_HUMAN).await?;
     let truth_robot = bus.subscriber(topics::SIM_TRUTH_ROBOT).await?;
@@ -216,6 +228,7 @@ pub async fn watch(
     let mut tick = tokio::time::interval(SUPERVISE_EVERY);
     let shutdown = bvip_node::shutdown_signal();
     tokio::pin!(shutdown);
+    let mut interrupted = false;
     loop {
         if !have_path && last_goal.is_none_or(|t| t.elapsed() >= GOAL_RESEND) {
             goal_pub.put(&goal).await?;
@@ -275,6 +288,7 @@ pub async fn watch(
             _ = tick.tick() => {}
             _ = &mut shutdown => {
                 eprintln!("{tool}: interrupted");
+                interrupted = true;
                 break;
             }
         }
@@ -317,22 +331,33 @@ pub async fn watch(
         .as_ref()
         .map(|s| s.fleet.restarts().clone())
         .unwrap_or_default();
-    Ok(metrics.summary(&restarts))
+    Ok(Watched {
+        summary: metrics.summary(&restarts),
+        interrupted,
+    })
 }
 
 /// Prints the summary, writes it as JSON to the run's summary file when it has one, and fails when the
-/// goal was not reached.
-pub fn report(summary: &Summary, run: &Run, where_to_look: &str) -> anyhow::Result<()> {
+/// run was interrupted ([`Exit::Interrupted`]) or the goal was not reached ([`Exit::CheckFailed`]).
+pub fn report(watched: &Watched, run: &Run, where_to_look: &str) -> anyhow::Result<()> {
+    let summary = &watched.summary;
     print_summary(summary);
     if let Some(path) = &run.summary {
         std::fs::write(path, serde_json::to_string_pretty(summary)? + "\n")
             .with_context(|| format!("cannot write the summary to {}", path.display()))?;
     }
-    anyhow::ensure!(
-        summary.reached_goal,
-        "the person did not reach the goal within {} s (simulated run; {where_to_look})",
-        run.timeout_s
-    );
+    if watched.interrupted {
+        return Err(Exit::Interrupted.error(format!(
+            "interrupted after {:.1} s, before the person reached the goal (simulated run; {where_to_look})",
+            summary.time_s
+        )));
+    }
+    if !summary.reached_goal {
+        return Err(Exit::CheckFailed.error(format!(
+            "the person did not reach the goal within {} s (simulated run; {where_to_look})",
+            run.timeout_s
+        )));
+    }
     Ok(())
 }
 
