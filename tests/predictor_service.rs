@@ -13,7 +13,15 @@ fn publishes_forecasts_from_states_on_the_bus_and_reloads_on_request() {
     let models = Path::new(env!("CARGO_MANIFEST_DIR")).join("onnx/models");
     let _predictor = Proc::start(
         "bvip-predictor",
-        &["--connect", &endpoint, "--models", models.to_str().unwrap()],
+        // The streamed TCN (the default is the CNN the MPC uses): the path a window model does not take.
+        &[
+            "--connect",
+            &endpoint,
+            "--models",
+            models.to_str().unwrap(),
+            "--hmp-model",
+            "tcn",
+        ],
     );
     let echo = |topic: &str| echo_once(&endpoint, topic, 60);
     let human = echo("forecast/human");

@@ -2,7 +2,7 @@
 //! `main.rs` wires [`bvip_models::Predictors`] to the bus: the person's and the robot's forecasts every
 //! step T, for the planner's waypoint selector and for tools.
 
-use bvip_models::{Architecture, InvalidSetting, ModelsConfig};
+use bvip_models::{InvalidSetting, ModelsConfig};
 use serde::{Deserialize, Serialize};
 
 /// Name of this service: its liveliness token, heartbeat instance and config table.
@@ -27,13 +27,11 @@ pub struct Config {
 impl Default for Config {
     fn default() -> Self {
         Self {
-            models: ModelsConfig {
-                // The best held-out scores of each task (onnx/results): the TCN for the HMP, the CNN for
-                // the RDM. The forecast is one rollout per step, so the streamed TCN fits.
-                hmp: Architecture::Tcn,
-                rdm: Architecture::Cnn,
-                ..ModelsConfig::default()
-            },
+            // The models the MPC controls with (the CNN for both tasks), so that the forecasts on the
+            // bus are the control's. The TCN scored best one step ahead on the simulated held-out
+            // people (onnx/results/hmp.md) and the predictor can stream it (`hmp = "tcn"`), but the MPC
+            // cannot linearise it within its period.
+            models: ModelsConfig::default(),
             horizon_steps: bvip_msgs::defaults::HORIZON_STEPS,
             guide_tension_n: bvip_msgs::defaults::GUIDE_TENSION_N,
         }
@@ -65,6 +63,7 @@ impl Config {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use bvip_models::Architecture;
 
     #[test]
     fn the_defaults_are_valid_and_bad_settings_are_named() {
