@@ -3,10 +3,13 @@
 # and the robot's (deploy/robot/: the gateway on its simulation backend), each service in its container.
 # Every figure it prints is simulated.
 #
-#   deploy/docker/build-image.sh                 # once: the image, with no registry (README: how long)
-#   docker-compose up --exit-code-from guide     # or `docker compose` with Compose v2
+#   deploy/docker/rootfs.sh && docker compose up --build --exit-code-from guide
 #
-# Each service is its own container: stop, replace or restart one (`docker-compose restart predictor`)
+# rootfs.sh stages the image's root filesystem from the release build (no base image, no registry);
+# compose builds the image FROM scratch on it (deploy/docker/Dockerfile.rootfs). Compose v1's
+# `docker-compose` (Debian 12's package) reads the same files.
+#
+# Each service is its own container: stop, replace or restart one (`docker compose restart predictor`)
 # and the others go on; the gateway holds the robot safely while commands are missing. The configuration
 # is deploy/ (mounted read-only): deploy/bvip.toml for every service's settings. The services are defined
 # once, in the two halves; here they are only put together (extends does not carry depends_on).

@@ -1,5 +1,5 @@
 //! `docker-compose up` on this machine, as a user runs it: the image built with no registry
-//! (`deploy/docker/build-image.sh` from the release binaries), a router, the five services and
+//! (`deploy/docker/rootfs.sh` from the release binaries, then compose's own `build:` FROM scratch), a router, the five services and
 //! `bvip guide` each in their own container; the simulated person reaches the goal, also when the
 //! predictor is replaced mid-run, and when the robot is cut off from the laptop's network for a while on
 //! the secured link (mutual TLS over QUIC + access control, `deploy/*/tls.yml`); containers with the wrong certificates
@@ -169,25 +169,29 @@ impl Project {
             .expect("docker-compose run")
     }
 
-    /// Builds the project's image from the release binaries the README's test command built.
+    /// Builds the project's image as a user does, with no registry: `deploy/docker/rootfs.sh` stages
+    /// the root filesystem from the release binaries the README's test command built, and compose's
+    /// own `build:` (deploy/docker/Dockerfile.rootfs, FROM scratch) makes the image. Every service
+    /// names that one image, so building the router's builds them all.
     fn build_image(&self) {
         release_bin("bvip");
         let started = Instant::now();
-        let build = Command::new(project_root().join("deploy/docker/build-image.sh"))
-            .arg(&self.image)
+        let stage = Command::new(project_root().join("deploy/docker/rootfs.sh"))
             .env("BVIP_SKIP_CARGO", "1")
             .output()
-            .expect("run deploy/docker/build-image.sh");
+            .expect("run deploy/docker/rootfs.sh");
         assert!(
-            build.status.success(),
-            "image build failed:\n{}",
-            tail(&build)
+            stage.status.success(),
+            "rootfs.sh failed:\n{}",
+            tail(&stage)
         );
+        let compose_build = self.run(&["build", "router"]);
         eprintln!(
-            "image {} built in {:.1} s: {}",
+            "image {} built in {:.1} s: {} {}",
             self.image,
             started.elapsed().as_secs_f64(),
-            String::from_utf8_lossy(&build.stdout).trim()
+            String::from_utf8_lossy(&stage.stdout).trim(),
+            last_lines(&compose_build).lines().last().unwrap_or("")
         );
     }
 

@@ -1,6 +1,7 @@
 # The ordinary build, for a machine that reaches a registry:
 #   docker build -f deploy/docker/Dockerfile -t bvip:local .
-# Without a registry, deploy/docker/build-image.sh builds the same image from this machine's binaries.
+# Without a registry, Dockerfile.rootfs builds the same image FROM scratch (docker compose up --build,
+# after deploy/docker/rootfs.sh; or deploy/docker/build-image.sh).
 FROM rust:1.95-bookworm AS build
 WORKDIR /src
 COPY . .

@@ -3,7 +3,8 @@
 # prints the summary; simulated while the robot runs its simulation backend).
 #
 #   deploy/tls/make-certs.sh --router-names <the laptop's name or address, as the robot dials it>
-#   cd deploy/laptop && docker-compose up            # the robot runs deploy/robot/
+#   deploy/docker/rootfs.sh                          # the image's root filesystem (release build)
+#   cd deploy/laptop && docker compose up --build    # the robot runs deploy/robot/
 #
 # In this folder, .env adds tls.yml: the robot-laptop link is mutual TLS with access control (only the
 # laptop's certificate may command, only the robot's may publish sensors) and the router listens on every
@@ -13,8 +14,15 @@
 
 # No depends_on (a service that extends this file may not have one): a service that finds no router
 # exits, and its restart policy starts it again; the top-level file adds the ordering.
+# The image: FROM scratch on the root filesystem deploy/docker/rootfs.sh stages (no registry needed);
+# `docker compose up --build` rebuilds it. Every service names the same image and the same build.
+x-build: &build
+  context: ../docker
+  dockerfile: Dockerfile.rootfs
+
 x-service: &service
   image: ${BVIP_IMAGE:-bvip:local}
+  build: *build
   restart: unless-stopped
   volumes:
     - ..:/opt/bvip/deploy:ro
@@ -36,6 +44,7 @@ x-health: &health
 services:
   router:
     image: ${BVIP_IMAGE:-bvip:local}
+    build: *build
     restart: unless-stopped
     volumes:
       - ..:/opt/bvip/deploy:ro
@@ -94,6 +103,7 @@ services:
 
   guide:
     image: ${BVIP_IMAGE:-bvip:local}
+    build: *build
     restart: "no"
     volumes:
       - ..:/opt/bvip/deploy:ro

@@ -2,7 +2,8 @@
 # client of the laptop's router. The laptop's address is the one thing to edit: BVIP_LAPTOP in
 # deploy/robot/.env (or the environment).
 #
-#   cd deploy/robot && docker-compose up             # the laptop runs deploy/laptop/
+#   deploy/docker/rootfs.sh                          # the image's root filesystem (release build)
+#   cd deploy/robot && docker compose up --build     # the laptop runs deploy/laptop/
 #
 # In this folder, .env adds tls.yml: mutual TLS to the laptop's router with the robot's bundle
 # (deploy/tls/certs/robot, from deploy/tls/make-certs.sh on the laptop, copied here).
@@ -12,6 +13,10 @@
 services:
   gateway:
     image: ${BVIP_IMAGE:-bvip:local}
+    # FROM scratch on the root filesystem deploy/docker/rootfs.sh stages (no registry needed).
+    build:
+      context: ../docker
+      dockerfile: Dockerfile.rootfs
     restart: unless-stopped
     volumes:
       - ..:/opt/bvip/deploy:ro
