@@ -8,12 +8,19 @@ use bvip_system_tests::{Proc, router};
 #[test]
 fn the_robot_stops_safely_when_its_commander_dies() {
     let (_router, endpoint) = router();
-    // The slowest volunteer (0.42 m/s at their own pace), so that the robot cruising at 0.6 m/s keeps
-    // ahead of them as a guide does. The default medium walker (0.89 m/s) closes on a robot that slow,
-    // and once, under the whole suite's load, the leash read 21.6 N (2026-12-18).
+    // The robot cruises at the person's own comfortable pace, as a guide does. An open-loop command
+    // faster than that drags them: the slowest volunteer's fastest is 1.2-1.5 times their 0.42 m/s, so at
+    // 0.6 m/s the leash runs out to full length and the tension is set by how hard the person must be
+    // pulled, not by the gateway (20.3 N measured so, before any braking, 2026-12-20).
+    let person = bvip_sim::population::volunteers()
+        .into_iter()
+        .find(|p| p.id == "v01")
+        .expect("volunteer v01");
+    // Rounded to the centimetre per second the JSON command carries exactly.
+    let cruise_mps = (person.comfortable_speed_mps * 100.0).round() / 100.0;
     let config = bvip_gateway::Config {
         sim: bvip_gateway::SimSettings {
-            person: "v01".into(),
+            person: person.id.clone(),
             ..Default::default()
         },
         ..Default::default()
@@ -40,7 +47,7 @@ fn the_robot_stops_safely_when_its_commander_dies() {
         &[
             "pub",
             "cmd/velocity",
-            r#"{"twist": {"vx": 0.6}}"#,
+            &format!(r#"{{"twist": {{"vx": {cruise_mps}}}}}"#),
             "--rate",
             "50",
             "--count",
@@ -73,18 +80,25 @@ fn the_robot_stops_safely_when_its_commander_dies() {
             .parse::<u64>()
             .unwrap()
     };
-    // Until the robot is cruising at the commanded speed.
-    let deadline = Instant::now() + Duration::from_secs(40);
-    loop {
+    // Until the robot has cruised at the commanded speed for 5 s: the person has picked up their pace
+    // and the leash its guiding pull.
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let mut cruising_since: Option<u64> = None;
+    let cruise_tension = loop {
         let s = parse(status.line(Duration::from_secs(40)).expect("status"));
-        if s["mode"] == "GATEWAY_MODE_ACTIVE" && (vx(&s) - 0.6).abs() < 1e-6 {
-            break;
+        if s["mode"] == "GATEWAY_MODE_ACTIVE" && (vx(&s) - cruise_mps).abs() < 1e-6 {
+            let since = *cruising_since.get_or_insert(stamp(&s));
+            if stamp(&s) - since >= 5_000_000_000 {
+                break s["measured_tension_n"].as_f64().unwrap_or(0.0);
+            }
+        } else {
+            cruising_since = None;
         }
         assert!(
             Instant::now() < deadline,
-            "the gateway never became active at 0.6 m/s: {s}"
+            "the gateway never cruised at {cruise_mps} m/s for 5 s: {s}"
         );
-    }
+    };
     commander.kill();
     let mut braking: Option<serde_json::Value> = None;
     let mut stopped: Option<serde_json::Value> = None;
@@ -110,8 +124,9 @@ fn the_robot_stops_safely_when_its_commander_dies() {
     let age = braking["last_velocity_command_age_s"].as_f64().unwrap();
     let stop_s = (stamp(&stopped) - stamp(&braking)) as f64 * 1e-9;
     eprintln!(
-        "deadman (simulated robot): braking began {:.0} ms after the last command, stopped {:.2} s later \
-         (status at 10 Hz: ±0.1 s), tension at most {:.1} N",
+        "deadman (simulated robot, cruising at {cruise_mps} m/s with the leash at {cruise_tension:.1} N): \
+         braking began {:.0} ms after the last command, stopped {:.2} s later (status at 10 Hz: ±0.1 s), \
+         tension at most {:.1} N",
         age * 1e3,
         stop_s,
         max_tension
