@@ -50,6 +50,12 @@ pub enum Rejected {
         /// The message type.
         message: &'static str,
     },
+    /// Nothing has placed the person yet (the leash slack, no torso tag): no state to publish.
+    #[error("{message}: the person is not located yet (slack leash and no torso tag so far)")]
+    NotLocated {
+        /// The message type.
+        message: &'static str,
+    },
 }
 
 fn finite(message: &'static str, fields: &[(&'static str, f64)]) -> Result<(), Rejected> {
@@ -191,6 +197,9 @@ impl Locator {
             &reading,
             &self.config.noise,
         );
+        if !self.filter.is_initialised() {
+            return Err(Rejected::NotLocated { message: M });
+        }
         let source = if fixed {
             HumanSource::Leash
         } else {
@@ -298,6 +307,14 @@ mod tests {
             loc.on_leash(&leash(1, false)),
             Err(Rejected::NoRobotPose { .. })
         ));
+        // A slack leash before any fix places nobody: no state at the map's origin.
+        loc.on_odometry(&odom(0, 0.0)).unwrap();
+        assert_eq!(
+            loc.on_leash(&leash(0, true)).unwrap_err(),
+            Rejected::NotLocated {
+                message: "LeashState"
+            }
+        );
         let mut last = None;
         for k in 0..200u64 {
             let t = k * 20_000_000;
