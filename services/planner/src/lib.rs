@@ -49,6 +49,10 @@ pub struct Config {
     pub forecast_timeout_s: f64,
     /// Speed below which targets are not spaced, m/s: the targets always lead a person at rest.
     pub min_speed_mps: f64,
+    /// Space the targets at this speed for everyone, m/s, ignoring the forecast: the baseline that does
+    /// not adapt to the person's pace (`bvip eval`'s `fixed-pace`). 0, the default: by the person's
+    /// forecast speed, as the paper's selector does.
+    pub fixed_pace_mps: f64,
     /// A person farther than this from the path gets a new path from where they are, m.
     pub replan_off_path_m: f64,
     /// Return time τ of a person off the path: target k keeps e^(−t_k/τ) of their distance from it, s;
@@ -75,6 +79,7 @@ impl Default for Config {
             horizon_steps: bvip_msgs::defaults::HUMAN_HORIZON_STEPS,
             forecast_timeout_s: 0.5,
             min_speed_mps: 0.3,
+            fixed_pace_mps: 0.0,
             replan_off_path_m: 1.5,
             return_to_path_s: 2.0,
             goal_decel_mps2: 0.4,
@@ -101,6 +106,7 @@ impl Config {
             ("planner.robot_radius_m", self.robot_radius_m),
             ("planner.clearance_weight", self.clearance_weight),
             ("planner.min_speed_mps", self.min_speed_mps),
+            ("planner.fixed_pace_mps", self.fixed_pace_mps),
             ("planner.return_to_path_s", self.return_to_path_s),
             ("planner.goal_decel_mps2", self.goal_decel_mps2),
         ];

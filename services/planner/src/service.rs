@@ -208,13 +208,17 @@ impl PlannerCore {
 
     /// The person's next targets at `now_s`, or `None` without a plan or a person. Speeds come from a fresh HMP
     /// forecast (its last speed held to the end of the configured horizon), else the person's current
-    /// speed; either is raised to
+    /// speed, or are `fixed_pace_mps` for everyone when that is set; any is raised to
     /// `min_speed_mps`, so that the targets always lead a person who stands still (before the robot's
     /// first pull, the HMP rightly predicts rest, and targets on the person would ask for no pull).
     /// A person who strayed beyond `replan_off_path_m` gets a new path first.
     pub fn waypoints(&mut self, now_s: f64) -> Option<Result<msgs::Waypoints, CoreError>> {
         let person = self.person?;
         let (mut speeds, step_s) = match &self.forecast {
+            _ if self.config.fixed_pace_mps > 0.0 => (
+                vec![self.config.fixed_pace_mps; self.config.horizon_steps],
+                self.config.step_s,
+            ),
             Some(f) if now_s - f.received_s <= self.config.forecast_timeout_s => {
                 (f.speeds_mps.clone(), f.step_s)
             }
