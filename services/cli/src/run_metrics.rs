@@ -16,6 +16,10 @@ pub const STRAIGHT_HEADING_TOL_RAD: f64 = 0.087;
 pub const STRAIGHT_MIN_LENGTH_M: f64 = 2.0;
 /// A person sample counts on a straight stretch only within this distance of the path, m.
 pub const ON_PATH_MAX_M: f64 = 0.5;
+/// A stall: the person moved less than [`STALL_PROGRESS_M`] in this long, s.
+pub const STALL_S: f64 = 10.0;
+/// Movement that ends a stall, m.
+pub const STALL_PROGRESS_M: f64 = 0.5;
 
 /// What a run gave, as printed and written by `bvip up --summary` (JSON keys as named here).
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -54,12 +58,19 @@ pub struct Summary {
     pub speed_difference_mean_mps: f64,
     /// Measured leash tension, mean, N.
     pub tension_mean_n: f64,
+    /// Its 99th percentile, N.
+    pub tension_p99_n: f64,
     /// Its maximum, N.
     pub tension_max_n: f64,
     /// Mean of |dF/dt| of the measured tension, N/s.
     pub tension_rate_mean_nps: f64,
     /// 99th percentile of |dF/dt|, N/s.
     pub tension_rate_p99_nps: f64,
+    /// Stalls: spans of [`STALL_S`] or more in which the person moved less than [`STALL_PROGRESS_M`]
+    /// before the goal, each counted once.
+    pub stalls: u64,
+    /// The longest span without that much movement, s (a stall when at least [`STALL_S`]).
+    pub longest_still_s: f64,
     /// Gateway sensor sample → velocity command back at the gateway, p50, ms.
     pub control_latency_p50_ms: Option<f64>,
     /// Its 99th percentile, ms.
@@ -171,6 +182,11 @@ pub struct RunMetrics {
     person: Option<(f64, f64, f64)>,
     robot: Option<(f64, f64, f64)>,
     person_path_m: f64,
+    /// Where and when the person last moved [`STALL_PROGRESS_M`]; whether that span was counted.
+    still_since: Option<(f64, f64, f64)>,
+    in_stall: bool,
+    stalls: u64,
+    longest_still_s: f64,
     person_speeds: Vec<f64>,
     straight_speeds: Vec<f64>,
     distances: Vec<f64>,
@@ -238,6 +254,7 @@ impl RunMetrics {
             self.person_path_m += (x - px).hypot(y - py);
         }
         self.person = Some((t, x, y));
+        self.track_stall(t, x, y);
         let speed = vx.hypot(vy);
         self.person_speeds.push(speed);
         if self.on_straight_stretch((x, y)) {
@@ -252,6 +269,29 @@ impl RunMetrics {
             .is_some_and(|d| d <= self.tolerance_m)
         {
             self.reached_s = Some(t);
+        }
+    }
+
+    fn track_stall(&mut self, t: f64, x: f64, y: f64) {
+        let (t0, x0, y0) = *self.still_since.get_or_insert((t, x, y));
+        if (x - x0).hypot(y - y0) >= STALL_PROGRESS_M {
+            self.still_since = Some((t, x, y));
+            self.in_stall = false;
+            return;
+        }
+        let still_s = t - t0;
+        self.longest_still_s = self.longest_still_s.max(still_s);
+        if still_s >= STALL_S && !self.in_stall {
+            self.in_stall = true;
+            self.stalls += 1;
+        }
+    }
+
+    /// How long the person has not moved [`STALL_PROGRESS_M`], s.
+    pub fn still_for_s(&self) -> f64 {
+        match (self.still_since, self.person) {
+            (Some((t0, ..)), Some((t, ..))) => t - t0,
+            _ => 0.0,
         }
     }
 
@@ -447,7 +487,10 @@ impl RunMetrics {
             distance_std_m,
             speed_difference_mean_mps: mean_std(&self.speed_differences).0,
             tension_mean_n: mean_std(&self.tensions).0,
+            tension_p99_n: summarize(&self.tensions).map_or(0.0, |s| s.p99),
             tension_max_n: self.tensions.iter().copied().fold(0.0, f64::max),
+            stalls: self.stalls,
+            longest_still_s: self.longest_still_s,
             tension_rate_mean_nps: mean_std(&self.tension_rates).0,
             tension_rate_p99_nps: summarize(&self.tension_rates).map_or(0.0, |s| s.p99),
             control_latency_p50_ms: latency.map(|s| s.p50),
@@ -603,6 +646,30 @@ mod tests {
         assert!(
             (errors[0] - 0.05).abs() < 1e-9 && (errors[1] - 0.1).abs() < 1e-9,
             "{errors:?}"
+        );
+    }
+
+    #[test]
+    fn a_person_standing_still_for_ten_seconds_is_one_stall() {
+        let mut m = RunMetrics::new((100.0, 0.0), 0.5);
+        // 12 s in place (sway under 0.5 m), then a walk, then 5 s in place again.
+        for k in 0..=120 {
+            m.on_person(&person(1.0 + k as f64 * 0.1, 0.1 * (k % 3) as f64, 0.0));
+        }
+        assert!((m.still_for_s() - 12.0).abs() < 1e-9);
+        for k in 1..=50 {
+            m.on_person(&person(13.0 + k as f64 * 0.1, 0.2 + k as f64 * 0.1, 1.0));
+        }
+        for k in 1..=50 {
+            m.on_person(&person(18.0 + k as f64 * 0.1, 5.2, 0.0));
+        }
+        let s = m.summary(&BTreeMap::new());
+        assert_eq!(s.stalls, 1);
+        // Until the walk had taken them 0.5 m from where they stood.
+        assert!(
+            (12.0..12.5).contains(&s.longest_still_s),
+            "{}",
+            s.longest_still_s
         );
     }
 

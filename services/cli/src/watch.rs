@@ -460,8 +460,19 @@ fn print_summary(s: &Summary) {
         s.distance_mean_m, s.distance_std_m, s.speed_difference_mean_mps
     );
     println!(
-        "  tension             mean {:.1} N, max {:.1} N, |dF/dt| mean {:.1} N/s, p99 {:.1} N/s",
-        s.tension_mean_n, s.tension_max_n, s.tension_rate_mean_nps, s.tension_rate_p99_nps
+        "  tension             mean {:.1} N, p99 {:.1} N, max {:.1} N, |dF/dt| mean {:.1} N/s, p99 {:.1} N/s",
+        s.tension_mean_n,
+        s.tension_p99_n,
+        s.tension_max_n,
+        s.tension_rate_mean_nps,
+        s.tension_rate_p99_nps
+    );
+    println!(
+        "  stalls              {} (no {:.1} m of progress in {:.0} s; longest still {:.1} s)",
+        s.stalls,
+        bvip_cli::run_metrics::STALL_PROGRESS_M,
+        bvip_cli::run_metrics::STALL_S,
+        s.longest_still_s
     );
     println!(
         "  control latency     {} ({} commands)",
