@@ -4,11 +4,10 @@
 //! services use the release binaries and run alone (`.config/nextest.toml`). Every figure is simulated.
 
 use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use bvip_system_tests::release_bin;
+use bvip_system_tests::{models, release_bin, scratch};
 
 fn bvip(args: &[&str]) -> Output {
     Command::new(release_bin("bvip"))
@@ -22,20 +21,6 @@ fn bvip(args: &[&str]) -> Output {
 
 fn stderr(out: &Output) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()
-}
-
-fn models() -> String {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("onnx/models")
-        .display()
-        .to_string()
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("bvip-exit-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
 }
 
 #[test]

@@ -8,11 +8,11 @@
 //! build, p50 21 ms, and the Willow corridor then saw collisions), and they run alone (see
 //! `.config/nextest.toml`): the loop needs the machine's cores in real time.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use bvip_system_tests::{Proc, release_bin};
+use bvip_system_tests::{Proc, models, release_bin, scratch};
 
 /// Slow, medium and fast walkers among the ten simulated volunteers (`bvip sim people`): the slowest
 /// (0.42 m/s), the middle (0.89 m/s) and the fastest (1.33 m/s).
@@ -31,20 +31,6 @@ const DISTANCE_STD_MAX_M: f64 = 0.15;
 const WILLOW: &str = "maps/ros/willow_garage/willow-2010-02-18-0.10.yaml";
 const WILLOW_START: &str = "18.4,17.6";
 const WILLOW_GOAL: &str = "18.4,26.0";
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("bvip-up-test-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn models() -> String {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("onnx/models")
-        .display()
-        .to_string()
-}
 
 /// `bvip up` with `extra` flags to completion; its summary.
 fn up(name: &str, extra: &[&str]) -> serde_json::Value {

@@ -6,6 +6,22 @@ use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
+/// The project's ONNX models folder, as a flag's value.
+pub fn models() -> String {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("onnx/models")
+        .display()
+        .to_string()
+}
+
+/// A new empty folder under the system temp dir, named after the test process and `name`.
+pub fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("bvip-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
 /// A new TOML file under the system temp dir holding `config` as the table `service`.
 pub fn config_file<S: serde::Serialize>(service: &str, config: &S) -> PathBuf {
     let mut file = toml::Table::new();
