@@ -11,8 +11,8 @@ use bvip_bus::BusConfig;
 use bvip_cli::exit::Exit;
 
 use crate::parse_xy;
-use crate::up::DEFAULT_GOAL;
 use crate::watch::{RunArgs, open_bus_retrying, report, wait_for_services, watch};
+use bvip_cli::DEFAULT_GOAL;
 
 /// Flags of `bvip guide` (the common --connect, --mode and --config say where the bus is).
 #[derive(Debug, clap::Args)]

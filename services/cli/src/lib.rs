@@ -2,13 +2,37 @@
 //! payload, by the message's full name, with the contract's runtime descriptors (this file), and the
 //! metrics of a guided run ([`run_metrics`]), and the exit statuses ([`exit`]).
 
+pub mod eval;
 pub mod exit;
 pub mod run_metrics;
+
+use std::path::{Path, PathBuf};
 
 use bvip_bus::CatalogEntry;
 use bvip_msgs::{ContractError, Header};
 use prost::Message;
 use prost_reflect::{DescriptorPool, DeserializeOptions, DynamicMessage, SerializeOptions, Value};
+
+/// The default map, relative to the project: a hall made for the project (`deploy/maps/make_hall.py`).
+pub const DEFAULT_MAP: &str = "deploy/maps/hall.yaml";
+/// Where the robot starts on the default map, m.
+pub const DEFAULT_START: (f64, f64) = (3.2, 3.0);
+/// The goal on the default map, m: across the hall, past its cabinet, table and pillar.
+pub const DEFAULT_GOAL: (f64, f64) = (17.5, 5.0);
+/// The ONNX models, relative to the project.
+pub const DEFAULT_MODELS: &str = "onnx/models";
+
+/// A project file: `rel` under the working directory when it is there (a checkout), else under the
+/// project this binary was built from.
+pub fn project_path(rel: &str) -> PathBuf {
+    let here = PathBuf::from(rel);
+    if here.exists() {
+        return here;
+    }
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../..")
+        .join(rel)
+}
 
 /// The encoding prefix of bvip payloads; the schema after `;` is the message's full name.
 pub const PROTOBUF_ENCODING: &str = "application/protobuf";

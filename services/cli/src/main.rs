@@ -16,6 +16,7 @@
 mod call;
 mod config;
 mod echo;
+mod evaluate;
 mod fleet;
 mod guide;
 mod plan;
@@ -67,6 +68,9 @@ enum Command {
     /// Guide the simulated person to a goal through services already running (docker compose, a robot
     /// and a laptop): live progress and the same summary as `up`.
     Guide(guide::GuideArgs),
+    /// Guided walks over a grid of people x routes x conditions, the whole loop in process on simulated
+    /// time on every core: walks.csv, walks.json and report.md.
+    Eval(evaluate::EvalArgs),
     /// Print the live services; fail when a named one is not alive (a container healthcheck).
     Alive(guide::AliveArgs),
     /// Print the services' effective configuration (defaults < file < environment < flags), each
@@ -116,6 +120,7 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         // Offline: the simulation, the planner's tools and the configuration need no bus.
         Command::Sim(command) => sim::run(command),
         Command::Config(args) => config::run(args, &cli.node),
+        Command::Eval(args) => evaluate::run(args),
         Command::Plan(args) => {
             let planner =
                 bvip_node::load_config::<bvip_planner::Config>(bvip_planner::SERVICE, &cli.node)

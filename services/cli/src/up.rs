@@ -10,6 +10,7 @@ use std::time::Duration;
 use anyhow::Context;
 use bvip_bus::{Bus, BusConfig, Mode};
 use bvip_cli::exit::Exit;
+use bvip_cli::{DEFAULT_GOAL, DEFAULT_MAP, DEFAULT_MODELS, DEFAULT_START, project_path};
 use bvip_models::Architecture;
 use bvip_msgs as msgs;
 use bvip_node::NodeConfig;
@@ -21,14 +22,6 @@ use crate::watch::{
     watch,
 };
 
-/// The default map, relative to the project: a hall made for the project (`deploy/maps/make_hall.py`).
-pub const DEFAULT_MAP: &str = "deploy/maps/hall.yaml";
-/// Where the robot starts on the default map, m.
-pub const DEFAULT_START: (f64, f64) = (3.2, 3.0);
-/// The goal on the default map, m: across the hall, past its cabinet, table and pillar.
-pub const DEFAULT_GOAL: (f64, f64) = (17.5, 5.0);
-/// The ONNX models, relative to the project.
-pub const DEFAULT_MODELS: &str = "onnx/models";
 /// How long the services have to come up and report their liveliness.
 const STARTUP_TIMEOUT: Duration = Duration::from_secs(60);
 /// How long the router may take to listen and accept the tool's session.
@@ -113,18 +106,6 @@ pub struct UpArgs {
     /// Stop the run when a service exits instead of restarting it.
     #[arg(long)]
     pub no_restart: bool,
-}
-
-/// A project file: `rel` under the working directory when it is there (a checkout), else under the
-/// project this binary was built from.
-fn project_path(rel: &str) -> PathBuf {
-    let here = PathBuf::from(rel);
-    if here.exists() {
-        return here;
-    }
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../..")
-        .join(rel)
 }
 
 fn absolute(p: &Path) -> anyhow::Result<PathBuf> {

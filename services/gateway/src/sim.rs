@@ -50,6 +50,16 @@ impl SimSettings {
             Some(path) => Arc::new(bvip_grid::load(path)?),
             None => bvip_sim::protocol::hmp_hall(),
         };
+        self.backend_with(person, grid)
+    }
+
+    /// The backend of these settings with `person` on `grid` instead of the configured person and map
+    /// (for people and maps made in process, as the evaluation does).
+    pub fn backend_with(
+        &self,
+        person: bvip_sim::PersonParams,
+        grid: Arc<Grid>,
+    ) -> Result<SimBackend, SimStartError> {
         let mut params = SimParams {
             step_s: Rates::default().tick_s,
             seed: self.seed,

@@ -1,0 +1,508 @@
+//! `bvip eval`: guided walks over a grid of people × routes × conditions × seeds, each the whole loop in
+//! process on simulated time ([`walk`]), on every core, and their metrics as CSV and JSON. Pure of the
+//! bus: no Zenoh, no tokio. Every number from it is simulated.
+//!
+//! The conditions are the rows a reader compares: the system as designed with each model family the
+//! MPC can run, and guides that know nothing of the person ([`Condition`]).
+
+pub mod follower;
+pub mod plots;
+pub mod report;
+pub mod routes;
+pub mod walk;
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+use bvip_models::Architecture;
+use bvip_sim::PersonParams;
+
+use follower::FollowerConfig;
+use routes::Route;
+use walk::{Guide, TraceSample, WalkSpec};
+
+/// Who guides, by name: the rows of the report.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, clap::ValueEnum, serde::Serialize,
+)]
+#[serde(rename_all = "kebab-case")]
+pub enum Condition {
+    /// The system as designed: waypoints spaced by the person's HMP forecast, the MPC on the CNN HMP
+    /// and RDM (the default models).
+    Adaptive,
+    /// As designed, on the LSTM HMP and RDM.
+    AdaptiveLstm,
+    /// As designed, on the TCN HMP and RDM (the paper's best one step ahead), the MPC linearising it
+    /// by its batched window model.
+    AdaptiveTcn,
+    /// The same planners, the waypoints spaced at one speed for everyone: the volunteers' mean
+    /// comfortable speed.
+    FixedPace,
+    /// No models: a constant pull, the robot held at a set leash length ahead on the path.
+    FixedTension,
+    /// The MPC with the Linear HMP baseline (tension → next velocity, no memory).
+    Linear,
+    /// The MPC with the GeoC HMP baseline (geometric coupling).
+    Geoc,
+}
+
+impl Condition {
+    /// Every condition, in the report's order.
+    pub const ALL: [Condition; 7] = [
+        Condition::Adaptive,
+        Condition::AdaptiveLstm,
+        Condition::AdaptiveTcn,
+        Condition::FixedPace,
+        Condition::FixedTension,
+        Condition::Linear,
+        Condition::Geoc,
+    ];
+
+    /// The name on the command line and in the outputs.
+    pub fn name(self) -> &'static str {
+        match self {
+            Condition::Adaptive => "adaptive",
+            Condition::AdaptiveLstm => "adaptive-lstm",
+            Condition::AdaptiveTcn => "adaptive-tcn",
+            Condition::FixedPace => "fixed-pace",
+            Condition::FixedTension => "fixed-tension",
+            Condition::Linear => "linear",
+            Condition::Geoc => "geoc",
+        }
+    }
+
+    /// True for the system as designed (any model family), false for a baseline.
+    pub fn adapts(self) -> bool {
+        matches!(
+            self,
+            Condition::Adaptive | Condition::AdaptiveLstm | Condition::AdaptiveTcn
+        )
+    }
+
+    /// The guide of this condition.
+    pub fn guide(self) -> Guide {
+        let mpc = |hmp, rdm| Guide::Mpc {
+            hmp,
+            rdm,
+            fixed_pace_mps: None,
+        };
+        match self {
+            Condition::Adaptive => mpc(Architecture::Cnn, Architecture::Cnn),
+            Condition::AdaptiveLstm => mpc(Architecture::Lstm, Architecture::Lstm),
+            Condition::AdaptiveTcn => mpc(Architecture::Tcn, Architecture::Tcn),
+            Condition::FixedPace => Guide::Mpc {
+                hmp: Architecture::Cnn,
+                rdm: Architecture::Cnn,
+                fixed_pace_mps: Some(fixed_pace_mps()),
+            },
+            Condition::FixedTension => Guide::Follower(FollowerConfig::default()),
+            Condition::Linear => mpc(Architecture::Linear, Architecture::Cnn),
+            Condition::Geoc => mpc(Architecture::Geoc, Architecture::Cnn),
+        }
+    }
+}
+
+/// The one pace of the `fixed-pace` baseline: the training volunteers' mean comfortable speed, m/s.
+pub fn fixed_pace_mps() -> f64 {
+    let v = bvip_sim::population::volunteers();
+    v.iter().map(|p| p.comfortable_speed_mps).sum::<f64>() / v.len() as f64
+}
+
+/// The groups of people.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Group {
+    /// The people the models were trained on (`v01`..`v10`).
+    Volunteers,
+    /// People never used in training (`h01`..`h10`).
+    HeldOut,
+}
+
+impl Group {
+    /// The name in the outputs.
+    pub fn name(self) -> &'static str {
+        match self {
+            Group::Volunteers => "volunteers",
+            Group::HeldOut => "held-out",
+        }
+    }
+
+    /// The group's people.
+    pub fn people(self) -> Vec<PersonParams> {
+        match self {
+            Group::Volunteers => bvip_sim::population::volunteers(),
+            Group::HeldOut => bvip_sim::population::held_out(),
+        }
+    }
+}
+
+/// The slowest, the middle and the fastest of `people` by comfortable speed.
+pub fn slow_middle_fast(people: &[PersonParams]) -> Vec<PersonParams> {
+    let mut sorted = people.to_vec();
+    sorted.sort_by(|a, b| a.comfortable_speed_mps.total_cmp(&b.comfortable_speed_mps));
+    let n = sorted.len();
+    if n < 3 {
+        return sorted;
+    }
+    vec![
+        sorted[0].clone(),
+        sorted[(n - 1) / 2].clone(),
+        sorted[n - 1].clone(),
+    ]
+}
+
+/// One walk of a grid.
+#[derive(Clone)]
+pub struct Planned {
+    /// Who guides.
+    pub condition: Condition,
+    /// The person's group.
+    pub group: Group,
+    /// The person.
+    pub person: PersonParams,
+    /// The route.
+    pub route: Arc<Route>,
+    /// Seed of the simulation.
+    pub seed: u64,
+}
+
+impl Planned {
+    /// The walk's time limit, s: a slow walker's time on the route with room for a detour.
+    pub fn max_time_s(&self) -> f64 {
+        30.0 + self.route.length_m / 0.25
+    }
+}
+
+/// One walk's row of `walks.csv` and `walks.json`: what was walked and the run summary's figures.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Row {
+    /// Condition name.
+    pub condition: &'static str,
+    /// Group name.
+    pub group: &'static str,
+    /// Person id.
+    pub person: String,
+    /// Their comfortable speed, m/s.
+    pub comfortable_speed_mps: f64,
+    /// Route name.
+    pub route: String,
+    /// Map name.
+    pub map: String,
+    /// Path length, m.
+    pub route_length_m: f64,
+    /// Turns of the route.
+    pub route_turns: usize,
+    /// Narrowest passage, m.
+    pub route_narrowest_m: f64,
+    /// Seed.
+    pub seed: u64,
+    /// The person reached the goal.
+    pub reached: bool,
+    /// Time to the goal (or walked), s.
+    pub time_s: f64,
+    /// The person's distance to the goal at the end, m.
+    pub final_distance_to_goal_m: f64,
+    /// Contacts of the robot with obstacles.
+    pub robot_contacts: u64,
+    /// Contacts of the person with obstacles.
+    pub person_contacts: u64,
+    /// Stalls (no 0.5 m of progress in 10 s).
+    pub stalls: u64,
+    /// Longest time without 0.5 m of progress, s.
+    pub longest_still_s: f64,
+    /// Median straight-stretch speed over comfortable speed (empty without a straight stretch).
+    pub pace_ratio: Option<f64>,
+    /// Robot–person distance, mean, m.
+    pub distance_mean_m: f64,
+    /// Its standard deviation, m.
+    pub distance_std_m: f64,
+    /// |v_robot − v_person|, mean, m/s.
+    pub speed_difference_mean_mps: f64,
+    /// Measured tension, mean, N.
+    pub tension_mean_n: f64,
+    /// Its 99th percentile, N.
+    pub tension_p99_n: f64,
+    /// |dF/dt| 99th percentile, N/s.
+    pub tension_rate_p99_nps: f64,
+    /// Safety-layer interventions (rejections, stops; clamps not counted).
+    pub interventions: u64,
+    /// MPC fallback periods.
+    pub fallbacks: u64,
+    /// MPC stop periods.
+    pub mpc_stops: u64,
+    /// MPC period, p50 of this machine's compute, ms (empty for the follower).
+    pub mpc_period_p50_ms: Option<f64>,
+    /// Simulated seconds.
+    pub simulated_s: f64,
+    /// Wall seconds the walk took on this machine.
+    pub wall_s: f64,
+    /// Messages a core refused, `what: count` separated by `; ` (empty: none, as expected).
+    pub refused: String,
+}
+
+/// A walk's outcome: its row and trace, or why it could not run.
+pub struct Walked {
+    /// The walk.
+    pub planned: Planned,
+    /// Its row and trace.
+    pub result: Result<(Row, Vec<TraceSample>), String>,
+}
+
+/// The spec of a planned walk.
+pub fn spec(planned: &Planned, models_dir: &Path) -> WalkSpec {
+    WalkSpec {
+        map: planned.route.map.clone(),
+        map_name: planned.route.map_name.clone(),
+        robot: planned.route.robot,
+        goal_m: planned.route.goal_m,
+        tolerance_m: 0.5,
+        person: planned.person.clone(),
+        seed: planned.seed,
+        guide: planned.condition.guide(),
+        max_time_s: planned.max_time_s(),
+        models_dir: models_dir.to_path_buf(),
+        command_delay_s: 0.004,
+        trace_every_s: 0.1,
+    }
+}
+
+/// Runs one planned walk.
+pub fn run_one(planned: &Planned, models_dir: &Path) -> Walked {
+    let started = Instant::now();
+    let result = walk::run(&spec(planned, models_dir))
+        .map(|w| {
+            let s = &w.summary;
+            let row = Row {
+                condition: planned.condition.name(),
+                group: planned.group.name(),
+                person: planned.person.id.clone(),
+                comfortable_speed_mps: planned.person.comfortable_speed_mps,
+                route: planned.route.name.clone(),
+                map: planned.route.map_name.clone(),
+                route_length_m: planned.route.length_m,
+                route_turns: planned.route.turns,
+                route_narrowest_m: planned.route.narrowest_m,
+                seed: planned.seed,
+                reached: s.reached_goal,
+                time_s: s.time_s,
+                final_distance_to_goal_m: s.final_distance_to_goal_m,
+                robot_contacts: s.robot_collisions,
+                person_contacts: s.person_collisions,
+                stalls: s.stalls,
+                longest_still_s: s.longest_still_s,
+                pace_ratio: s.speed_ratio_straight,
+                distance_mean_m: s.distance_mean_m,
+                distance_std_m: s.distance_std_m,
+                speed_difference_mean_mps: s.speed_difference_mean_mps,
+                tension_mean_n: s.tension_mean_n,
+                tension_p99_n: s.tension_p99_n,
+                tension_rate_p99_nps: s.tension_rate_p99_nps,
+                interventions: s.interventions,
+                fallbacks: s.fallbacks,
+                mpc_stops: s.mpc_stops,
+                mpc_period_p50_ms: s.mpc_solve_p50_ms,
+                simulated_s: w.simulated_s,
+                wall_s: started.elapsed().as_secs_f64(),
+                refused: w
+                    .refused
+                    .iter()
+                    .map(|(k, n)| format!("{k}: {n}"))
+                    .collect::<Vec<_>>()
+                    .join("; "),
+            };
+            (row, w.trace)
+        })
+        .map_err(|e| e.to_string());
+    Walked {
+        planned: planned.clone(),
+        result,
+    }
+}
+
+/// Runs `plan` on `jobs` threads, calling `done` after each walk (from the walk's thread); the
+/// outcomes in the plan's order.
+pub fn run_all(
+    plan: &[Planned],
+    models_dir: &Path,
+    jobs: usize,
+    done: &(dyn Fn(&Walked) + Sync),
+) -> Vec<Walked> {
+    let next = AtomicUsize::new(0);
+    let slots: Mutex<Vec<Option<Walked>>> = Mutex::new((0..plan.len()).map(|_| None).collect());
+    std::thread::scope(|scope| {
+        for _ in 0..jobs.clamp(1, plan.len().max(1)) {
+            scope.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(planned) = plan.get(i) else {
+                        break;
+                    };
+                    let walked = run_one(planned, models_dir);
+                    done(&walked);
+                    if let Ok(mut slots) = slots.lock() {
+                        slots[i] = Some(walked);
+                    }
+                }
+            });
+        }
+    });
+    slots
+        .into_inner()
+        .unwrap_or_default()
+        .into_iter()
+        .flatten()
+        .collect()
+}
+
+/// The walks' rows as CSV (one row per walk that ran).
+pub fn write_csv(path: &Path, walks: &[Walked]) -> Result<(), csv::Error> {
+    let mut out = csv::Writer::from_path(path)?;
+    for w in walks {
+        if let Ok((row, _)) = &w.result {
+            out.serialize(row)?;
+        }
+    }
+    out.flush()?;
+    Ok(())
+}
+
+/// What a grid run was, for `walks.json`.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct RunInfo {
+    /// The tool's version.
+    pub version: &'static str,
+    /// The command line.
+    pub command: String,
+    /// Base seed.
+    pub seed: u64,
+    /// Walks planned.
+    pub walks: usize,
+    /// Walks that could not run, with why.
+    pub failed: Vec<String>,
+    /// Threads used.
+    pub jobs: usize,
+    /// Wall time of the grid, s.
+    pub wall_s: f64,
+    /// Simulated seconds walked in all.
+    pub simulated_s: f64,
+    /// The `fixed-pace` baseline's pace, m/s.
+    pub fixed_pace_mps: f64,
+    /// Where the models came from.
+    pub models: PathBuf,
+}
+
+/// `walks.json`: the run's description and every row.
+pub fn write_json(path: &Path, info: &RunInfo, walks: &[Walked]) -> std::io::Result<()> {
+    let rows: Vec<&Row> = walks
+        .iter()
+        .filter_map(|w| w.result.as_ref().ok().map(|(r, _)| r))
+        .collect();
+    let doc = serde_json::json!({ "run": info, "walks": rows });
+    std::fs::write(path, serde_json::to_vec_pretty(&doc)?)
+}
+
+/// A figure of the report: its file name in the output folder and what it shows.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Figure {
+    /// File name.
+    pub file: String,
+    /// Caption.
+    pub caption: String,
+}
+
+/// Draws the report's figures into `dir` from the walks: the Fig. 5 analogue and the paths for the
+/// slowest, middle and fastest held-out person at the L corridor's turn under `adaptive` and the best
+/// baseline ([`report::best_baseline`]), and pace ratio and distance std per person on the fixed
+/// routes.
+pub fn figures(dir: &Path, walks: &[Walked]) -> Result<Vec<Figure>, plots::PlotError> {
+    let ok: Vec<(&Walked, &Row, &[TraceSample])> = walks
+        .iter()
+        .filter_map(|w| w.result.as_ref().ok().map(|(r, t)| (w, r, t.as_slice())))
+        .collect();
+    let rows: Vec<Row> = ok.iter().map(|(_, r, _)| (*r).clone()).collect();
+    let mut figures = Vec::new();
+    let hall_rows: Vec<&Row> = rows
+        .iter()
+        .filter(|r| r.route.starts_with("hall/"))
+        .collect();
+    if !hall_rows.is_empty() {
+        plots::per_person(&dir.join("per_person.png"), &hall_rows)?;
+        figures.push(Figure {
+            file: "per_person.png".into(),
+            caption:
+                "Pace ratio and robot–person distance std per person (by comfortable speed) and \
+                      condition, on the three fixed routes (simulated)."
+                    .into(),
+        });
+    }
+    let route = "hall/turn";
+    let held_out: Vec<PersonParams> = ok
+        .iter()
+        .filter(|(w, ..)| w.planned.group == Group::HeldOut && w.planned.route.name == route)
+        .map(|(w, ..)| w.planned.person.clone())
+        .fold(Vec::new(), |mut v, p| {
+            if !v.iter().any(|q: &PersonParams| q.id == p.id) {
+                v.push(p);
+            }
+            v
+        });
+    let people = slow_middle_fast(&held_out);
+    let mut columns = vec![Condition::Adaptive];
+    let baseline = report::best_baseline(&rows);
+    columns.extend(baseline);
+    let chosen: Vec<&(&Walked, &Row, &[TraceSample])> = people
+        .iter()
+        .flat_map(|p| {
+            columns.iter().filter_map(|c| {
+                ok.iter().find(|(w, ..)| {
+                    w.planned.person.id == p.id
+                        && w.planned.condition == *c
+                        && w.planned.route.name == route
+                })
+            })
+        })
+        .collect();
+    if !chosen.is_empty() {
+        let panels: Vec<plots::Panel> = chosen
+            .iter()
+            .map(|(w, r, t)| plots::Panel {
+                title: format!(
+                    "{} ({:.2} m/s), {}: {}",
+                    w.planned.person.id,
+                    w.planned.person.comfortable_speed_mps,
+                    w.planned.condition.name(),
+                    if r.reached { "reached" } else { "not reached" }
+                ),
+                trace: t,
+            })
+            .collect();
+        plots::fig5(&dir.join("fig5.png"), &panels, columns.len())?;
+        figures.push(Figure {
+            file: "fig5.png".into(),
+            caption: format!(
+                "The paper's Fig. 5 analogue at the L corridor's turn: robot speed, person speed \
+                 and their distance over time for the slowest, middle and fastest held-out person, \
+                 under `adaptive`{} (simulated).",
+                baseline.map_or(String::new(), |b| format!(
+                    " (left) and the best baseline, `{}` (right)",
+                    b.name()
+                ))
+            ),
+        });
+        let traced: Vec<(&Walked, &[TraceSample])> =
+            chosen.iter().map(|(w, _, t)| (*w, *t)).collect();
+        plots::paths(
+            &dir.join("paths.png"),
+            "the person's paths through the L corridor's turn (simulated)",
+            &traced,
+        )?;
+        figures.push(Figure {
+            file: "paths.png".into(),
+            caption: "The same walks' paths of the person on the map; the goal in red (simulated)."
+                .into(),
+        });
+    }
+    Ok(figures)
+}
