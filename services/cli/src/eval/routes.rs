@@ -248,7 +248,8 @@ fn count_turns(samples: &[bvip_planner::spline::PathPoint]) -> usize {
 }
 
 /// `n` random routes on the map at `path`, from `seed`: robot start and goal uniformly among the free
-/// points, the robot facing along the path, the person's path 10-40 m long.
+/// points, the robot facing along the path, the person's path 10-40 m long — or, on a map too small for
+/// that, at least 0.4 times the diagonal of its free space (a 5 m sandbox gives 3 m routes).
 pub fn random(path: &Path, map_name: &str, n: usize, seed: u64) -> Result<Vec<Route>, RouteError> {
     let grid = Arc::new(load(path)?);
     let mut planner = planner(&grid);
@@ -259,6 +260,15 @@ pub fn random(path: &Path, map_name: &str, n: usize, seed: u64) -> Result<Vec<Ro
         .map(|(c, r)| grid.cell_center(c, r))
         .filter(|&(x, y)| grid.disc_is_free(x, y, ROBOT_RADIUS_M + 0.1))
         .collect();
+    let (lo, hi) = free.iter().fold(
+        (
+            (f64::INFINITY, f64::INFINITY),
+            (f64::NEG_INFINITY, f64::NEG_INFINITY),
+        ),
+        |(lo, hi), &(x, y)| ((lo.0.min(x), lo.1.min(y)), (hi.0.max(x), hi.1.max(y))),
+    );
+    let diagonal_m = (hi.0 - lo.0).hypot(hi.1 - lo.1);
+    let lengths = (0.4 * diagonal_m).clamp(3.0, 10.0)..=40.0;
     let mut routes = Vec::new();
     let tries = 50 * n.max(1);
     let pick = |rng: &mut bvip_sim::noise::Noise| {
@@ -276,8 +286,7 @@ pub fn random(path: &Path, map_name: &str, n: usize, seed: u64) -> Result<Vec<Ro
         let Ok(plan) = planner.plan(start, goal) else {
             continue;
         };
-        let length = plan.length_m();
-        if !(10.0..=40.0).contains(&length) {
+        if !lengths.contains(&plan.length_m()) {
             continue;
         }
         let ahead = plan.samples(0.1);
@@ -291,7 +300,7 @@ pub fn random(path: &Path, map_name: &str, n: usize, seed: u64) -> Result<Vec<Ro
         };
         let name = format!("{map_name}/{:02}", routes.len() + 1);
         if let Ok(route) = describe(&mut planner, &name, map_name, grid.clone(), robot, goal)
-            && (10.0..=40.0).contains(&route.length_m)
+            && lengths.contains(&route.length_m)
         {
             routes.push(route);
         }
