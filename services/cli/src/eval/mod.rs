@@ -34,8 +34,8 @@ pub enum Condition {
     Adaptive,
     /// As designed, on the LSTM HMP and RDM.
     AdaptiveLstm,
-    /// As designed, on the TCN HMP and RDM (the paper's best one step ahead), the MPC linearising it
-    /// by its batched window model.
+    /// As `bvip up --model tcn`: the TCN (the paper's best one step ahead) streams the forecasts the
+    /// waypoints are spaced by, and the MPC linearises the CNN, since it runs window models only.
     AdaptiveTcn,
     /// The same planners, the waypoints spaced at one speed for everyone: the volunteers' mean
     /// comfortable speed.
