@@ -82,7 +82,8 @@ fn the_quick_grid_writes_rows_traces_figures_and_a_report() {
         serde_json::from_slice(&std::fs::read(out.join("traces.json")).expect("traces.json"))
             .unwrap();
     let traces = traces.as_array().expect("traces");
-    assert_eq!(traces.len(), 27, "held-out people on the fixed routes");
+    // The walks fig5.png draws: three people under adaptive and under the best baseline.
+    assert_eq!(traces.len(), 6, "the drawn walks");
     for t in traces {
         let samples = t["trace"].as_array().expect("samples");
         assert!(samples.len() > 10, "{t}");
@@ -103,6 +104,16 @@ fn the_quick_grid_writes_rows_traces_figures_and_a_report() {
         );
     }
 
+    assert!(
+        !out.join("walks.partial.jsonl").exists(),
+        "the journal goes once the outputs are written"
+    );
+    for w in walks {
+        let ended = w["ended"].as_str().expect("ended");
+        assert_eq!(ended == "goal", w["reached"] == true, "{w}");
+        assert!(["goal", "time-limit", "stalled"].contains(&ended), "{w}");
+    }
+
     let report = std::fs::read_to_string(out.join("report.md")).expect("report.md");
     assert!(report.contains("![fig5.png](fig5.png)"), "{report}");
     assert!(report.contains("simulated"), "{report}");
@@ -118,4 +129,91 @@ fn the_quick_grid_writes_rows_traces_figures_and_a_report() {
         let row = format!("| {condition} | held-out | 3 |");
         assert_eq!(report.matches(&row).count(), 3, "{row}:\n{report}");
     }
+}
+
+fn eval(out: &std::path::Path, extra: &[&str]) -> std::process::Output {
+    Command::new(release_bin("bvip"))
+        .args([
+            "eval",
+            "--grid",
+            "quick",
+            "--conditions",
+            "fixed-tension",
+            "--people",
+            "h10",
+            "--jobs",
+            "1",
+            "--models",
+            &models(),
+            "--out",
+        ])
+        .arg(out)
+        .args(extra)
+        .output()
+        .expect("bvip eval runs")
+}
+
+fn rows(out: &std::path::Path) -> Vec<serde_json::Value> {
+    let json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("walks.json")).expect("walks.json"))
+            .unwrap();
+    json["walks"].as_array().expect("walks").clone()
+}
+
+#[test]
+fn a_run_cut_short_resumes_from_its_journal_and_runs_only_the_rest() {
+    // The follower's walks take a fraction of a second: h10 on the three fixed routes.
+    let whole = scratch("eval-whole");
+    let done = eval(&whole, &[]);
+    assert!(
+        done.status.success(),
+        "{}",
+        String::from_utf8_lossy(&done.stderr)
+    );
+    let all = rows(&whole);
+    assert_eq!(all.len(), 3);
+
+    // A run cut short after two walks leaves their lines in the journal (and half of a third).
+    let cut = scratch("eval-cut");
+    std::fs::create_dir_all(&cut).unwrap();
+    let mut journal = String::new();
+    for row in &all[..2] {
+        journal.push_str(&serde_json::json!({ "row": row, "trace": [] }).to_string());
+        journal.push('\n');
+    }
+    journal.push_str("{\"row\": {\"condition\": \"fix");
+    std::fs::write(cut.join("walks.partial.jsonl"), journal).unwrap();
+
+    let refused = eval(&cut, &[]);
+    assert!(!refused.status.success(), "a journal is never overwritten");
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert!(stderr.contains("--resume"), "{stderr}");
+
+    let resumed = eval(&cut, &["--resume"]);
+    let stderr = String::from_utf8_lossy(&resumed.stderr);
+    assert!(resumed.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("1 walks on 1 threads"),
+        "only the rest runs: {stderr}"
+    );
+    let rows = rows(&cut);
+    assert_eq!(rows.len(), 3);
+    let simulated = |r: &serde_json::Value| {
+        let mut r = r.clone();
+        for k in ["wall_s", "mpc_period_p50_ms"] {
+            r[k] = serde_json::Value::Null;
+        }
+        r
+    };
+    for (a, b) in all.iter().zip(&rows) {
+        assert_eq!(
+            simulated(a),
+            simulated(b),
+            "the same walks in the same order"
+        );
+    }
+    assert_eq!(rows[0]["wall_s"], all[0]["wall_s"], "kept, not run again");
+    let report = std::fs::read_to_string(cut.join("report.md")).unwrap();
+    assert!(report.contains("2 of the walks were kept"), "{report}");
+    assert!(!cut.join("walks.partial.jsonl").exists());
 }

@@ -57,9 +57,13 @@ pub struct EvalArgs {
     /// Walks at once [default: the machine's cores].
     #[arg(long, value_name = "N")]
     pub jobs: Option<usize>,
-    /// Folder for walks.csv, walks.json, traces.json and report.md.
+    /// Folder for walks.csv, walks.json, traces.json, report.md and the figures.
     #[arg(long, default_value = "eval-out", value_name = "DIR")]
     pub out: PathBuf,
+    /// Continue the unfinished run whose journal (walks.partial.jsonl) is in --out: its walks are kept
+    /// and only the rest of the grid runs.
+    #[arg(long)]
+    pub resume: bool,
     /// Folder of the ONNX models and their sidecars [default: the project's onnx/models].
     #[arg(long, value_name = "DIR")]
     pub models: Option<PathBuf>,
@@ -271,18 +275,89 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         .max(1);
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
+    let out = |name: &str| args.out.join(name);
+    let journal_path = out(eval::JOURNAL);
+    let mut earlier: Vec<eval::JournalEntry> = Vec::new();
+    if args.resume {
+        if journal_path.exists() {
+            earlier = eval::Journal::read(&journal_path).context(Exit::Config)?;
+        } else {
+            eprintln!(
+                "bvip eval: --resume: no journal {} to resume, the whole grid runs",
+                journal_path.display()
+            );
+        }
+    } else {
+        anyhow::ensure!(
+            !journal_path.exists(),
+            Exit::Config.error(format!(
+                "{} holds an unfinished run's journal ({}): --resume to continue it, or remove it",
+                args.out.display(),
+                journal_path.display()
+            ))
+        );
+    }
+    // A walk of the grid in the journal is kept; the rest run. Entries of other grids are not used.
+    let mut kept: Vec<Option<(eval::Row, Vec<eval::walk::TraceSample>)>> =
+        planned.iter().map(|_| None).collect();
+    for entry in earlier {
+        let key = entry.row.key();
+        if let Some(i) = planned.iter().position(|p| p.key() == key)
+            && kept[i].is_none()
+        {
+            kept[i] = Some((entry.row, entry.trace));
+        }
+    }
+    let resumed = kept.iter().filter(|k| k.is_some()).count();
+    let to_run: Vec<Planned> = planned
+        .iter()
+        .zip(&kept)
+        .filter(|(_, k)| k.is_none())
+        .map(|(p, _)| p.clone())
+        .collect();
+    let journal = std::sync::Mutex::new(
+        eval::Journal::append(&journal_path)
+            .with_context(|| format!("cannot write {}", journal_path.display()))?,
+    );
     eprintln!(
-        "bvip eval: {} walks on {jobs} threads (simulated people, robot and leash), models from {}",
-        planned.len(),
+        "bvip eval: {} walks on {jobs} threads (simulated people, robot and leash){}, models from {}",
+        to_run.len(),
+        if resumed > 0 {
+            format!(", {resumed} more kept from {}", journal_path.display())
+        } else {
+            String::new()
+        },
         models.display()
     );
-    let bar = ProgressBar::new(planned.len() as u64);
+    let bar = ProgressBar::new(to_run.len() as u64);
     bar.set_style(ProgressStyle::with_template(
         "{bar:30} {pos}/{len} walks, {elapsed} elapsed, about {eta} left  {msg}",
     )?);
+    // Without a terminal the bar is hidden: a line every tenth of the grid says how far it is.
+    let quiet_every = if bar.is_hidden() {
+        (to_run.len() / 10).max(1)
+    } else {
+        usize::MAX
+    };
+    let finished = std::sync::atomic::AtomicUsize::new(0);
+    let journal_errors = std::sync::Mutex::new(Vec::<String>::new());
     let started = Instant::now();
-    let walks = eval::run_all(&planned, &models, jobs, &|w: &Walked| {
+    let ran = eval::run_all(&to_run, &models, jobs, &|w: &Walked| {
         bar.inc(1);
+        if let Ok(mut j) = journal.lock()
+            && let Err(e) = j.record(w)
+            && let Ok(mut errors) = journal_errors.lock()
+        {
+            errors.push(e.to_string());
+        }
+        let n = finished.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+        if n.is_multiple_of(quiet_every) {
+            eprintln!(
+                "bvip eval: {n}/{} walks in {:.0} s",
+                to_run.len(),
+                started.elapsed().as_secs_f64()
+            );
+        }
         let p = &w.planned;
         match &w.result {
             Ok((row, _)) => bar.set_message(format!(
@@ -306,6 +381,36 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     });
     bar.finish_and_clear();
     let wall_s = started.elapsed().as_secs_f64();
+    if let Ok(errors) = journal_errors.into_inner()
+        && let Some(e) = errors.first()
+    {
+        anyhow::bail!(
+            "cannot write the journal {} ({} times): {e}",
+            journal_path.display(),
+            errors.len()
+        );
+    }
+    let ran_ok: Vec<&eval::Row> = ran
+        .iter()
+        .filter_map(|w| w.result.as_ref().ok().map(|(r, _)| r))
+        .collect();
+    let (ran_walks, ran_simulated_s) = (
+        ran_ok.len(),
+        ran_ok.iter().map(|r| r.simulated_s).sum::<f64>(),
+    );
+    // The grid in the plan's order: the kept walks and the ones just run.
+    let mut ran = ran.into_iter();
+    let walks: Vec<Walked> = planned
+        .iter()
+        .zip(kept)
+        .filter_map(|(p, k)| match k {
+            Some(result) => Some(Walked {
+                planned: p.clone(),
+                result: Ok(result),
+            }),
+            None => ran.next(),
+        })
+        .collect();
     let failed: Vec<String> = walks
         .iter()
         .filter_map(|w| {
@@ -330,27 +435,29 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         seed: args.seed,
         walks: planned.len(),
         failed: failed.clone(),
+        resumed,
         jobs,
         wall_s,
         simulated_s: rows.iter().map(|r| r.simulated_s).sum(),
         fixed_pace_mps: eval::fixed_pace_mps(),
         models,
     };
-    let out = |name: &str| args.out.join(name);
     eval::write_csv(&out("walks.csv"), &walks)
         .with_context(|| format!("cannot write {}", out("walks.csv").display()))?;
     eval::write_json(&out("walks.json"), &info, &walks)
         .with_context(|| format!("cannot write {}", out("walks.json").display()))?;
-    write_traces(&out("traces.json"), &walks)?;
     let figures = eval::figures(&args.out, &walks)?;
-    let report = eval::report::markdown(&info, &rows, &figures);
+    write_traces(&out("traces.json"), &walks, &figures.drawn)?;
+    let report = eval::report::markdown(&info, &rows, &figures.figures);
     std::fs::write(out("report.md"), &report)
         .with_context(|| format!("cannot write {}", out("report.md").display()))?;
+    // Everything the journal held is in the outputs now.
+    std::fs::remove_file(&journal_path)
+        .with_context(|| format!("cannot remove {}", journal_path.display()))?;
     println!("{report}");
     eprintln!(
-        "bvip eval: {} walks in {wall_s:.0} s ({:.1} simulated s per wall s); wrote {}",
-        rows.len(),
-        info.simulated_s / wall_s.max(1e-9),
+        "bvip eval: {ran_walks} walks in {wall_s:.0} s ({:.1} simulated s per wall s); wrote {}",
+        ran_simulated_s / wall_s.max(1e-9),
         args.out.display()
     );
     if !failed.is_empty() {
@@ -364,11 +471,11 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The traces of the walks the report's figures draw: the held-out people on the fixed routes.
-fn write_traces(path: &Path, walks: &[Walked]) -> anyhow::Result<()> {
-    let traces: Vec<serde_json::Value> = walks
+/// `traces.json`: the traces the report's figures draw, with what they are.
+fn write_traces(path: &Path, walks: &[Walked], drawn: &[usize]) -> anyhow::Result<()> {
+    let traces: Vec<serde_json::Value> = drawn
         .iter()
-        .filter(|w| w.planned.group == Group::HeldOut && w.planned.route.name.starts_with("hall/"))
+        .filter_map(|&i| walks.get(i))
         .filter_map(|w| {
             let (row, trace) = w.result.as_ref().ok()?;
             Some(serde_json::json!({

@@ -89,7 +89,12 @@ const TOOL: &str = "cli";
 fn main() -> ExitCode {
     // Usage errors exit here with clap's status 2 (Exit::Usage); --help and --version with 0.
     let cli = Cli::parse();
-    bvip_node::init_tracing();
+    if matches!(cli.command, Command::Eval(_)) {
+        // Each walk loads its models: one line per load would bury the progress bar.
+        bvip_node::init_tracing_with("warn");
+    } else {
+        bvip_node::init_tracing();
+    }
     let runtime = match tokio::runtime::Runtime::new() {
         Ok(r) => r,
         Err(e) => {

@@ -53,8 +53,14 @@ pub const DEFAULT_LOG_FILTER: &str = "info,zenoh=warn";
 /// Sets up logging to stderr, filtered by `RUST_LOG` (default [`DEFAULT_LOG_FILTER`]), coloured only on
 /// a terminal (a log file or `docker logs` gets plain text).
 pub fn init_tracing() {
+    init_tracing_with(DEFAULT_LOG_FILTER);
+}
+
+/// As [`init_tracing`], with `default_filter` where `RUST_LOG` is unset: a tool that runs the cores
+/// many times in process (`bvip eval`) keeps their per-load lines out of its progress display.
+pub fn init_tracing_with(default_filter: &str) {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(DEFAULT_LOG_FILTER));
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default_filter));
     // A second call (tests) keeps the first subscriber.
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)

@@ -25,7 +25,17 @@ use walk::{Guide, TraceSample, WalkSpec};
 
 /// Who guides, by name: the rows of the report.
 #[derive(
-    Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, clap::ValueEnum, serde::Serialize,
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    PartialOrd,
+    Ord,
+    Hash,
+    clap::ValueEnum,
+    serde::Serialize,
+    serde::Deserialize,
 )]
 #[serde(rename_all = "kebab-case")]
 pub enum Condition {
@@ -111,7 +121,9 @@ pub fn fixed_pace_mps() -> f64 {
 }
 
 /// The groups of people.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize, serde::Deserialize,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum Group {
     /// The people the models were trained on (`v01`..`v10`).
@@ -176,12 +188,12 @@ impl Planned {
 }
 
 /// One walk's row of `walks.csv` and `walks.json`: what was walked and the run summary's figures.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Row {
-    /// Condition name.
-    pub condition: &'static str,
-    /// Group name.
-    pub group: &'static str,
+    /// Who guided.
+    pub condition: Condition,
+    /// The person's group.
+    pub group: Group,
     /// Person id.
     pub person: String,
     /// Their comfortable speed, m/s.
@@ -200,6 +212,9 @@ pub struct Row {
     pub seed: u64,
     /// The person reached the goal.
     pub reached: bool,
+    /// Why the walk ended: `goal`, `time-limit`, or `stalled` (abandoned after
+    /// [`walk::ABANDON_STILL_S`] without moving).
+    pub ended: walk::Ended,
     /// Time to the goal (or walked), s.
     pub time_s: f64,
     /// The person's distance to the goal at the end, m.
@@ -275,8 +290,8 @@ pub fn run_one(planned: &Planned, models_dir: &Path) -> Walked {
         .map(|w| {
             let s = &w.summary;
             let row = Row {
-                condition: planned.condition.name(),
-                group: planned.group.name(),
+                condition: planned.condition,
+                group: planned.group,
                 person: planned.person.id.clone(),
                 comfortable_speed_mps: planned.person.comfortable_speed_mps,
                 route: planned.route.name.clone(),
@@ -286,6 +301,7 @@ pub fn run_one(planned: &Planned, models_dir: &Path) -> Walked {
                 route_narrowest_m: planned.route.narrowest_m,
                 seed: planned.seed,
                 reached: s.reached_goal,
+                ended: w.ended,
                 time_s: s.time_s,
                 final_distance_to_goal_m: s.final_distance_to_goal_m,
                 robot_contacts: s.robot_collisions,
@@ -368,6 +384,149 @@ pub fn write_csv(path: &Path, walks: &[Walked]) -> Result<(), csv::Error> {
     Ok(())
 }
 
+/// What identifies a walk across runs of a grid: who guided whom, where, with which seed.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct WalkKey {
+    /// Who guided.
+    pub condition: Condition,
+    /// The person's id.
+    pub person: String,
+    /// The route's name.
+    pub route: String,
+    /// Its map's name.
+    pub map: String,
+    /// Its length, m: random routes of the same name differ when their seed does.
+    pub route_length_m: f64,
+    /// The simulation's seed.
+    pub seed: u64,
+}
+
+impl Planned {
+    /// The walk's key.
+    pub fn key(&self) -> WalkKey {
+        WalkKey {
+            condition: self.condition,
+            person: self.person.id.clone(),
+            route: self.route.name.clone(),
+            map: self.route.map_name.clone(),
+            route_length_m: self.route.length_m,
+            seed: self.seed,
+        }
+    }
+}
+
+impl Row {
+    /// The key of the walk this is the row of.
+    pub fn key(&self) -> WalkKey {
+        WalkKey {
+            condition: self.condition,
+            person: self.person.clone(),
+            route: self.route.clone(),
+            map: self.map.clone(),
+            route_length_m: self.route_length_m,
+            seed: self.seed,
+        }
+    }
+}
+
+/// The journal's file name in the output folder: written while a grid runs, removed once its outputs
+/// are written.
+pub const JOURNAL: &str = "walks.partial.jsonl";
+
+/// One line of the journal: a walk that ran, with its trace where the report may draw it.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct JournalEntry {
+    /// Its row, which names the walk ([`Row::key`]).
+    pub row: Row,
+    /// Its trace if [`may_draw`], else empty.
+    pub trace: Vec<TraceSample>,
+}
+
+/// Why a journal cannot be read.
+#[derive(Debug, thiserror::Error)]
+pub enum JournalError {
+    /// The file could not be read.
+    #[error("cannot read {path}: {source}")]
+    Read {
+        /// The journal.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// A line other than the last is not an entry (the last may be cut short by a crash).
+    #[error("{path}:{line}: not a journal entry: {detail}")]
+    Line {
+        /// The journal.
+        path: PathBuf,
+        /// The line, from 1.
+        line: usize,
+        /// Why.
+        detail: String,
+    },
+}
+
+/// The journal of a grid run: one JSON line per walk that ran, flushed as each walk ends, so a run cut
+/// short loses only the walks under way and a `--resume` runs only the rest.
+pub struct Journal {
+    file: std::fs::File,
+}
+
+impl Journal {
+    /// Opens `path` to append to it.
+    pub fn append(path: &Path) -> std::io::Result<Journal> {
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)?;
+        Ok(Journal { file })
+    }
+
+    /// Appends a walk that ran (walks that could not run are not journaled: a resume retries them).
+    pub fn record(&mut self, walked: &Walked) -> std::io::Result<()> {
+        use std::io::Write;
+        let Ok((row, trace)) = &walked.result else {
+            return Ok(());
+        };
+        let entry = JournalEntry {
+            row: row.clone(),
+            trace: if may_draw(&walked.planned) {
+                trace.clone()
+            } else {
+                Vec::new()
+            },
+        };
+        let mut line = serde_json::to_vec(&entry)?;
+        line.push(b'\n');
+        // One write per line: a crash leaves whole lines and at most one cut short at the end.
+        self.file.write_all(&line)?;
+        self.file.flush()
+    }
+
+    /// The entries of the journal at `path`; a last line cut short is skipped.
+    pub fn read(path: &Path) -> Result<Vec<JournalEntry>, JournalError> {
+        let text = std::fs::read_to_string(path).map_err(|source| JournalError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let lines: Vec<&str> = text.lines().collect();
+        let mut entries = Vec::with_capacity(lines.len());
+        for (i, line) in lines.iter().enumerate() {
+            match serde_json::from_str::<JournalEntry>(line) {
+                Ok(e) => entries.push(e),
+                Err(_) if i + 1 == lines.len() && !text.ends_with('\n') => {}
+                Err(e) => {
+                    return Err(JournalError::Line {
+                        path: path.to_path_buf(),
+                        line: i + 1,
+                        detail: e.to_string(),
+                    });
+                }
+            }
+        }
+        Ok(entries)
+    }
+}
+
 /// What a grid run was, for `walks.json`.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct RunInfo {
@@ -381,9 +540,11 @@ pub struct RunInfo {
     pub walks: usize,
     /// Walks that could not run, with why.
     pub failed: Vec<String>,
+    /// Walks taken from an earlier run's journal (`--resume`), not run again.
+    pub resumed: usize,
     /// Threads used.
     pub jobs: usize,
-    /// Wall time of the grid, s.
+    /// Wall time of this run, s (the resumed walks' not counted).
     pub wall_s: f64,
     /// Simulated seconds walked in all.
     pub simulated_s: f64,
@@ -412,16 +573,35 @@ pub struct Figure {
     pub caption: String,
 }
 
+/// The figures drawn and the walks they draw, by index into the walks given.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Figures {
+    /// The figures.
+    pub figures: Vec<Figure>,
+    /// The walks whose traces they draw.
+    pub drawn: Vec<usize>,
+}
+
+/// The route the Fig. 5 analogue and the paths are drawn on.
+pub const FIGURE_ROUTE: &str = "hall/turn";
+
+/// True for a walk whose trace the report may draw ([`figures`]): a held-out person on
+/// [`FIGURE_ROUTE`]. Only these traces need keeping.
+pub fn may_draw(planned: &Planned) -> bool {
+    planned.group == Group::HeldOut && planned.route.name == FIGURE_ROUTE
+}
+
 /// Draws the report's figures into `dir` from the walks: the Fig. 5 analogue and the paths for the
 /// slowest, middle and fastest held-out person at the L corridor's turn under `adaptive` and the best
 /// baseline ([`report::best_baseline`]), and pace ratio and distance std per person on the fixed
 /// routes.
-pub fn figures(dir: &Path, walks: &[Walked]) -> Result<Vec<Figure>, plots::PlotError> {
-    let ok: Vec<(&Walked, &Row, &[TraceSample])> = walks
+pub fn figures(dir: &Path, walks: &[Walked]) -> Result<Figures, plots::PlotError> {
+    let ok: Vec<(usize, &Walked, &Row, &[TraceSample])> = walks
         .iter()
-        .filter_map(|w| w.result.as_ref().ok().map(|(r, t)| (w, r, t.as_slice())))
+        .enumerate()
+        .filter_map(|(i, w)| w.result.as_ref().ok().map(|(r, t)| (i, w, r, t.as_slice())))
         .collect();
-    let rows: Vec<Row> = ok.iter().map(|(_, r, _)| (*r).clone()).collect();
+    let rows: Vec<Row> = ok.iter().map(|(_, _, r, _)| (*r).clone()).collect();
     let mut figures = Vec::new();
     let hall_rows: Vec<&Row> = rows
         .iter()
@@ -437,11 +617,10 @@ pub fn figures(dir: &Path, walks: &[Walked]) -> Result<Vec<Figure>, plots::PlotE
                     .into(),
         });
     }
-    let route = "hall/turn";
     let held_out: Vec<PersonParams> = ok
         .iter()
-        .filter(|(w, ..)| w.planned.group == Group::HeldOut && w.planned.route.name == route)
-        .map(|(w, ..)| w.planned.person.clone())
+        .filter(|(_, w, ..)| may_draw(&w.planned))
+        .map(|(_, w, ..)| w.planned.person.clone())
         .fold(Vec::new(), |mut v, p| {
             if !v.iter().any(|q: &PersonParams| q.id == p.id) {
                 v.push(p);
@@ -452,14 +631,15 @@ pub fn figures(dir: &Path, walks: &[Walked]) -> Result<Vec<Figure>, plots::PlotE
     let mut columns = vec![Condition::Adaptive];
     let baseline = report::best_baseline(&rows);
     columns.extend(baseline);
-    let chosen: Vec<&(&Walked, &Row, &[TraceSample])> = people
+    let chosen: Vec<&(usize, &Walked, &Row, &[TraceSample])> = people
         .iter()
         .flat_map(|p| {
             columns.iter().filter_map(|c| {
-                ok.iter().find(|(w, ..)| {
+                ok.iter().find(|(_, w, _, t)| {
                     w.planned.person.id == p.id
                         && w.planned.condition == *c
-                        && w.planned.route.name == route
+                        && may_draw(&w.planned)
+                        && !t.is_empty()
                 })
             })
         })
@@ -467,7 +647,7 @@ pub fn figures(dir: &Path, walks: &[Walked]) -> Result<Vec<Figure>, plots::PlotE
     if !chosen.is_empty() {
         let panels: Vec<plots::Panel> = chosen
             .iter()
-            .map(|(w, r, t)| plots::Panel {
+            .map(|(_, w, r, t)| plots::Panel {
                 title: format!(
                     "{} ({:.2} m/s), {}: {}",
                     w.planned.person.id,
@@ -492,7 +672,7 @@ pub fn figures(dir: &Path, walks: &[Walked]) -> Result<Vec<Figure>, plots::PlotE
             ),
         });
         let traced: Vec<(&Walked, &[TraceSample])> =
-            chosen.iter().map(|(w, _, t)| (*w, *t)).collect();
+            chosen.iter().map(|(_, w, _, t)| (*w, *t)).collect();
         plots::paths(
             &dir.join("paths.png"),
             "the person's paths through the L corridor's turn (simulated)",
@@ -504,5 +684,122 @@ pub fn figures(dir: &Path, walks: &[Walked]) -> Result<Vec<Figure>, plots::PlotE
                 .into(),
         });
     }
-    Ok(figures)
+    Ok(Figures {
+        figures,
+        drawn: chosen.iter().map(|(i, ..)| *i).collect(),
+    })
+}
+
+/// A row of a held-out person's walk on the straight hall, for tests.
+#[cfg(test)]
+pub(crate) fn test_row(condition: Condition, pace: f64, std: f64) -> Row {
+    Row {
+        condition,
+        group: Group::HeldOut,
+        person: "h01".into(),
+        comfortable_speed_mps: 1.0,
+        route: "hall/straight".into(),
+        map: "straight hall".into(),
+        route_length_m: 16.0,
+        route_turns: 0,
+        route_narrowest_m: 8.0,
+        seed: 1,
+        reached: true,
+        ended: walk::Ended::Goal,
+        time_s: 20.0,
+        final_distance_to_goal_m: 0.4,
+        robot_contacts: 0,
+        person_contacts: 0,
+        stalls: 0,
+        longest_still_s: 1.0,
+        pace_ratio: Some(pace),
+        distance_mean_m: 1.2,
+        distance_std_m: std,
+        speed_difference_mean_mps: 0.05,
+        tension_mean_n: 6.0,
+        tension_p99_n: 8.0,
+        tension_rate_p99_nps: 30.0,
+        interventions: 0,
+        fallbacks: 0,
+        mpc_stops: 0,
+        mpc_period_p50_ms: Some(3.0),
+        simulated_s: 20.0,
+        wall_s: 5.0,
+        refused: String::new(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn walked(condition: Condition, route: Route, trace: Vec<TraceSample>) -> Walked {
+        let person = Group::HeldOut.people().remove(0);
+        let mut row = test_row(condition, 1.0, 0.05);
+        row.person = person.id.clone();
+        row.route = route.name.clone();
+        row.map = route.map_name.clone();
+        row.route_length_m = route.length_m;
+        Walked {
+            planned: Planned {
+                condition,
+                group: Group::HeldOut,
+                person,
+                route: Arc::new(route),
+                seed: 1,
+            },
+            result: Ok((row, trace)),
+        }
+    }
+
+    #[test]
+    fn the_journal_keeps_each_walk_and_survives_a_cut_last_line() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join(JOURNAL);
+        let sample = TraceSample {
+            t_s: 0.1,
+            robot_m: (1.0, 2.0),
+            robot_speed_mps: 0.5,
+            person_m: (0.0, 2.0),
+            person_speed_mps: 0.5,
+            distance_m: 1.0,
+            tension_n: 6.0,
+        };
+        let turn = walked(Condition::Adaptive, routes::turn().unwrap(), vec![sample]);
+        let straight = walked(
+            Condition::FixedPace,
+            routes::straight().unwrap(),
+            vec![sample],
+        );
+        let mut failed = walked(Condition::Geoc, routes::straight().unwrap(), vec![]);
+        failed.result = Err("no models".into());
+        {
+            let mut j = Journal::append(&path).unwrap();
+            for w in [&turn, &straight, &failed] {
+                j.record(w).unwrap();
+            }
+        }
+        // A crash in the middle of a line.
+        std::fs::OpenOptions::new()
+            .append(true)
+            .open(&path)
+            .and_then(|mut f| std::io::Write::write_all(&mut f, b"{\"row\": {\"cond"))
+            .unwrap();
+        let entries = Journal::read(&path).unwrap();
+        assert_eq!(entries.len(), 2, "the walk that could not run is retried");
+        assert_eq!(entries[0].row.key(), turn.planned.key());
+        assert_eq!(entries[0].row, turn.result.as_ref().unwrap().0);
+        assert_eq!(
+            entries[0].trace,
+            vec![sample],
+            "drawn walks keep their trace"
+        );
+        assert_eq!(entries[1].row.key(), straight.planned.key());
+        assert!(entries[1].trace.is_empty(), "others do not");
+        // A broken line in the middle is an error naming it.
+        let text = std::fs::read_to_string(&path).unwrap();
+        std::fs::write(&path, format!("not json\n{text}\n")).unwrap();
+        let e = Journal::read(&path).unwrap_err().to_string();
+        assert!(e.contains(&format!("{}:1:", path.display())), "{e}");
+    }
 }

@@ -167,7 +167,7 @@ pub fn per_person(path: &Path, rows: &[&Row]) -> Result<(), PlotError> {
         for c in Condition::ALL {
             let points: Vec<(f64, f64)> = rows
                 .iter()
-                .filter(|r| r.condition == c.name())
+                .filter(|r| r.condition == c)
                 .filter_map(|r| value(r).map(|v| (r.comfortable_speed_mps, v)))
                 .collect();
             if points.is_empty() {

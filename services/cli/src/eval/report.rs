@@ -19,6 +19,8 @@ pub struct Cell {
     pub contacts: u64,
     /// Stalls in all.
     pub stalls: u64,
+    /// Walks abandoned after standing still ([`super::walk::Ended::Stalled`]).
+    pub abandoned: usize,
     /// Median over walks of the pace ratio.
     pub pace_median: Option<f64>,
     /// The worst pace ratio: farthest from 1.
@@ -64,6 +66,10 @@ pub fn cell<'a>(rows: impl Iterator<Item = &'a Row>) -> Cell {
             .map(|r| r.robot_contacts + r.person_contacts)
             .sum(),
         stalls: rows.iter().map(|r| r.stalls).sum(),
+        abandoned: rows
+            .iter()
+            .filter(|r| r.ended == super::walk::Ended::Stalled)
+            .count(),
         pace_median: median(paces.clone()),
         pace_worst: paces
             .iter()
@@ -88,9 +94,7 @@ pub fn best_baseline(rows: &[Row]) -> Option<Condition> {
         .filter(|c| !c.adapts())
         .filter_map(|c| {
             cell(rows.iter().filter(|r| {
-                r.condition == c.name()
-                    && r.group == Group::HeldOut.name()
-                    && r.route.starts_with("hall/")
+                r.condition == c && r.group == Group::HeldOut && r.route.starts_with("hall/")
             }))
             .distance_std_median_m
             .map(|s| (c, s))
@@ -107,8 +111,23 @@ pub fn markdown(info: &RunInfo, rows: &[Row], figures: &[super::Figure]) -> Stri
         md,
         "Every figure here is from the simulation: simulated people, robot and leash. Produced by \
          `{}` (bvip {}), base seed {}, {} walks on {} threads in {:.0} s of wall time ({:.0} simulated \
-         seconds).\n",
-        info.command, info.version, info.seed, info.walks, info.jobs, info.wall_s, info.simulated_s
+         seconds){}.\n",
+        info.command,
+        info.version,
+        info.seed,
+        info.walks,
+        info.jobs,
+        info.wall_s,
+        info.simulated_s,
+        if info.resumed > 0 {
+            format!(
+                "; {} of the walks were kept from an earlier run cut short (`--resume`), whose time \
+                 is not counted",
+                info.resumed
+            )
+        } else {
+            String::new()
+        }
     );
     if !info.failed.is_empty() {
         let _ = writeln!(md, "Walks that could not run:\n");
@@ -121,8 +140,10 @@ pub fn markdown(info: &RunInfo, rows: &[Row], figures: &[super::Figure]) -> Stri
         md,
         "Pace ratio: the person's median speed on straight stretches over their comfortable speed; \
          the worst is the one farthest from 1. Distance std: the standard deviation of the \
-         robot–person distance over the walk. A stall: no 0.5 m of progress in 10 s. `fixed-pace` \
+         robot–person distance over the walk. A stall: the person moved less than 0.5 m in 10 s; a walk \
+         is abandoned (`abandoned`) when they have not in {:.0} s. `fixed-pace` \
          spaces the waypoints at {:.2} m/s for everyone (the volunteers' mean comfortable speed).\n",
+        super::walk::ABANDON_STILL_S,
         info.fixed_pace_mps
     );
 
@@ -134,24 +155,27 @@ pub fn markdown(info: &RunInfo, rows: &[Row], figures: &[super::Figure]) -> Stri
         let _ = writeln!(md, "## {kind}\n");
         let _ = writeln!(
             md,
-            "| condition | group | walks | reached | with contact | contacts | stalls | pace median | \
+            "| condition | group | walks | reached | with contact | contacts | stalls | abandoned | pace median | \
              pace worst | dist. std median (m) | dist. std worst (m) | tension p99 median (N) | \
              \\|dF/dt\\| p99 median (N/s) |"
         );
-        let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+        let _ = writeln!(
+            md,
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+        );
         for condition in Condition::ALL {
             for group in [Group::Volunteers, Group::HeldOut] {
                 let c = cell(
                     rows.iter()
                         .copied()
-                        .filter(|r| r.condition == condition.name() && r.group == group.name()),
+                        .filter(|r| r.condition == condition && r.group == group),
                 );
                 if c.walks == 0 {
                     continue;
                 }
                 let _ = writeln!(
                     md,
-                    "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                    "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
                     condition.name(),
                     group.name(),
                     c.walks,
@@ -159,6 +183,7 @@ pub fn markdown(info: &RunInfo, rows: &[Row], figures: &[super::Figure]) -> Stri
                     c.with_contact,
                     c.contacts,
                     c.stalls,
+                    c.abandoned,
                     f(c.pace_median, 2),
                     f(c.pace_worst, 2),
                     f(c.distance_std_median_m, 3),
@@ -195,15 +220,9 @@ fn comparison(rows: &[Row]) -> String {
     let mut md = String::new();
     let hall: Vec<&Row> = rows
         .iter()
-        .filter(|r| r.route.starts_with("hall/") && r.group == Group::HeldOut.name())
+        .filter(|r| r.route.starts_with("hall/") && r.group == Group::HeldOut)
         .collect();
-    let of = |c: Condition| {
-        cell(
-            hall.iter()
-                .copied()
-                .filter(move |r| r.condition == c.name()),
-        )
-    };
+    let of = |c: Condition| cell(hall.iter().copied().filter(move |r| r.condition == c));
     let adaptive = of(Condition::Adaptive);
     if adaptive.walks == 0 {
         return md;
@@ -267,39 +286,7 @@ mod tests {
     use super::*;
 
     fn row(condition: Condition, pace: f64, std: f64) -> Row {
-        Row {
-            condition: condition.name(),
-            group: Group::HeldOut.name(),
-            person: "h01".into(),
-            comfortable_speed_mps: 1.0,
-            route: "hall/straight".into(),
-            map: "straight hall".into(),
-            route_length_m: 16.0,
-            route_turns: 0,
-            route_narrowest_m: 8.0,
-            seed: 1,
-            reached: true,
-            time_s: 20.0,
-            final_distance_to_goal_m: 0.4,
-            robot_contacts: 0,
-            person_contacts: 0,
-            stalls: 0,
-            longest_still_s: 1.0,
-            pace_ratio: Some(pace),
-            distance_mean_m: 1.2,
-            distance_std_m: std,
-            speed_difference_mean_mps: 0.05,
-            tension_mean_n: 6.0,
-            tension_p99_n: 8.0,
-            tension_rate_p99_nps: 30.0,
-            interventions: 0,
-            fallbacks: 0,
-            mpc_stops: 0,
-            mpc_period_p50_ms: Some(3.0),
-            simulated_s: 20.0,
-            wall_s: 5.0,
-            refused: String::new(),
-        }
+        crate::eval::test_row(condition, pace, std)
     }
 
     #[test]
@@ -310,7 +297,7 @@ mod tests {
             row(Condition::FixedPace, 0.80, 0.20),
             row(Condition::FixedTension, 0.99, 0.03),
         ];
-        let c = cell(rows.iter().filter(|r| r.condition == "adaptive"));
+        let c = cell(rows.iter().filter(|r| r.condition == Condition::Adaptive));
         assert_eq!(c.pace_worst, Some(1.08));
         assert_eq!(c.distance_std_median_m, Some(0.045));
         let info = RunInfo {
@@ -319,6 +306,7 @@ mod tests {
             seed: 1,
             walks: rows.len(),
             failed: vec![],
+            resumed: 0,
             jobs: 1,
             wall_s: 1.0,
             simulated_s: 80.0,

@@ -31,6 +31,10 @@ use crate::run_metrics::{RunMetrics, Summary};
 const EPOCH_NS: u64 = 1_000_000_000;
 /// The robot's id in the stamps.
 const ROBOT_ID: &str = "eval";
+/// A walk is abandoned when the person has not moved [`crate::run_metrics::STALL_PROGRESS_M`] in this
+/// long, s: three stalls' worth. A pair that still is stuck, as an operator beside a real pair would
+/// judge; walking on to the time limit would only spend compute on the same outcome.
+pub const ABANDON_STILL_S: f64 = 30.0;
 
 /// Who guides: the MPC (with a given HMP and RDM) or the model-free follower.
 #[derive(Debug, Clone, PartialEq)]
@@ -79,7 +83,7 @@ pub struct WalkSpec {
 }
 
 /// One moment of a walk, from the simulator's truth.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct TraceSample {
     /// Time since the start, s.
     pub t_s: f64,
@@ -97,9 +101,23 @@ pub struct TraceSample {
     pub tension_n: f64,
 }
 
+/// Why a walk ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Ended {
+    /// The person reached the goal.
+    Goal,
+    /// The time limit passed.
+    TimeLimit,
+    /// The person stood still for [`ABANDON_STILL_S`].
+    Stalled,
+}
+
 /// What a walk gave.
 #[derive(Debug, Clone)]
 pub struct WalkResult {
+    /// Why it ended.
+    pub ended: Ended,
     /// The same summary as `bvip up`'s.
     pub summary: Summary,
     /// Simulated seconds walked.
@@ -275,7 +293,16 @@ pub fn run(spec: &WalkSpec) -> Result<WalkResult, WalkError> {
     let mut measured_tension_n = 0.0;
     let steps = (spec.max_time_s / rates.tick_s).ceil() as u64;
     let mut k = 0;
-    while k < steps && !metrics.reached() {
+    let mut ended = Ended::TimeLimit;
+    while k < steps {
+        if metrics.reached() {
+            ended = Ended::Goal;
+            break;
+        }
+        if metrics.still_for_s() >= ABANDON_STILL_S {
+            ended = Ended::Stalled;
+            break;
+        }
         let now_ns = EPOCH_NS + k * tick_ns;
         let now_s = now_ns as f64 * 1e-9;
         while commands.front().is_some_and(|(due, _)| *due <= now_ns) {
@@ -451,7 +478,11 @@ pub fn run(spec: &WalkSpec) -> Result<WalkResult, WalkError> {
         }
         k += 1;
     }
+    if ended == Ended::TimeLimit && metrics.reached() {
+        ended = Ended::Goal;
+    }
     Ok(WalkResult {
+        ended,
         summary: metrics.summary(&BTreeMap::new()),
         simulated_s: k as f64 * rates.tick_s,
         trace,
@@ -544,6 +575,26 @@ mod tests {
             other.seed = 4;
             assert_ne!(simulated(&a), simulated(&run(&other).unwrap()), "{guide:?}");
         }
+    }
+
+    #[test]
+    fn a_person_left_standing_ends_the_walk_as_stalled() {
+        // Without a pull the person never sets off (their threshold is above 0 N).
+        let still = FollowerConfig {
+            tension_n: 0.0,
+            max_speed_mps: 0.0,
+            ..FollowerConfig::default()
+        };
+        let r = run(&spec(Guide::Follower(still), "h10")).unwrap();
+        assert_eq!(r.ended, Ended::Stalled, "{:?}", r.summary);
+        assert!(!r.summary.reached_goal);
+        assert!(
+            (ABANDON_STILL_S..ABANDON_STILL_S + 2.0).contains(&r.simulated_s),
+            "ended after {} s",
+            r.simulated_s
+        );
+        let moving = run(&spec(Guide::Follower(FollowerConfig::default()), "h10")).unwrap();
+        assert_eq!(moving.ended, Ended::Goal);
     }
 
     #[test]
