@@ -32,4 +32,7 @@ fn the_deploy_config_holds_every_documented_default() {
     holds_defaults::<bvip_mpc::Config>("mpc")
         .validate()
         .unwrap();
+    holds_defaults::<bvip_gateway::Config>("gateway")
+        .validate()
+        .unwrap();
 }

@@ -3,7 +3,7 @@
 
 use std::time::{Duration, Instant};
 
-use bvip_system_tests::{Proc, router};
+use bvip_system_tests::{Proc, bin, router};
 
 #[test]
 fn the_robot_stops_safely_when_its_commander_dies() {
@@ -221,4 +221,46 @@ fn garbage_on_every_command_topic_does_not_stop_the_gateway() {
         }
         session.close().await.unwrap();
     });
+}
+
+#[test]
+fn a_limit_the_gateway_cannot_enforce_stops_it_at_start_by_name() {
+    let (_router, endpoint) = router();
+    for (var, value, key) in [
+        (
+            "BVIP_GATEWAY__LIMITS__MAX_VX_MPS",
+            "-1.0",
+            "gateway.limits.max_vx_mps",
+        ),
+        (
+            "BVIP_GATEWAY__LIMITS__HOLD_TENSION_N",
+            "30.0",
+            "gateway.limits.hold_tension_n",
+        ),
+    ] {
+        let mut child = std::process::Command::new(bin("bvip-gateway"))
+            .args(["--connect", &endpoint])
+            .env("RUST_LOG", "warn")
+            .env(var, value)
+            .stdin(std::process::Stdio::null())
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .expect("bvip-gateway starts");
+        let deadline = Instant::now() + Duration::from_secs(30);
+        let status = loop {
+            if let Some(status) = child.try_wait().unwrap() {
+                break status;
+            }
+            if Instant::now() > deadline {
+                let _ = child.kill();
+                panic!("{var}={value}: the gateway kept running");
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        };
+        let mut stderr = String::new();
+        std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut stderr).unwrap();
+        assert!(!status.success(), "{var}={value}: {status}");
+        assert!(stderr.contains(key), "{var}={value}: {stderr}");
+    }
 }

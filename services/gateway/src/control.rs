@@ -69,6 +69,12 @@ pub enum SafetyEvent {
         /// Age of the newest velocity command at rest, s.
         command_age_s: f64,
     },
+    /// A driver or sensor failed on every tick for `failing_for_s`: a fault stop, latched until an
+    /// e-stop reset (the failures are in `status/gateway`'s `faults`).
+    FaultStop {
+        /// How long it had been failing, s.
+        failing_for_s: f64,
+    },
     /// Fresh commands again, after `stopped_s` under the deadman stop.
     Resumed {
         /// Time from the start of braking to the first fresh command, s.
@@ -119,7 +125,17 @@ pub struct ControlLoop<B: Backend> {
     events: Vec<SafetyEvent>,
     /// The twist passed to the drivers in the previous tick.
     last_twist: crate::driver::Twist,
+    /// When the previous tick ran.
+    last_tick_ns: Option<u64>,
+    /// The motor current of the previous tick, A.
+    last_current_a: f64,
+    /// Since when some driver or sensor has failed on every tick.
+    failing_since_ns: Option<u64>,
 }
+
+/// The longest time one tick's rate limits and tension loop integrate over, s: a control thread that
+/// stalled longer than this does not earn a bigger step than that.
+const MAX_TICK_DT_S: f64 = 0.05;
 
 impl<B: Backend> ControlLoop<B> {
     /// A loop over `backend` for `robot_id`.
@@ -147,6 +163,9 @@ impl<B: Backend> ControlLoop<B> {
             deadman: None,
             events: Vec::new(),
             last_twist: Default::default(),
+            last_tick_ns: None,
+            last_current_a: 0.0,
+            failing_since_ns: None,
         }
     }
 
@@ -187,7 +206,13 @@ impl<B: Backend> ControlLoop<B> {
 
     /// One tick at `now_ns`: safety, drivers, tension loop; appends what to publish to `out`.
     pub fn tick(&mut self, now_ns: u64, out: &mut Vec<Outgoing>) {
-        let output = self.safety.tick(now_ns, self.rates.tick_s);
+        // Rate limits and the tension loop act over the time that really passed: a late tick is a
+        // longer step (up to MAX_TICK_DT_S), a repeated stamp none.
+        let dt_s = self.last_tick_ns.map_or(self.rates.tick_s, |last| {
+            (now_ns.saturating_sub(last) as f64 * 1e-9).min(MAX_TICK_DT_S)
+        });
+        self.last_tick_ns = Some(now_ns);
+        let output = self.safety.tick(now_ns, dt_s);
         self.faults.clear();
         if let Err(e) = self.backend.send_velocity(output.twist) {
             self.faults.push(e.to_string());
@@ -197,9 +222,13 @@ impl<B: Backend> ControlLoop<B> {
             Ok(l) => self.measured_tension_n = l.tension_n,
             Err(e) => self.faults.push(e.to_string()),
         }
-        let current =
+        let current = if dt_s > 0.0 {
             self.tension
-                .step(output.tension_n, self.measured_tension_n, self.rates.tick_s);
+                .step(output.tension_n, self.measured_tension_n, dt_s)
+        } else {
+            self.last_current_a
+        };
+        self.last_current_a = current;
         if let Err(e) = self.backend.set_current(current, output.length_m) {
             self.faults.push(e.to_string());
         }
@@ -208,8 +237,32 @@ impl<B: Backend> ControlLoop<B> {
         }
         self.ticks += 1;
 
-        if self.ticks.is_multiple_of(self.rates.sensor_every) {
-            if let Ok(o) = self.backend.read_odometry() {
+        let sensing = self.ticks.is_multiple_of(self.rates.sensor_every);
+        let odometry = if sensing {
+            let o = self.backend.read_odometry();
+            if let Err(e) = &o {
+                self.faults.push(e.to_string());
+            }
+            o.ok()
+        } else {
+            None
+        };
+        // A fault that lasts (every tick failing for the fault timeout) latches a fault stop; one missed
+        // read does not.
+        if self.faults.is_empty() {
+            self.failing_since_ns = None;
+        } else {
+            let since = *self.failing_since_ns.get_or_insert(now_ns);
+            let failing_for_s = now_ns.saturating_sub(since) as f64 * 1e-9;
+            if failing_for_s >= self.safety.limits().fault_timeout_s && !self.safety.fault_latched()
+            {
+                self.safety.on_fault();
+                self.events.push(SafetyEvent::FaultStop { failing_for_s });
+            }
+        }
+
+        if sensing {
+            if let Some(o) = odometry {
                 out.push(Outgoing::Odometry(msgs::RobotState {
                     header: Some(self.odom_stamper.stamp_at(now_ns)),
                     pose: Some(o.pose.into()),
@@ -309,6 +362,192 @@ mod tests {
             Rates::default(),
             "t",
         )
+    }
+
+    /// The simulation with a leash sensor that fails on the ticks `failing` says.
+    struct Flaky {
+        sim: SimBackend,
+        tick: u64,
+        failing: fn(u64) -> bool,
+    }
+
+    impl crate::driver::QuadrupedDriver for Flaky {
+        fn send_velocity(&mut self, twist: crate::driver::Twist) -> Result<(), DriverError> {
+            self.sim.send_velocity(twist)
+        }
+        fn read_odometry(&mut self) -> Result<crate::driver::Odometry, DriverError> {
+            self.sim.read_odometry()
+        }
+    }
+
+    impl crate::driver::LeashDriver for Flaky {
+        fn set_current(&mut self, current_a: f64, max_length_m: f64) -> Result<(), DriverError> {
+            self.sim.set_current(current_a, max_length_m)
+        }
+        fn read(&mut self) -> Result<crate::driver::LeashReading, DriverError> {
+            if (self.failing)(self.tick) {
+                return Err(DriverError::Timeout {
+                    device: "leash",
+                    timeout_ms: 2,
+                });
+            }
+            self.sim.read()
+        }
+    }
+
+    impl Backend for Flaky {
+        fn name(&self) -> &'static str {
+            "flaky"
+        }
+        fn advance(&mut self) -> Result<(), DriverError> {
+            self.tick += 1;
+            self.sim.advance()
+        }
+    }
+
+    #[test]
+    fn a_lasting_sensor_fault_latches_a_braking_stop_until_reset() {
+        let sim = sim_loop().backend;
+        // The leash sensor misses 10 ticks at 1 s (20 ms: not a fault), then fails for good at 2 s.
+        let backend = Flaky {
+            sim,
+            tick: 0,
+            failing: |t| (500..510).contains(&t) || t >= 1000,
+        };
+        let limits = Limits::default();
+        let mut control = ControlLoop::new(
+            backend,
+            limits.clone(),
+            TensionGains::default(),
+            Rates::default(),
+            "t",
+        );
+        let mut stamper = HeaderStamper::new("t", "");
+        let mut out = Vec::new();
+        let mut modes = Vec::new();
+        type Seen = Vec<(u64, i32, f64, f64)>;
+        let mut run =
+            |control: &mut ControlLoop<Flaky>, ticks: std::ops::Range<u64>, modes: &mut Seen| {
+                for tick in ticks {
+                    let now = 1_000 * MS + tick * 2 * MS;
+                    if tick % 10 == 0 {
+                        let c = Incoming::Velocity(msgs::VelocityCommand {
+                            header: Some(stamper.stamp_at(now)),
+                            twist: Some(msgs::Twist2D {
+                                vx: 0.5,
+                                vy: 0.0,
+                                wz: 0.0,
+                            }),
+                            ..Default::default()
+                        });
+                        control.command(&c, now);
+                    }
+                    control.tick(now, &mut out);
+                    let tension = out.drain(..).fold(None, |t, o| match o {
+                        Outgoing::Status(s) => Some(s.applied_tension_n),
+                        _ => t,
+                    });
+                    // Every tick: its mode, the twist passed to the drivers, the status's tension if any.
+                    modes.push((
+                        tick,
+                        control.last_mode as i32,
+                        control.last_twist.vx,
+                        tension.unwrap_or(f64::NAN),
+                    ));
+                }
+            };
+        run(&mut control, 0..1500, &mut modes);
+        assert!(
+            modes[10..1000]
+                .iter()
+                .all(|m| m.1 == GatewayMode::Active as i32),
+            "a 20 ms glitch is not a fault"
+        );
+        let fault = modes
+            .iter()
+            .find(|m| m.1 == GatewayMode::Fault as i32)
+            .copied()
+            .expect("a fault stop");
+        // Failing from tick 1000 (its read comes after the tick's advance): latched 25 ticks later.
+        assert!(
+            (1024..=1027).contains(&fault.0),
+            "fault stop at tick {}",
+            fault.0
+        );
+        // Braked at the e-stop's 2 m/s² from 0.5 m/s: at rest within 0.25 s, leash at its hold.
+        let rest = modes
+            .iter()
+            .find(|m| m.0 > fault.0 && m.2 == 0.0)
+            .copied()
+            .expect("at rest");
+        assert!(
+            rest.0 - fault.0 <= 130,
+            "at rest {} ticks later",
+            rest.0 - fault.0
+        );
+        let last = *modes.last().unwrap();
+        assert_eq!(
+            last.1,
+            GatewayMode::Fault as i32,
+            "commands do not release it"
+        );
+        let held = modes.iter().rev().find(|m| !m.3.is_nan()).unwrap();
+        assert!((held.3 - limits.hold_tension_n).abs() < 1e-9, "{held:?}");
+        assert_eq!(control.safety.count(msgs::InterventionReason::Fault), 1);
+        // The sensor comes back: still latched. A reset releases it to the fresh commands.
+        control.backend.failing = |_| false;
+        modes.clear();
+        run(&mut control, 1500..1600, &mut modes);
+        assert!(
+            modes.iter().all(|m| m.1 == GatewayMode::Fault as i32),
+            "{modes:?}"
+        );
+        control.command(
+            &Incoming::EStop(msgs::EStop {
+                reset: true,
+                ..Default::default()
+            }),
+            1_000 * MS + 1600 * 2 * MS,
+        );
+        run(&mut control, 1600..1700, &mut modes);
+        assert_eq!(
+            modes.last().unwrap().1,
+            GatewayMode::Active as i32,
+            "{modes:?}"
+        );
+    }
+
+    #[test]
+    fn rate_limits_follow_the_time_that_passed() {
+        // Ticks every 4 ms instead of 2: the 1 m/s² acceleration limit acts over real time.
+        let mut control = sim_loop();
+        let mut stamper = HeaderStamper::new("t", "");
+        let mut out = Vec::new();
+        let mut applied = Vec::new();
+        for tick in 0..50u64 {
+            let now = 1_000 * MS + tick * 4 * MS;
+            if tick % 5 == 0 {
+                let c = Incoming::Velocity(msgs::VelocityCommand {
+                    header: Some(stamper.stamp_at(now)),
+                    twist: Some(msgs::Twist2D {
+                        vx: 0.5,
+                        vy: 0.0,
+                        wz: 0.0,
+                    }),
+                    ..Default::default()
+                });
+                control.command(&c, now);
+            }
+            control.tick(now, &mut out);
+            for o in out.drain(..) {
+                if let Outgoing::Status(s) = o {
+                    applied.push(s.applied_twist.unwrap().vx);
+                }
+            }
+        }
+        // The first tick steps one tick period, the 49 after it 4 ms each: 0.198 m/s, not 0.1.
+        let vx = *applied.last().unwrap();
+        assert!((vx - 0.198).abs() < 1e-9, "{vx} m/s after {applied:?}");
     }
 
     #[test]

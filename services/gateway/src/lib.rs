@@ -32,6 +32,15 @@ pub struct Config {
     pub sim: SimSettings,
 }
 
+impl Config {
+    /// Refuses settings the gateway cannot enforce, naming the key: checked at start, so a bad limit
+    /// stops the process with its name instead of reaching the first command.
+    pub fn validate(&self) -> Result<(), bvip_types::InvalidSetting> {
+        self.limits.validate("gateway.limits")?;
+        self.tension.validate("gateway.tension")
+    }
+}
+
 /// Settings of the simulation backend. Every number it produces is simulated.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]

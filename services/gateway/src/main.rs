@@ -54,6 +54,7 @@ async fn main() -> anyhow::Result<()> {
     let (node, config) =
         bvip_node::start::<Config>(SERVICE, env!("CARGO_PKG_VERSION"), &cli.node).await?;
     let settings: Config = config.service;
+    settings.validate()?;
     let backend = settings
         .sim
         .backend()
@@ -153,7 +154,8 @@ fn run_loop(
     }
 }
 
-/// One log line per stage of a deadman stop (what the operator and the partition test read).
+/// One log line per stage of a deadman stop (what the operator and the partition test read) and per
+/// fault stop.
 fn log_safety_event(event: &SafetyEvent) {
     match *event {
         SafetyEvent::DeadmanBraking {
@@ -173,5 +175,9 @@ fn log_safety_event(event: &SafetyEvent) {
         SafetyEvent::Resumed { stopped_s } => {
             tracing::info!(stopped_s, "deadman: fresh commands, resuming")
         }
+        SafetyEvent::FaultStop { failing_for_s } => tracing::error!(
+            failing_for_ms = failing_for_s * 1e3,
+            "fault stop: a driver or sensor kept failing; braking, latched until an e-stop reset"
+        ),
     }
 }

@@ -4,10 +4,15 @@
 //! stops it at once (still at a bounded deceleration, so the person is not yanked) and latches until reset.
 //!
 //! Time is the gateway's own monotonic clock (`now_ns`). Command stamps come from another host's clock, so
-//! their age is judged relative to the fastest delivery seen from that stream (the smallest
-//! receive-minus-stamp so far), which makes "stale" mean "delayed more than usual" on any clock.
+//! their age is judged relative to a baseline of that stream's delivery: the smallest
+//! receive-minus-stamp seen, which makes "stale" mean "delayed more than usual" on any clock. Two
+//! clocks drift apart (crystals: tens of ppm each), so the baseline may also rise, at most
+//! [`Limits::max_clock_drift_ppm`] of the time elapsed: a drifting clock never turns fresh commands
+//! stale, while a command delayed past the limit still is (a delay that persists is taken for drift
+//! only after `extra / rate`, 500 s for 0.1 s at 200 ppm).
 
 use bvip_msgs::{self as msgs, GatewayMode, InterventionReason};
+use bvip_types::InvalidSetting;
 
 /// Limits of the safety layer. Defaults with reasons; all in SI units.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -47,6 +52,12 @@ pub struct Limits {
     pub command_timeout_s: f64,
     /// A command delayed this much more than the stream's fastest delivery is stale, s (0.2).
     pub max_extra_delay_s: f64,
+    /// A driver or sensor failing for this long latches a fault stop, s (0.05: 25 ticks; a single
+    /// missed read is not a fault).
+    pub fault_timeout_s: f64,
+    /// Fastest relative drift of the commanding host's clock the staleness baseline follows, ppm (200:
+    /// twice the worst two crystals of ±50 ppm give).
+    pub max_clock_drift_ppm: f64,
 }
 
 impl Default for Limits {
@@ -69,7 +80,79 @@ impl Default for Limits {
             max_length_m: 2.0,
             command_timeout_s: 0.15,
             max_extra_delay_s: 0.2,
+            fault_timeout_s: 0.05,
+            max_clock_drift_ppm: 200.0,
         }
+    }
+}
+
+impl Limits {
+    /// Refuses limits the layer cannot enforce (a NaN, a negative speed limit, an empty length range,
+    /// a deadman that never fires), naming the key under `table` (`gateway.limits`).
+    pub fn validate(&self, table: &str) -> Result<(), InvalidSetting> {
+        let key = |name: &str| format!("{table}.{name}");
+        let positive = [
+            ("max_vx_mps", self.max_vx_mps),
+            ("max_vy_mps", self.max_vy_mps),
+            ("max_wz_radps", self.max_wz_radps),
+            ("max_accel_x_mps2", self.max_accel_x_mps2),
+            ("max_accel_y_mps2", self.max_accel_y_mps2),
+            ("max_accel_wz_radps2", self.max_accel_wz_radps2),
+            ("brake_decel_mps2", self.brake_decel_mps2),
+            ("estop_decel_mps2", self.estop_decel_mps2),
+            ("brake_decel_wz_radps2", self.brake_decel_wz_radps2),
+            ("max_tension_n", self.max_tension_n),
+            ("max_tension_rate_nps", self.max_tension_rate_nps),
+            ("min_length_m", self.min_length_m),
+            ("command_timeout_s", self.command_timeout_s),
+            ("max_extra_delay_s", self.max_extra_delay_s),
+            ("fault_timeout_s", self.fault_timeout_s),
+        ];
+        for (name, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(InvalidSetting::new(
+                    key(name),
+                    v,
+                    "must be a positive finite number",
+                ));
+            }
+        }
+        if !(self.reject_factor.is_finite() && self.reject_factor >= 1.0) {
+            return Err(InvalidSetting::new(
+                key("reject_factor"),
+                self.reject_factor,
+                "must be at least 1 (commands within the limits are never rejected)",
+            ));
+        }
+        if !(self.hold_tension_n.is_finite()
+            && (0.0..=self.max_tension_n).contains(&self.hold_tension_n))
+        {
+            return Err(InvalidSetting::new(
+                key("hold_tension_n"),
+                self.hold_tension_n,
+                format!(
+                    "must be within 0..={} N (max_tension_n)",
+                    self.max_tension_n
+                ),
+            ));
+        }
+        if !(self.max_length_m.is_finite() && self.max_length_m > self.min_length_m) {
+            return Err(InvalidSetting::new(
+                key("max_length_m"),
+                self.max_length_m,
+                format!("must be above min_length_m ({} m)", self.min_length_m),
+            ));
+        }
+        if !(self.max_clock_drift_ppm.is_finite()
+            && (0.0..=10_000.0).contains(&self.max_clock_drift_ppm))
+        {
+            return Err(InvalidSetting::new(
+                key("max_clock_drift_ppm"),
+                self.max_clock_drift_ppm,
+                "must be within 0..=10000 ppm",
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -93,8 +176,9 @@ pub struct Output {
 struct Stream {
     last_stamp_ns: Option<u64>,
     last_seq: u64,
-    /// Smallest (receive - stamp) seen, ns, as a signed offset between the clocks.
-    min_offset_ns: Option<i128>,
+    /// The usual (receive - stamp), ns, a signed offset between the clocks: the smallest seen, risen
+    /// since by at most the drift allowance; and when it was last set (receive time).
+    baseline_ns: Option<(i128, u64)>,
     /// When the newest accepted command arrived, and how long it may be applied.
     accepted_at_ns: Option<u64>,
     valid_for_ns: u64,
@@ -114,7 +198,7 @@ impl Stream {
         // differ from the previous one's.
         if header.seq == 1 && self.last_stamp_ns != Some(stamp) {
             self.last_stamp_ns = None;
-            self.min_offset_ns = None;
+            self.baseline_ns = None;
         }
         if let Some(last) = self.last_stamp_ns
             && (stamp < last || (stamp == last && header.seq <= self.last_seq))
@@ -122,11 +206,22 @@ impl Stream {
             return Err(InterventionReason::OutOfOrderRejected);
         }
         let offset = i128::from(now_ns) - i128::from(stamp);
-        let fastest = self.min_offset_ns.map_or(offset, |m| m.min(offset));
-        if (offset - fastest) as f64 * 1e-9 > limits.max_extra_delay_s {
+        // A faster delivery lowers the baseline at once; a slower one raises it by at most the drift
+        // the elapsed time allows.
+        let baseline = match self.baseline_ns {
+            None => offset,
+            Some((b, _)) if offset <= b => offset,
+            Some((b, at_ns)) => {
+                let allowance_ns = (now_ns.saturating_sub(at_ns) as f64
+                    * limits.max_clock_drift_ppm
+                    * 1e-6) as i128;
+                b + (offset - b).min(allowance_ns)
+            }
+        };
+        if (offset - baseline) as f64 * 1e-9 > limits.max_extra_delay_s {
             return Err(InterventionReason::StaleRejected);
         }
-        self.min_offset_ns = Some(fastest);
+        self.baseline_ns = Some((baseline, now_ns));
         self.last_stamp_ns = Some(stamp);
         self.last_seq = header.seq;
         self.accepted_at_ns = Some(now_ns);
@@ -161,13 +256,17 @@ pub struct SafetyLayer {
     commanded_length_m: f64,
     output: Output,
     estop_latched: bool,
+    fault_latched: bool,
     ever_commanded: bool,
-    counts: [u64; 11],
+    counts: [u64; REASONS],
     limits_hit: Vec<&'static str>,
 }
 
+/// One more than the highest intervention reason.
+const REASONS: usize = InterventionReason::Fault as usize + 1;
+
 fn count_index(reason: InterventionReason) -> usize {
-    (reason as i32).clamp(0, 10) as usize
+    (reason as i32).clamp(0, REASONS as i32 - 1) as usize
 }
 
 impl SafetyLayer {
@@ -188,8 +287,9 @@ impl SafetyLayer {
             commanded_tension_n: 0.0,
             output,
             estop_latched: false,
+            fault_latched: false,
             ever_commanded: false,
-            counts: [0; 11],
+            counts: [0; REASONS],
             limits_hit: Vec::new(),
         }
     }
@@ -295,7 +395,26 @@ impl SafetyLayer {
         Ok(())
     }
 
-    /// Engages (latched) or resets the e-stop.
+    /// Latches a fault stop: a driver or sensor has failed for too long. The robot brakes at the
+    /// e-stop's deceleration and the leash holds, until an e-stop reset.
+    pub fn on_fault(&mut self) {
+        if !self.fault_latched {
+            self.intervene(InterventionReason::Fault);
+        }
+        self.fault_latched = true;
+    }
+
+    /// The limits it enforces.
+    pub fn limits(&self) -> &Limits {
+        &self.limits
+    }
+
+    /// True while a fault stop is latched.
+    pub fn fault_latched(&self) -> bool {
+        self.fault_latched
+    }
+
+    /// Engages (latched) or resets the e-stop; a reset also clears a latched fault stop.
     pub fn on_estop(&mut self, estop: &msgs::EStop) {
         if estop.engage {
             if !self.estop_latched {
@@ -304,6 +423,7 @@ impl SafetyLayer {
             self.estop_latched = true;
         } else if estop.reset {
             self.estop_latched = false;
+            self.fault_latched = false;
             // After a reset the robot waits for a fresh command; old ones are not resumed.
             self.velocity.accepted_at_ns = None;
             self.leash.accepted_at_ns = None;
@@ -323,6 +443,12 @@ impl SafetyLayer {
         let (mode, target, decel) = if self.estop_latched {
             (
                 GatewayMode::Estop,
+                Twist::default(),
+                Some(l.estop_decel_mps2),
+            )
+        } else if self.fault_latched {
+            (
+                GatewayMode::Fault,
                 Twist::default(),
                 Some(l.estop_decel_mps2),
             )
@@ -389,7 +515,7 @@ impl SafetyLayer {
 
     /// Interventions per reason since start.
     pub fn interventions(&self) -> Vec<msgs::InterventionCount> {
-        (1..11)
+        (1..REASONS)
             .filter_map(|i| {
                 let reason = InterventionReason::try_from(i as i32).ok()?;
                 Some(msgs::InterventionCount {
@@ -630,5 +756,88 @@ mod tests {
         // A restarted publisher (seq 1) is accepted even with an older clock.
         other.on_velocity(&vel(1, 5 * MS, 0.3), 200 * MS).unwrap();
         assert!(s.interventions().iter().any(|c| c.count > 0));
+    }
+
+    /// Two simulated hours of commands at 50 Hz from a host whose clock drifts `ppm` against the
+    /// gateway's, delivered 1-6 ms late; the stale rejections.
+    fn drifting(ppm: f64, late_at_s: Option<f64>) -> (u64, u64) {
+        let mut s = SafetyLayer::new(Limits::default());
+        let (mut stale, mut late_stale) = (0, 0);
+        let period_ns = 20 * MS;
+        let mut seq = 0;
+        for k in 0..(2 * 3600 * 50u64) {
+            let sent_ns = 1_000 * MS + k * period_ns;
+            // Delivery jitter from a cheap deterministic sequence.
+            let jitter_ns = MS + (k * 7919 % 5) * MS;
+            let mut received_ns = sent_ns + jitter_ns;
+            let is_late = late_at_s.is_some_and(|t| k == (t * 50.0) as u64);
+            if is_late {
+                received_ns += 300 * MS;
+            }
+            // The other clock: its own start, drifting against the gateway's.
+            let stamp_ns = 7_000_000 * MS + (sent_ns as f64 * (1.0 + ppm * 1e-6)) as u64;
+            seq += 1;
+            if let Err(r) = s.on_velocity(&vel(seq, stamp_ns, 0.3), received_ns) {
+                assert_eq!(r, InterventionReason::StaleRejected);
+                if is_late {
+                    late_stale += 1;
+                } else {
+                    stale += 1;
+                }
+            }
+        }
+        (stale, late_stale)
+    }
+
+    #[test]
+    fn clocks_drifting_100_ppm_for_two_hours_give_no_false_stale() {
+        for ppm in [100.0, -100.0, 20.0] {
+            assert_eq!(drifting(ppm, None), (0, 0), "{ppm} ppm");
+        }
+        // Without the allowance a 100 ppm drift crosses the 0.2 s limit after about 33 minutes.
+        let fixed = Limits {
+            max_clock_drift_ppm: 0.0,
+            ..Limits::default()
+        };
+        let mut s = SafetyLayer::new(fixed);
+        let mut first_stale_s = None;
+        for k in 1..(2 * 3600 * 50u64) {
+            let t = 1_000 * MS + k * 20 * MS;
+            let stamp = (t as f64 * (1.0 - 100e-6)) as u64;
+            if s.on_velocity(&vel(k, stamp, 0.3), t + MS).is_err() {
+                first_stale_s = Some(k as f64 / 50.0);
+                break;
+            }
+        }
+        let first = first_stale_s.expect("a fixed baseline turns stale");
+        assert!((1900.0..2100.0).contains(&first), "{first} s");
+    }
+
+    #[test]
+    fn a_command_really_late_is_stale_after_an_hour_of_drift() {
+        for ppm in [100.0, -100.0] {
+            assert_eq!(drifting(ppm, Some(3600.0)), (0, 1), "{ppm} ppm");
+        }
+    }
+
+    #[test]
+    fn limits_that_cannot_be_enforced_are_refused_by_name() {
+        assert_eq!(Limits::default().validate("gateway.limits"), Ok(()));
+        type Spoil = fn(&mut Limits);
+        let cases: [(&str, Spoil); 7] = [
+            ("max_vx_mps", |l| l.max_vx_mps = -1.0),
+            ("brake_decel_mps2", |l| l.brake_decel_mps2 = f64::NAN),
+            ("command_timeout_s", |l| l.command_timeout_s = f64::INFINITY),
+            ("max_length_m", |l| l.min_length_m = 3.0),
+            ("hold_tension_n", |l| l.hold_tension_n = 30.0),
+            ("reject_factor", |l| l.reject_factor = 0.5),
+            ("max_clock_drift_ppm", |l| l.max_clock_drift_ppm = -1.0),
+        ];
+        for (name, spoil) in cases {
+            let mut l = Limits::default();
+            spoil(&mut l);
+            let e = l.validate("gateway.limits").expect_err(name);
+            assert_eq!(e.key, format!("gateway.limits.{name}"), "{e}");
+        }
     }
 }

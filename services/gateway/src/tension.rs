@@ -32,6 +32,41 @@ impl Default for TensionGains {
     }
 }
 
+impl TensionGains {
+    /// Refuses gains the loop cannot run with, naming the key under `table` (`gateway.tension`).
+    pub fn validate(&self, table: &str) -> Result<(), bvip_types::InvalidSetting> {
+        use bvip_types::InvalidSetting;
+        for (name, v) in [
+            ("kp_a_per_n", self.kp_a_per_n),
+            ("ki_a_per_ns", self.ki_a_per_ns),
+            ("feedforward_a_per_n", self.feedforward_a_per_n),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(InvalidSetting::new(
+                    format!("{table}.{name}"),
+                    v,
+                    "must be zero or positive",
+                ));
+            }
+        }
+        if !(self.max_current_a.is_finite() && self.max_current_a > 0.0) {
+            return Err(InvalidSetting::new(
+                format!("{table}.max_current_a"),
+                self.max_current_a,
+                "must be a positive number of amperes",
+            ));
+        }
+        if !(self.min_current_a.is_finite() && self.min_current_a < self.max_current_a) {
+            return Err(InvalidSetting::new(
+                format!("{table}.min_current_a"),
+                self.min_current_a,
+                format!("must be below max_current_a ({} A)", self.max_current_a),
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// The loop's state.
 #[derive(Debug, Clone)]
 pub struct TensionLoop {
@@ -138,6 +173,27 @@ mod tests {
         let settled_at = settled_at.expect("settles");
         assert!(settled_at < 100, "settled after {settled_at} steps");
         assert!((measured - 8.0).abs() < 0.05, "{measured}");
+    }
+
+    #[test]
+    fn gains_the_loop_cannot_run_with_are_refused_by_name() {
+        assert_eq!(TensionGains::default().validate("gateway.tension"), Ok(()));
+        let g = TensionGains {
+            ki_a_per_ns: f64::NAN,
+            ..TensionGains::default()
+        };
+        assert_eq!(
+            g.validate("gateway.tension").unwrap_err().key,
+            "gateway.tension.ki_a_per_ns"
+        );
+        let g = TensionGains {
+            min_current_a: 6.0,
+            ..TensionGains::default()
+        };
+        assert_eq!(
+            g.validate("gateway.tension").unwrap_err().key,
+            "gateway.tension.min_current_a"
+        );
     }
 
     #[test]
