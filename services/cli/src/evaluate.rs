@@ -300,9 +300,10 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     // A walk of the grid in the journal is kept; the rest run. Entries of other grids are not used.
     let mut kept: Vec<Option<(eval::Row, Vec<eval::walk::TraceSample>)>> =
         planned.iter().map(|_| None).collect();
+    let keys: Vec<eval::WalkKey> = planned.iter().map(Planned::key).collect();
     for entry in earlier {
         let key = entry.row.key();
-        if let Some(i) = planned.iter().position(|p| p.key() == key)
+        if let Some(i) = keys.iter().position(|k| *k == key)
             && kept[i].is_none()
         {
             kept[i] = Some((entry.row, entry.trace));

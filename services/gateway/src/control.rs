@@ -364,6 +364,19 @@ mod tests {
         )
     }
 
+    /// A velocity command of 0.5 m/s straight ahead, stamped at `now_ns`.
+    fn forward(stamper: &mut HeaderStamper, now_ns: u64) -> Incoming {
+        Incoming::Velocity(msgs::VelocityCommand {
+            header: Some(stamper.stamp_at(now_ns)),
+            twist: Some(msgs::Twist2D {
+                vx: 0.5,
+                vy: 0.0,
+                wz: 0.0,
+            }),
+            ..Default::default()
+        })
+    }
+
     /// The simulation with a leash sensor that fails on the ticks `failing` says.
     struct Flaky {
         sim: SimBackend,
@@ -431,16 +444,7 @@ mod tests {
                 for tick in ticks {
                     let now = 1_000 * MS + tick * 2 * MS;
                     if tick % 10 == 0 {
-                        let c = Incoming::Velocity(msgs::VelocityCommand {
-                            header: Some(stamper.stamp_at(now)),
-                            twist: Some(msgs::Twist2D {
-                                vx: 0.5,
-                                vy: 0.0,
-                                wz: 0.0,
-                            }),
-                            ..Default::default()
-                        });
-                        control.command(&c, now);
+                        control.command(&forward(&mut stamper, now), now);
                     }
                     control.tick(now, &mut out);
                     let tension = out.drain(..).fold(None, |t, o| match o {
@@ -527,16 +531,7 @@ mod tests {
         for tick in 0..50u64 {
             let now = 1_000 * MS + tick * 4 * MS;
             if tick % 5 == 0 {
-                let c = Incoming::Velocity(msgs::VelocityCommand {
-                    header: Some(stamper.stamp_at(now)),
-                    twist: Some(msgs::Twist2D {
-                        vx: 0.5,
-                        vy: 0.0,
-                        wz: 0.0,
-                    }),
-                    ..Default::default()
-                });
-                control.command(&c, now);
+                control.command(&forward(&mut stamper, now), now);
             }
             control.tick(now, &mut out);
             for o in out.drain(..) {
@@ -554,17 +549,7 @@ mod tests {
     fn a_deadman_stop_is_reported_braking_at_rest_and_resumed() {
         let mut control = sim_loop();
         let mut stamper = HeaderStamper::new("t", "");
-        let mut command = |now_ns: u64| {
-            Incoming::Velocity(msgs::VelocityCommand {
-                header: Some(stamper.stamp_at(now_ns)),
-                twist: Some(msgs::Twist2D {
-                    vx: 0.5,
-                    vy: 0.0,
-                    wz: 0.0,
-                }),
-                ..Default::default()
-            })
-        };
+        let mut command = |now_ns: u64| forward(&mut stamper, now_ns);
         let mut out = Vec::new();
         let mut seen = Vec::new();
         // Commands at 50 Hz for 2 s, then none for 2 s, then again.
