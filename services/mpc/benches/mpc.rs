@@ -14,6 +14,7 @@ use bvip_models::contract::Task;
 use bvip_models::{Architecture, OnlinePredictor};
 use bvip_mpc::human::{HumanProblem, HumanWeights, OpenSpace, block_ranges, build, plan_from};
 use bvip_mpc::qp::{SolveLimits, solve_in};
+use bvip_types::{Point2, Vector2};
 
 const M: usize = bvip_msgs::defaults::HUMAN_HORIZON_STEPS;
 const BLOCKS: usize = 5;
@@ -60,14 +61,14 @@ fn main() {
     report.set_summary("hmp_tcn_linearise_us", &tcn_lin);
 
     let s = cnn.sensitivity(&exo, M, &[0, 1], &ranges).unwrap();
-    let waypoints: Vec<[f64; 2]> = (1..=M).map(|k| [0.02 * k as f64, 0.0]).collect();
-    let nominal = vec![[6.0, -0.5]; BLOCKS];
-    let offsets = vec![[1.2, -0.1]; BLOCKS];
+    let waypoints: Vec<Point2> = (1..=M).map(|k| Point2::new(0.02 * k as f64, 0.0)).collect();
+    let nominal = vec![Vector2::new(6.0, -0.5); BLOCKS];
+    let offsets = vec![Vector2::new(1.2, -0.1); BLOCKS];
     let problem = HumanProblem {
-        position: [0.0, 0.0],
+        position: Point2::origin(),
         waypoints: &waypoints,
-        force_now: [6.0, -0.5],
-        offset_now: [1.2, -0.1],
+        force_now: Vector2::new(6.0, -0.5),
+        offset_now: Vector2::new(1.2, -0.1),
         nominal_force: &nominal,
         nominal_offset: &offsets,
         velocities: &s.nominal,

@@ -4,6 +4,8 @@
 use bvip_grid::Grid;
 use bvip_grid::distance::clearance_m;
 
+use bvip_types::{Point2, Vector2};
+
 use crate::human::Clearance;
 
 /// Clearance of every cell of a map.
@@ -27,8 +29,8 @@ impl ClearanceField {
 }
 
 impl Clearance for ClearanceField {
-    fn nearest(&self, p: [f64; 2]) -> Option<(f64, [f64; 2])> {
-        let (col, row) = self.grid.cell_of(p[0], p[1]);
+    fn nearest(&self, p: Point2) -> Option<(f64, Vector2)> {
+        let (col, row) = self.grid.cell_of(p.x, p.y);
         // Off the map counts as touching an obstacle: the planners must not lead anyone there.
         let here = self.at(col, row).unwrap_or(0.0);
         if !here.is_finite() {
@@ -48,7 +50,7 @@ impl Clearance for ClearanceField {
         let yaw = self.grid.origin().yaw_rad;
         let (s, c) = yaw.sin_cos();
         let (ux, uy) = (gx / norm, gy / norm);
-        Some((here, [c * ux - s * uy, s * ux + c * uy]))
+        Some((here, Vector2::new(c * ux - s * uy, s * ux + c * uy)))
     }
 }
 
@@ -64,8 +66,8 @@ mod tests {
             grid.set(0, row, 100);
         }
         let field = ClearanceField::new(grid);
-        let (d, n) = field.nearest([1.05, 1.05]).unwrap();
+        let (d, n) = field.nearest(Point2::new(1.05, 1.05)).unwrap();
         assert!((d - 1.0).abs() < 1e-6, "{d}");
-        assert!((n[0] - 1.0).abs() < 1e-6 && n[1].abs() < 1e-6, "{n:?}");
+        assert!((n.x - 1.0).abs() < 1e-6 && n.y.abs() < 1e-6, "{n:?}");
     }
 }

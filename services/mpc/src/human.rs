@@ -24,13 +24,15 @@
 //!   nearest obstacle, as half-planes through it at the nominal positions, softened by σ. The robot
 //!   target is x̃_k + d_b (the predicted person plus the offset), so both rows constrain f and d.
 
+use bvip_types::{Point2, Vector2};
+
 use crate::quad::{Cost, Rows};
 
 /// Nearest obstacle queries for the clearance half-planes.
 pub trait Clearance {
     /// Distance to the nearest obstacle, m, and the unit direction from it to `p`; `None` when no
     /// obstacle is within the field's range.
-    fn nearest(&self, p: [f64; 2]) -> Option<(f64, [f64; 2])>;
+    fn nearest(&self, p: Point2) -> Option<(f64, Vector2)>;
 }
 
 /// Adds the clearance half-plane of `point` to `rows`: when an obstacle is nearer than `horizon_m`,
@@ -39,9 +41,9 @@ pub trait Clearance {
 pub fn clearance_row(
     rows: &mut Rows,
     clearance: &dyn Clearance,
-    point: [f64; 2],
+    point: Point2,
     horizon_m: f64,
-    row: impl FnOnce(f64, [f64; 2]) -> (Vec<(usize, f64)>, f64),
+    row: impl FnOnce(f64, Vector2) -> (Vec<(usize, f64)>, f64),
 ) {
     match clearance
         .nearest(point)
@@ -59,7 +61,7 @@ pub fn clearance_row(
 pub struct OpenSpace;
 
 impl Clearance for OpenSpace {
-    fn nearest(&self, _p: [f64; 2]) -> Option<(f64, [f64; 2])> {
+    fn nearest(&self, _p: Point2) -> Option<(f64, Vector2)> {
         None
     }
 }
@@ -147,17 +149,17 @@ impl Default for HumanWeights {
 #[derive(Debug, Clone)]
 pub struct HumanProblem<'a> {
     /// The person's position now, map frame, m.
-    pub position: [f64; 2],
+    pub position: Point2,
     /// Waypoints x*_1 .. x*_M, m.
-    pub waypoints: &'a [[f64; 2]],
+    pub waypoints: &'a [Point2],
     /// The force on the person now (−F e_l), N.
-    pub force_now: [f64; 2],
+    pub force_now: Vector2,
     /// The robot's offset from the person now (d = x_r − x_h), m.
-    pub offset_now: [f64; 2],
+    pub offset_now: Vector2,
     /// Nominal force per block, N.
-    pub nominal_force: &'a [[f64; 2]],
+    pub nominal_force: &'a [Vector2],
     /// Nominal robot offset per block, m.
-    pub nominal_offset: &'a [[f64; 2]],
+    pub nominal_offset: &'a [Vector2],
     /// The HMP rollout under the nominal forces: velocities v̄_1 .. v̄_M, m/s, row-major [M, 2].
     pub velocities: &'a [f32],
     /// Its sensitivity to each block's force: row-major [M × 2, B × 2].
@@ -170,15 +172,15 @@ pub struct HumanProblem<'a> {
 #[derive(Debug, Clone, PartialEq)]
 pub struct HumanPlan {
     /// Force on the person per block, N.
-    pub forces: Vec<[f64; 2]>,
+    pub forces: Vec<Vector2>,
     /// Robot offset from the person per block, m.
-    pub offsets: Vec<[f64; 2]>,
+    pub offsets: Vec<Vector2>,
     /// Predicted person positions x̃_1 .. x̃_M under the planned forces, m.
-    pub person: Vec<[f64; 2]>,
+    pub person: Vec<Point2>,
     /// Robot targets x̃_k + d_b(k), m: the paper's x̃_r* = x̃_h + l e_θ, from the predicted person
     /// (not the waypoints), so the robot keeps the leash's geometry to where the person will be even
     /// when they lag behind their targets.
-    pub robot_targets: Vec<[f64; 2]>,
+    pub robot_targets: Vec<Point2>,
     /// The obstacle slack used, m (0 when every clearance holds).
     pub slack_m: f64,
 }
@@ -195,17 +197,14 @@ impl HumanPlan {
     }
 }
 
-fn norm(v: [f64; 2]) -> f64 {
-    v[0].hypot(v[1])
+/// ‖v‖ (by `hypot`, as every planner's norm is taken).
+pub fn norm(v: Vector2) -> f64 {
+    v.x.hypot(v.y)
 }
 
-fn unit(v: [f64; 2], fallback: [f64; 2]) -> [f64; 2] {
+fn unit(v: Vector2, fallback: Vector2) -> Vector2 {
     let n = norm(v);
-    if n > 1e-6 {
-        [v[0] / n, v[1] / n]
-    } else {
-        fallback
-    }
+    if n > 1e-6 { v / n } else { fallback }
 }
 
 /// The ranges of future rows per block, as the predictor's sensitivity takes them: step k's force
@@ -250,8 +249,8 @@ pub fn build(
     let t = problem.step_s;
     let mut cost = Cost::new(n);
     let mut rows = Rows::new(n);
-    let e_now = unit(problem.force_now, unit(problem.offset_now, [1.0, 0.0]));
-    let e_nom: Vec<[f64; 2]> = problem
+    let e_now = unit(problem.force_now, unit(problem.offset_now, Vector2::x()));
+    let e_nom: Vec<Vector2> = problem
         .nominal_force
         .iter()
         .map(|f| unit(*f, e_now))
@@ -261,14 +260,11 @@ pub fn build(
     let cols = 2 * b;
     let jac = |r: usize, c: usize| f64::from(problem.jacobian[r * cols + c]);
     let mut x_bar = problem.position;
-    let mut g = vec![[0.0f64; 2]; cols]; // G_k columns: ∂x_k/∂f_c
+    let mut g = vec![Vector2::zeros(); cols]; // G_k columns: ∂x_k/∂f_c
     let mut persons = Vec::with_capacity(m);
     for k in 0..m {
         let v = &problem.velocities[2 * k..2 * k + 2];
-        x_bar = [
-            x_bar[0] + t * f64::from(v[0]),
-            x_bar[1] + t * f64::from(v[1]),
-        ];
+        x_bar += t * Vector2::new(f64::from(v[0]), f64::from(v[1]));
         for (c, gc) in g.iter_mut().enumerate() {
             gc[0] += t * jac(2 * k, c);
             gc[1] += t * jac(2 * k + 1, c);
@@ -278,7 +274,7 @@ pub fn build(
                 .map(|c| g[c][axis] * problem.nominal_force[c / 2][c % 2])
                 .sum()
         };
-        let c_k = [x_bar[0] - f_bar_term(0), x_bar[1] - f_bar_term(1)];
+        let c_k = x_bar - Vector2::new(f_bar_term(0), f_bar_term(1));
         for axis in 0..2 {
             let coeffs: Vec<(usize, f64)> = (0..cols).map(|c| (c, g[c][axis])).collect();
             cost.square(w.tracking, c_k[axis] - problem.waypoints[k][axis], &coeffs);
@@ -311,7 +307,7 @@ pub fn build(
         cost.square(w.force_magnitude_change, c0, &mag);
         // Leash: angle change across ē (normal n̄ = ē rotated by 90°), length change along it.
         let d_dir = unit(problem.nominal_offset[k], e);
-        let normal = [-d_dir[1], d_dir[0]];
+        let normal = Vector2::new(-d_dir.y, d_dir.x);
         let l_bar = norm(problem.nominal_offset[k]).max(l_now.min(w.length_min_m));
         for (dir, weight) in [
             (normal, w.angle_change / (2.0 * l_bar * l_bar)),
@@ -320,7 +316,7 @@ pub fn build(
             let mut coeffs = vec![(di(k), dir[0]), (di(k) + 1, dir[1])];
             let mut c0 = 0.0;
             if k == 0 {
-                c0 = -(dir[0] * problem.offset_now[0] + dir[1] * problem.offset_now[1]);
+                c0 = -dir.dot(&problem.offset_now);
             } else {
                 coeffs.extend([(di(k - 1), -dir[0]), (di(k - 1) + 1, -dir[1])]);
             }
@@ -361,7 +357,7 @@ pub fn build(
             persons[first(k) - 1].0
         };
         let to = problem.waypoints[last(k)];
-        let way = [to[0] - from[0], to[1] - from[1]];
+        let way = to - from;
         if norm(way) > 0.05 {
             let along = unit(way, e_now);
             cost.square(
@@ -394,10 +390,7 @@ pub fn build(
         let step = last(k);
         let (x_bar, c_k, g_k) = &persons[step];
         // The robot target x_k + d_b at the nominal person and offset.
-        let target = [
-            x_bar[0] + problem.nominal_offset[k][0],
-            x_bar[1] + problem.nominal_offset[k][1],
-        ];
+        let target = x_bar + problem.nominal_offset[k];
         for (point, with_offset) in [(*x_bar, false), (target, true)] {
             clearance_row(
                 &mut rows,
@@ -413,8 +406,8 @@ pub fn build(
                         coeffs.extend([(di(k), nrm[0]), (di(k) + 1, nrm[1])]);
                     }
                     coeffs.push((sigma, 1.0));
-                    let rhs = nrm[0] * point[0] + nrm[1] * point[1] - dist + w.obstacle_clearance_m
-                        - (nrm[0] * c_k[0] + nrm[1] * c_k[1]);
+                    let rhs = nrm.dot(&point.coords) - dist + w.obstacle_clearance_m
+                        - nrm.dot(&c_k.coords);
                     (coeffs, rhs)
                 },
             );
@@ -427,9 +420,11 @@ pub fn build(
 pub fn plan_from(problem: &HumanProblem<'_>, z: &[f64]) -> HumanPlan {
     let m = problem.waypoints.len();
     let b = problem.nominal_force.len();
-    let forces: Vec<[f64; 2]> = (0..b).map(|k| [z[2 * k], z[2 * k + 1]]).collect();
-    let offsets: Vec<[f64; 2]> = (0..b)
-        .map(|k| [z[2 * b + 2 * k], z[2 * b + 2 * k + 1]])
+    let forces: Vec<Vector2> = (0..b)
+        .map(|k| Vector2::new(z[2 * k], z[2 * k + 1]))
+        .collect();
+    let offsets: Vec<Vector2> = (0..b)
+        .map(|k| Vector2::new(z[2 * b + 2 * k], z[2 * b + 2 * k + 1]))
         .collect();
     let cols = 2 * b;
     let t = problem.step_s;
@@ -438,19 +433,18 @@ pub fn plan_from(problem: &HumanProblem<'_>, z: &[f64]) -> HumanPlan {
     let mut robot_targets = Vec::with_capacity(m);
     let ranges = block_ranges(m - 1, b);
     for k in 0..m {
-        let mut v = [
+        let mut v = Vector2::new(
             f64::from(problem.velocities[2 * k]),
             f64::from(problem.velocities[2 * k + 1]),
-        ];
+        );
         for c in 0..cols {
             let delta = forces[c / 2][c % 2] - problem.nominal_force[c / 2][c % 2];
             v[0] += f64::from(problem.jacobian[2 * k * cols + c]) * delta;
             v[1] += f64::from(problem.jacobian[(2 * k + 1) * cols + c]) * delta;
         }
-        x = [x[0] + t * v[0], x[1] + t * v[1]];
+        x += t * v;
         person.push(x);
-        let d = offsets[block_of(k, &ranges)];
-        robot_targets.push([x[0] + d[0], x[1] + d[1]]);
+        robot_targets.push(x + offsets[block_of(k, &ranges)]);
     }
     HumanPlan {
         forces,
@@ -469,7 +463,7 @@ pub(crate) mod tests {
     const BETA: f64 = 0.1; // toy person: speed 0.1 m/s per N of pull, at once
 
     /// A toy HMP: v_1 = v_now, v_k = β f_{block(k−1)} after.
-    fn toy(m: usize, b: usize, forces: &[[f64; 2]], v_now: [f64; 2]) -> (Vec<f32>, Vec<f32>) {
+    fn toy(m: usize, b: usize, forces: &[Vector2], v_now: Vector2) -> (Vec<f32>, Vec<f32>) {
         let cols = 2 * b;
         let ranges = block_ranges(m - 1, b);
         let mut v = Vec::new();
@@ -492,18 +486,18 @@ pub(crate) mod tests {
 
     /// A person at `position` walking 1 m/s under a 10 N pull along +x, the robot 1.2 m ahead.
     fn walking<'a>(
-        position: [f64; 2],
-        waypoints: &'a [[f64; 2]],
-        nominal_force: &'a [[f64; 2]],
-        nominal_offset: &'a [[f64; 2]],
+        position: Point2,
+        waypoints: &'a [Point2],
+        nominal_force: &'a [Vector2],
+        nominal_offset: &'a [Vector2],
         velocities: &'a [f32],
         jacobian: &'a [f32],
     ) -> HumanProblem<'a> {
         HumanProblem {
             position,
             waypoints,
-            force_now: [10.0, 0.0],
-            offset_now: [1.2, 0.0],
+            force_now: Vector2::new(10.0, 0.0),
+            offset_now: Vector2::new(1.2, 0.0),
             nominal_force,
             nominal_offset,
             velocities,
@@ -527,11 +521,11 @@ pub(crate) mod tests {
     fn pulls_the_person_along_the_waypoints_within_the_limits() {
         let (m, b) = (25, 5);
         // Waypoints at 1 m/s along +x; the person walks 1 m/s under 10 N now.
-        let waypoints: Vec<[f64; 2]> = (1..=m).map(|k| [0.02 * k as f64, 0.0]).collect();
-        let nominal = vec![[4.0, 0.0]; b];
-        let offsets = vec![[1.2, 0.0]; b];
-        let (v, j) = toy(m, b, &nominal, [1.0, 0.0]);
-        let problem = walking([0.0, 0.0], &waypoints, &nominal, &offsets, &v, &j);
+        let waypoints: Vec<Point2> = (1..=m).map(|k| Point2::new(0.02 * k as f64, 0.0)).collect();
+        let nominal = vec![Vector2::new(4.0, 0.0); b];
+        let offsets = vec![Vector2::new(1.2, 0.0); b];
+        let (v, j) = toy(m, b, &nominal, Vector2::new(1.0, 0.0));
+        let problem = walking(Point2::origin(), &waypoints, &nominal, &offsets, &v, &j);
         // The paper's J_h: on this short horizon the guiding pull's preference would outweigh the
         // tracking of a person whose speed is their pull (its own test is below).
         let w = HumanWeights {
@@ -559,7 +553,9 @@ pub(crate) mod tests {
         );
         assert!(plan.slack_m < 1e-6);
         // A slow target (0.3 m/s) asks for less but never below F_min.
-        let slow: Vec<[f64; 2]> = (1..=m).map(|k| [0.006 * k as f64, 0.0]).collect();
+        let slow: Vec<Point2> = (1..=m)
+            .map(|k| Point2::new(0.006 * k as f64, 0.0))
+            .collect();
         let plan = solve(
             &HumanProblem {
                 waypoints: &slow,
@@ -579,12 +575,12 @@ pub(crate) mod tests {
     fn a_pull_that_buys_no_speed_eases_towards_the_guiding_pull() {
         let (m, b) = (25, 5);
         // A person who keeps 1 m/s whatever the pull (their own pace), on waypoints at that pace.
-        let waypoints: Vec<[f64; 2]> = (1..=m).map(|k| [0.02 * k as f64, 0.0]).collect();
-        let nominal = vec![[10.0, 0.0]; b];
-        let offsets = vec![[1.2, 0.0]; b];
+        let waypoints: Vec<Point2> = (1..=m).map(|k| Point2::new(0.02 * k as f64, 0.0)).collect();
+        let nominal = vec![Vector2::new(10.0, 0.0); b];
+        let offsets = vec![Vector2::new(1.2, 0.0); b];
         let v: Vec<f32> = (0..m).flat_map(|_| [1.0f32, 0.0]).collect();
         let j = vec![0.0f32; 2 * m * 2 * b];
-        let problem = walking([0.0, 0.0], &waypoints, &nominal, &offsets, &v, &j);
+        let problem = walking(Point2::origin(), &waypoints, &nominal, &offsets, &v, &j);
         let without = HumanWeights {
             pull_preference: 0.0,
             ..HumanWeights::default()
@@ -608,9 +604,12 @@ pub(crate) mod tests {
     /// A wall along y, for the tests of both planners.
     pub(crate) struct WallAlongX(pub f64);
     impl Clearance for WallAlongX {
-        fn nearest(&self, p: [f64; 2]) -> Option<(f64, [f64; 2])> {
+        fn nearest(&self, p: Point2) -> Option<(f64, Vector2)> {
             let y = self.0;
-            Some(((y - p[1]).abs(), [0.0, if p[1] < y { -1.0 } else { 1.0 }]))
+            Some((
+                (y - p.y).abs(),
+                Vector2::new(0.0, if p.y < y { -1.0 } else { 1.0 }),
+            ))
         }
     }
 
@@ -618,13 +617,20 @@ pub(crate) mod tests {
     fn keeps_the_person_off_a_wall_and_turns_the_force_slowly() {
         let (m, b) = (25, 5);
         // Waypoints that drift into the wall at y = 0.1.
-        let waypoints: Vec<[f64; 2]> = (1..=m)
-            .map(|k| [0.02 * k as f64, 0.01 * k as f64])
+        let waypoints: Vec<Point2> = (1..=m)
+            .map(|k| Point2::new(0.02 * k as f64, 0.01 * k as f64))
             .collect();
-        let nominal = vec![[10.0, 0.0]; b];
-        let offsets = vec![[1.2, -0.2]; b];
-        let (v, j) = toy(m, b, &nominal, [1.0, 0.0]);
-        let problem = walking([0.0, -0.3], &waypoints, &nominal, &offsets, &v, &j);
+        let nominal = vec![Vector2::new(10.0, 0.0); b];
+        let offsets = vec![Vector2::new(1.2, -0.2); b];
+        let (v, j) = toy(m, b, &nominal, Vector2::new(1.0, 0.0));
+        let problem = walking(
+            Point2::new(0.0, -0.3),
+            &waypoints,
+            &nominal,
+            &offsets,
+            &v,
+            &j,
+        );
         let w = HumanWeights::default();
         // A wall along y = 0.1 (the person walks along y = 0 towards it... on it).
         let plan = solve(&problem, &w, &WallAlongX(0.1));

@@ -14,8 +14,9 @@ use bvip_models::model::{PredictError, WindowModel};
 use bvip_models::online::OnlinePredictor;
 use bvip_models::rollout::{Sensitivity, rollout_window, sensitivity_window};
 use bvip_msgs as msgs;
+use bvip_types::{Twist, Vector2};
 
-use crate::human::{block_ranges, per_step};
+use crate::human::{block_ranges, norm, per_step};
 
 /// Why the models could not be linearised; each names the model (`HMP`, `RDM`).
 #[derive(Debug, thiserror::Error)]
@@ -59,24 +60,24 @@ fn model_error(model: &'static str) -> impl Fn(PredictError) -> LinearisationErr
 #[derive(Debug, Clone, Copy)]
 pub struct Previous<'a> {
     /// Force on the person per step, map frame, N.
-    pub forces: &'a [[f64; 2]],
+    pub forces: &'a [Vector2],
     /// Robot offset from the person per step, m.
-    pub offsets: &'a [[f64; 2]],
-    /// Velocity command per step (vx, vy, wz).
-    pub commands: &'a [[f64; 3]],
+    pub offsets: &'a [Vector2],
+    /// Velocity command per step.
+    pub commands: &'a [Twist],
 }
 
 /// What the linearisation needs of now.
 #[derive(Debug, Clone, Copy)]
 pub struct Now {
     /// The force on the person, map frame, N.
-    pub force: [f64; 2],
+    pub force: Vector2,
     /// The robot's offset from the person, m.
-    pub offset: [f64; 2],
-    /// The command being executed (vx, vy, wz).
-    pub command: [f64; 3],
+    pub offset: Vector2,
+    /// The command being executed.
+    pub command: Twist,
     /// The leash's force on the robot, body frame, N (held over the robot's horizon).
-    pub force_on_robot: [f64; 2],
+    pub force_on_robot: Vector2,
 }
 
 impl Now {
@@ -85,15 +86,17 @@ impl Now {
         person: &msgs::HumanState,
         robot: &msgs::RobotState,
         leash: &msgs::LeashState,
-        command: [f64; 3],
+        command: Twist,
     ) -> Self {
         let x0 = person.position.unwrap_or_default();
         let pose = robot.pose.unwrap_or_default();
+        let (fx, fy) = features::force_on_human_map(leash, pose.yaw);
+        let (rx, ry) = features::force_on_robot_body(leash);
         Self {
-            force: features::force_on_human_map(leash, pose.yaw).into(),
-            offset: [pose.x - x0.x, pose.y - x0.y],
+            force: Vector2::new(fx, fy),
+            offset: Vector2::new(pose.x - x0.x, pose.y - x0.y),
             command,
-            force_on_robot: features::force_on_robot_body(leash).into(),
+            force_on_robot: Vector2::new(rx, ry),
         }
     }
 }
@@ -119,15 +122,15 @@ pub struct Nominals {
     /// The human plan's blocks, as ranges of future rows.
     pub ranges_h: Vec<Range<usize>>,
     /// Nominal force per block, raised to the floor, N.
-    pub force: Vec<[f64; 2]>,
+    pub force: Vec<Vector2>,
     /// Nominal robot offset per block, m.
-    pub offset: Vec<[f64; 2]>,
+    pub offset: Vec<Vector2>,
     /// The robot plan's blocks.
     pub ranges_r: Vec<Range<usize>>,
     /// Nominal command per block.
-    pub command: Vec<[f64; 3]>,
+    pub command: Vec<Twist>,
     /// The RDM's future rows' leash force, body frame, N.
-    pub force_on_robot: [f64; 2],
+    pub force_on_robot: Vector2,
 }
 
 /// Per-block nominal values: `previous` shifted by one step, else `now` everywhere.
@@ -150,14 +153,14 @@ pub fn nominals(previous: Option<Previous<'_>>, now: &Now, shape: &Shape) -> Nom
         // Linearise about a pull the person answers: at or below their threshold the HMP is
         // flat, and a plan linearised there sees no use in pulling (it would stay at F_min for
         // good). A slack leash has no direction: its current bearing is taken.
-        let n = f[0].hypot(f[1]);
+        let n = norm(*f);
         if n < floor {
             let (dir, len) = if n > 1e-6 {
                 (*f, n)
             } else {
-                (now.offset, now.offset[0].hypot(now.offset[1]).max(1e-6))
+                (now.offset, norm(now.offset).max(1e-6))
             };
-            *f = [floor * dir[0] / len, floor * dir[1] / len];
+            *f = Vector2::new(floor * dir.x / len, floor * dir.y / len);
         }
     }
     let offset = nominal(previous.map(|p| p.offsets), now.offset, &ranges_h);
@@ -178,18 +181,18 @@ pub fn nominals(previous: Option<Previous<'_>>, now: &Now, shape: &Shape) -> Nom
 #[derive(Debug, Clone, Copy)]
 pub struct Ahead {
     /// The force on the person commanded, map frame, N (the HMP's row).
-    pub force: [f64; 2],
+    pub force: Vector2,
     /// The command sent (vx, vy, wz) and the leash's force on the robot, body frame, N (the RDM's row).
     pub robot_row: [f64; 5],
 }
 
 impl Ahead {
     /// The step after `now` under the pull `force` (map frame, N) and the command being executed.
-    pub fn after(now: &Now, force: [f64; 2]) -> Self {
+    pub fn after(now: &Now, force: Vector2) -> Self {
         let (u, f) = (now.command, now.force_on_robot);
         Self {
             force,
-            robot_row: [u[0], u[1], u[2], f[0], f[1]],
+            robot_row: [u.vx, u.vy, u.wz, f.x, f.y],
         }
     }
 }
@@ -253,19 +256,22 @@ impl<'a> RolloutInputs<'a> {
         let mut exo_h: Vec<f32> = Vec::with_capacity(2 * m);
         let mut exo_r: Vec<f32> = Vec::with_capacity(5 * m_r);
         if let Some(a) = ahead {
-            exo_h.extend(a.force.map(|v| v as f32));
+            exo_h.extend([a.force.x as f32, a.force.y as f32]);
             exo_r.extend(a.robot_row.map(|v| v as f32));
         }
         exo_h.extend(
             per_step(&nominals.force, &nominals.ranges_h, m - 1)
                 .iter()
-                .flat_map(|f| [f[0] as f32, f[1] as f32]),
+                .flat_map(|f| [f.x as f32, f.y as f32]),
         );
-        let [frx, fry] = nominals.force_on_robot.map(|v| v as f32);
+        let (frx, fry) = (
+            nominals.force_on_robot.x as f32,
+            nominals.force_on_robot.y as f32,
+        );
         exo_r.extend(
             per_step(&nominals.command, &nominals.ranges_r, m_r - 1)
                 .iter()
-                .flat_map(|u| [u[0] as f32, u[1] as f32, u[2] as f32, frx, fry]),
+                .flat_map(|u| [u.vx as f32, u.vy as f32, u.wz as f32, frx, fry]),
         );
         Ok(Self {
             skip,
@@ -379,9 +385,13 @@ mod tests {
 
     #[test]
     fn nominals_shift_the_previous_plan_and_raise_weak_pulls_to_the_floor() {
-        let forces: Vec<[f64; 2]> = (0..10).map(|k| [k as f64, 0.0]).collect();
-        let offsets = vec![[1.2, 0.0]; 10];
-        let commands: Vec<[f64; 3]> = (0..5).map(|k| [k as f64 / 10.0, 0.0, 0.0]).collect();
+        let forward = |vx: f64| Twist {
+            vx,
+            ..Twist::default()
+        };
+        let forces: Vec<Vector2> = (0..10).map(|k| Vector2::new(k as f64, 0.0)).collect();
+        let offsets = vec![Vector2::new(1.2, 0.0); 10];
+        let commands: Vec<Twist> = (0..5).map(|k| forward(k as f64 / 10.0)).collect();
         let shape = Shape {
             human_steps: 10,
             human_blocks: 3,
@@ -390,10 +400,10 @@ mod tests {
             force_floor_n: 4.0,
         };
         let now = Now {
-            force: [3.0, 0.0],
-            offset: [1.0, 0.0],
-            command: [0.5, 0.0, 0.0],
-            force_on_robot: [-3.0, 0.0],
+            force: Vector2::new(3.0, 0.0),
+            offset: Vector2::new(1.0, 0.0),
+            command: forward(0.5),
+            force_on_robot: Vector2::new(-3.0, 0.0),
         };
         let previous = Previous {
             forces: &forces,
@@ -402,12 +412,13 @@ mod tests {
         };
         let n = nominals(Some(previous), &now, &shape);
         // Blocks of 9 future rows start at 0, 3, 6: the plan's steps 1, 4, 7; the first below the floor.
-        assert_eq!(n.force, vec![[4.0, 0.0], [4.0, 0.0], [7.0, 0.0]]);
-        assert_eq!(n.command, vec![[0.1, 0.0, 0.0], [0.3, 0.0, 0.0]]);
+        let along_x = |x: f64| Vector2::new(x, 0.0);
+        assert_eq!(n.force, vec![along_x(4.0), along_x(4.0), along_x(7.0)]);
+        assert_eq!(n.command, vec![forward(0.1), forward(0.3)]);
         // Without a plan, now everywhere (raised to the floor).
         let fresh = nominals(None, &now, &shape);
-        assert_eq!(fresh.force, vec![[4.0, 0.0]; 3]);
-        assert_eq!(fresh.offset, vec![[1.0, 0.0]; 3]);
+        assert_eq!(fresh.force, vec![along_x(4.0); 3]);
+        assert_eq!(fresh.offset, vec![along_x(1.0); 3]);
     }
 
     #[test]

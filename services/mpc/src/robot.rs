@@ -17,6 +17,8 @@
 //!   reaches late or overshoots is no guarantee: on the Willow Garage map the robot, tracking a
 //!   target pulled diagonally by the leash, drove into an obstacle at 1.1 m/s.
 
+use bvip_types::{Point2, Pose, Twist};
+
 use crate::human::{Clearance, clearance_row};
 use crate::quad::{Cost, Rows};
 
@@ -72,16 +74,16 @@ impl Default for RobotWeights {
 /// What the robot motion planner is given each period.
 #[derive(Debug, Clone)]
 pub struct RobotProblem<'a> {
-    /// Pose now (x, y, yaw), map frame, m and rad.
-    pub pose: [f64; 3],
+    /// Pose now, map frame.
+    pub pose: Pose,
     /// Targets x*_1 .. x*_M, m.
-    pub targets: &'a [[f64; 2]],
+    pub targets: &'a [Point2],
     /// Heading targets ψ*_1 .. ψ*_M, rad (any branch: each is taken nearest the heading before it).
     pub headings: &'a [f64],
     /// The command being executed now.
-    pub command_now: [f64; 3],
+    pub command_now: Twist,
     /// Nominal command per block.
-    pub nominal: &'a [[f64; 3]],
+    pub nominal: &'a [Twist],
     /// The RDM rollout under the nominal commands: body twists v̄_1 .. v̄_M, row-major [M, 3].
     pub twists: &'a [f32],
     /// Its sensitivity to each block's command: row-major [M × 3, B × 3].
@@ -94,9 +96,9 @@ pub struct RobotProblem<'a> {
 #[derive(Debug, Clone, PartialEq)]
 pub struct RobotPlan {
     /// Command per block.
-    pub commands: Vec<[f64; 3]>,
-    /// Predicted poses (x, y, yaw) at steps 1 .. M under the planned commands.
-    pub poses: Vec<[f64; 3]>,
+    pub commands: Vec<Twist>,
+    /// Predicted poses at steps 1 .. M under the planned commands.
+    pub poses: Vec<Pose>,
     /// The obstacle slack used, m (0 when every clearance holds).
     pub slack_m: f64,
 }
@@ -105,16 +107,16 @@ pub struct RobotPlan {
 /// `lookahead_m` away (the path's direction, steady however slowly the targets move), else the heading
 /// before it (from `yaw_now`: near the goal the robot keeps facing as it does). The robot faces along
 /// the path, as a guide dog does, rather than along the leash, which turns with every lag of the person.
-pub fn path_headings(yaw_now: f64, waypoints: &[[f64; 2]], lookahead_m: f64) -> Vec<f64> {
+pub fn path_headings(yaw_now: f64, waypoints: &[Point2], lookahead_m: f64) -> Vec<f64> {
     let mut prev = yaw_now;
     (0..waypoints.len())
         .map(|k| {
             let p = waypoints[k];
             if let Some(q) = waypoints[k + 1..]
                 .iter()
-                .find(|q| (q[0] - p[0]).hypot(q[1] - p[1]) >= lookahead_m)
+                .find(|q| (q.x - p.x).hypot(q.y - p.y) >= lookahead_m)
             {
-                prev = (q[1] - p[1]).atan2(q[0] - p[0]);
+                prev = (q.y - p.y).atan2(q.x - p.x);
             }
             prev
         })
@@ -144,8 +146,9 @@ pub fn wrap(a: f64) -> f64 {
     }
 }
 
+/// The rows index axes: poses as (x, y, ψ) and commands as (vx, vy, wz).
 struct Linearised {
-    /// Nominal poses at steps 1..M.
+    /// Nominal poses (x, y, ψ) at steps 1..M.
     poses: Vec<[f64; 3]>,
     /// ∂(x, y, ψ)_k / ∂u, each [3][cols].
     grads: Vec<[Vec<f64>; 3]>,
@@ -156,7 +159,7 @@ fn linearise(problem: &RobotProblem<'_>) -> Linearised {
     let cols = 3 * problem.nominal.len();
     let t = problem.step_s;
     let jac = |r: usize, c: usize| f64::from(problem.jacobian[r * cols + c]);
-    let [mut x, mut y, mut psi] = problem.pose;
+    let [mut x, mut y, mut psi] = problem.pose.axes();
     let mut gx = vec![0.0; cols];
     let mut gy = vec![0.0; cols];
     let mut gpsi = vec![0.0; cols];
@@ -198,8 +201,10 @@ pub fn build(
     let mut cost = Cost::new(n + 1);
     let mut rows = Rows::new(n + 1);
     let lin = linearise(problem);
-    let yaw_targets = unwrap_from(problem.pose[2], problem.headings);
-    let nominal = |i: usize| problem.nominal[i / 3][i % 3];
+    let yaw_targets = unwrap_from(problem.pose.yaw, problem.headings);
+    let nominals: Vec<[f64; 3]> = problem.nominal.iter().map(Twist::axes).collect();
+    let nominal = |i: usize| nominals[i / 3][i % 3];
+    let command_now = problem.command_now.axes();
     for (k, (pose, grad)) in lin.poses.iter().zip(&lin.grads).enumerate() {
         let targets = [problem.targets[k][0], problem.targets[k][1], yaw_targets[k]];
         for axis in 0..3 {
@@ -211,11 +216,11 @@ pub fn build(
         }
     }
     for blk in 0..b {
-        for j in 0..3 {
+        for (j, now_j) in command_now.iter().enumerate() {
             let i = 3 * blk + j;
             cost.square(w.effort[j], 0.0, &[(i, 1.0)]);
             if blk == 0 {
-                cost.square(w.command_change, -problem.command_now[j], &[(i, 1.0)]);
+                cost.square(w.command_change, -now_j, &[(i, 1.0)]);
             } else {
                 cost.square(w.command_change, 0.0, &[(i, 1.0), (i - 3, -1.0)]);
             }
@@ -244,7 +249,7 @@ pub fn build(
         clearance_row(
             &mut rows,
             clearance,
-            [pose[0], pose[1]],
+            Point2::new(pose[0], pose[1]),
             w.obstacle_horizon_m,
             |dist, nrm| {
                 // n·(x̄ + G (u − ū)) ≥ n·x̄ − dist + r_robot − σ.
@@ -263,9 +268,10 @@ pub fn build(
 /// The plan from a solution z of [`build`]'s problem.
 pub fn plan_from(problem: &RobotProblem<'_>, z: &[f64]) -> RobotPlan {
     let b = problem.nominal.len();
-    let commands: Vec<[f64; 3]> = (0..b)
-        .map(|k| [z[3 * k], z[3 * k + 1], z[3 * k + 2]])
+    let commands: Vec<Twist> = (0..b)
+        .map(|k| Twist::from_axes([z[3 * k], z[3 * k + 1], z[3 * k + 2]]))
         .collect();
+    let nominals: Vec<[f64; 3]> = problem.nominal.iter().map(Twist::axes).collect();
     let lin = linearise(problem);
     let poses = lin
         .poses
@@ -275,10 +281,10 @@ pub fn plan_from(problem: &RobotProblem<'_>, z: &[f64]) -> RobotPlan {
             let mut p = *pose;
             for (axis, g) in grad.iter().enumerate() {
                 p[axis] += (0..3 * b)
-                    .map(|i| g[i] * (z[i] - problem.nominal[i / 3][i % 3]))
+                    .map(|i| g[i] * (z[i] - nominals[i / 3][i % 3]))
                     .sum::<f64>();
             }
-            p
+            Pose::from_axes(p)
         })
         .collect();
     RobotPlan {
@@ -295,18 +301,18 @@ mod tests {
     use crate::qp::{SolveLimits, solve_in};
 
     /// A toy RDM: the robot's twist equals the command of the previous row (one step of lag).
-    fn toy(m: usize, b: usize, nominal: &[[f64; 3]], now: [f64; 3]) -> (Vec<f32>, Vec<f32>) {
+    fn toy(m: usize, b: usize, nominal: &[Twist], now: Twist) -> (Vec<f32>, Vec<f32>) {
         let cols = 3 * b;
         let ranges = block_ranges(m - 1, b);
         let mut v = Vec::new();
         let mut j = vec![0.0f32; 3 * m * cols];
         for k in 0..m {
             if k == 0 {
-                v.extend(now.map(|x| x as f32));
+                v.extend(now.axes().map(|x| x as f32));
                 continue;
             }
             let blk = block_of(k - 1, &ranges);
-            v.extend(nominal[blk].map(|x| x as f32));
+            v.extend(nominal[blk].axes().map(|x| x as f32));
             for a in 0..3 {
                 j[(3 * k + a) * cols + 3 * blk + a] = 1.0;
             }
@@ -335,16 +341,19 @@ mod tests {
     #[test]
     fn drives_to_targets_ahead_and_to_the_side_within_the_bounds() {
         let (m, b) = (25, 5);
-        let nominal = vec![[0.0; 3]; b];
-        let (v, j) = toy(m, b, &nominal, [0.0; 3]);
+        let nominal = vec![Twist::default(); b];
+        let (v, j) = toy(m, b, &nominal, Twist::default());
         // Targets moving along +x at 1 m/s from the robot, which faces +y.
-        let targets: Vec<[f64; 2]> = (1..=m).map(|k| [0.02 * k as f64, 0.0]).collect();
+        let targets: Vec<Point2> = (1..=m).map(|k| Point2::new(0.02 * k as f64, 0.0)).collect();
         let headings = vec![0.0; m];
         let problem = RobotProblem {
-            pose: [0.0, 0.0, std::f64::consts::FRAC_PI_2],
+            pose: Pose {
+                yaw: std::f64::consts::FRAC_PI_2,
+                ..Pose::default()
+            },
             targets: &targets,
             headings: &headings,
-            command_now: [0.0; 3],
+            command_now: Twist::default(),
             nominal: &nominal,
             twists: &v,
             jacobian: &j,
@@ -353,35 +362,36 @@ mod tests {
         let w = RobotWeights::default();
         let plan = solve(&problem, &w);
         for u in &plan.commands {
-            for a in 0..3 {
-                assert!(u[a].abs() <= w.command_max[a] + 1e-6, "{u:?}");
+            for (a, axis) in u.axes().iter().enumerate() {
+                assert!(axis.abs() <= w.command_max[a] + 1e-6, "{u:?}");
             }
         }
         // +x in the map is −y in the body of a robot facing +y: it steps right and turns right.
         let u = plan.commands[0];
-        assert!(u[1] < -0.1 && u[2] < -0.1, "{u:?}");
+        assert!(u.vy < -0.1 && u.wz < -0.1, "{u:?}");
         let end = plan.poses.last().unwrap();
-        assert!(
-            end[0] > 0.15,
-            "the robot moves towards the targets: {end:?}"
-        );
+        assert!(end.x > 0.15, "the robot moves towards the targets: {end:?}");
     }
 
     #[test]
     fn keeps_the_predicted_robot_off_a_wall_its_targets_run_into() {
         let (m, b) = (25, 5);
-        let nominal = vec![[0.8, 0.0, 0.0]; b];
-        let (v, j) = toy(m, b, &nominal, [0.8, 0.0, 0.0]);
+        let forward = Twist {
+            vx: 0.8,
+            ..Twist::default()
+        };
+        let nominal = vec![forward; b];
+        let (v, j) = toy(m, b, &nominal, forward);
         // Targets ahead that drift into the wall (y from 0 to 1 m over the horizon).
-        let targets: Vec<[f64; 2]> = (1..=m)
-            .map(|k| [0.016 * k as f64, 0.04 * k as f64])
+        let targets: Vec<Point2> = (1..=m)
+            .map(|k| Point2::new(0.016 * k as f64, 0.04 * k as f64))
             .collect();
         let headings = vec![0.0; m];
         let problem = RobotProblem {
-            pose: [0.0, 0.0, 0.0],
+            pose: Pose::default(),
             targets: &targets,
             headings: &headings,
-            command_now: [0.8, 0.0, 0.0],
+            command_now: forward,
             nominal: &nominal,
             twists: &v,
             jacobian: &j,
@@ -391,7 +401,7 @@ mod tests {
         let free = solve(&problem, &w);
         // A wall along y = 0.6, the robot below it.
         let walled = solve_near(&problem, &w, &crate::human::tests::WallAlongX(0.6));
-        let y_max = |plan: &RobotPlan| plan.poses.iter().map(|p| p[1]).fold(f64::MIN, f64::max);
+        let y_max = |plan: &RobotPlan| plan.poses.iter().map(|p| p.y).fold(f64::MIN, f64::max);
         // Unconstrained, the robot heads for the targets past where the wall allows it...
         assert!(
             y_max(&free) > 0.6 - w.obstacle_clearance_m + 0.02,
@@ -413,14 +423,19 @@ mod tests {
     #[test]
     fn path_headings_look_ahead_and_hold_at_the_goal() {
         // Slow targets along +y, then collapsed on the goal.
-        let wps: Vec<[f64; 2]> = (0..10).map(|k| [0.0, 0.05 * k.min(6) as f64]).collect();
+        let wps: Vec<Point2> = (0..10)
+            .map(|k| Point2::new(0.0, 0.05 * k.min(6) as f64))
+            .collect();
         let h = path_headings(1.0, &wps, 0.1);
         let up = std::f64::consts::FRAC_PI_2;
         assert!(h[..5].iter().all(|y| (y - up).abs() < 1e-12), "{h:?}");
         // Past the last waypoint 0.1 m ahead the heading holds.
         assert!(h[5..].iter().all(|y| (y - up).abs() < 1e-12), "{h:?}");
         // All on one point: the heading now.
-        assert_eq!(path_headings(1.0, &[[2.0, 2.0]; 3], 0.1), vec![1.0; 3]);
+        assert_eq!(
+            path_headings(1.0, &[Point2::new(2.0, 2.0); 3], 0.1),
+            vec![1.0; 3]
+        );
     }
 
     #[test]

@@ -26,10 +26,11 @@ use bvip_models::features::FeatureError;
 use bvip_models::rollout::Sensitivity;
 use bvip_models::sidecar::ModelError;
 use bvip_msgs as msgs;
+use bvip_types::{Point2, Pose, Twist, Vector2};
 
 use crate::Config;
 use crate::clearance::ClearanceField;
-use crate::human::{self, Clearance, HumanProblem, OpenSpace, per_step};
+use crate::human::{self, Clearance, HumanProblem, OpenSpace, norm, per_step};
 use crate::linearise::{
     Ahead, Nominals, Now, Previous, Shape, largest_batches, linearise, nominals, renominalise,
 };
@@ -71,11 +72,11 @@ pub struct Period {
 /// A plan expanded to one value per step, as made.
 #[derive(Debug, Clone)]
 struct StepPlan {
-    forces: Vec<[f64; 2]>,
-    offsets: Vec<[f64; 2]>,
-    commands: Vec<[f64; 3]>,
-    person: Vec<[f64; 2]>,
-    poses: Vec<[f64; 3]>,
+    forces: Vec<Vector2>,
+    offsets: Vec<Vector2>,
+    commands: Vec<Twist>,
+    person: Vec<Point2>,
+    poses: Vec<Pose>,
     /// The leash pulls off the person's way now: command F_min until the robot is round.
     hold_pull: bool,
     /// Periods since it was made.
@@ -154,33 +155,33 @@ pub struct MpcCore {
     periods: u64,
     fallbacks: u64,
     stops: u64,
-    command_now: [f64; 3],
+    command_now: Twist,
 }
 
 /// Whether the leash now pulls the person more than `max_rad` away from the direction of their last
 /// waypoint in `targets` (no way to judge within 5 cm of it: at the goal the pull is free).
 fn pulls_off_way(
-    force_now: [f64; 2],
-    offset_now: [f64; 2],
-    person: [f64; 2],
-    targets: &[[f64; 2]],
+    force_now: Vector2,
+    offset_now: Vector2,
+    person: Point2,
+    targets: &[Point2],
     max_rad: f64,
 ) -> bool {
     let Some(ahead) = targets.last() else {
         return false;
     };
-    let way = [ahead[0] - person[0], ahead[1] - person[1]];
+    let way = ahead - person;
     // A slack leash pulls nowhere yet: its direction is where the robot is.
-    let pull = if force_now[0].hypot(force_now[1]) > 1e-3 {
+    let pull = if norm(force_now) > 1e-3 {
         force_now
     } else {
         offset_now
     };
-    let (nw, np) = (way[0].hypot(way[1]), pull[0].hypot(pull[1]));
+    let (nw, np) = (norm(way), norm(pull));
     if nw < 0.05 || np < 1e-6 {
         return false;
     }
-    let cos = (way[0] * pull[0] + way[1] * pull[1]) / (nw * np);
+    let cos = way.dot(&pull) / (nw * np);
     cos < max_rad.cos()
 }
 
@@ -193,10 +194,6 @@ fn shape_of(c: &Config) -> Shape {
         robot_blocks: c.robot_blocks,
         force_floor_n: c.human.linearisation_force_min_n,
     }
-}
-
-fn norm(v: &[f64; 2]) -> f64 {
-    v[0].hypot(v[1])
 }
 
 fn finite(values: impl IntoIterator<Item = f64>) -> bool {
@@ -226,7 +223,7 @@ impl MpcCore {
             periods: 0,
             fallbacks: 0,
             stops: 0,
-            command_now: [0.0; 3],
+            command_now: Twist::default(),
         })
     }
 
@@ -315,8 +312,8 @@ impl MpcCore {
         let shape = self.shape();
         let nominals = nominals(Some(plan.as_previous()), &now, &shape);
         let pull = plan.forces[0];
-        let scale = self.tension_n(plan, 0) / norm(&pull).max(1e-9);
-        let ahead = Ahead::after(&now, [pull[0] * scale, pull[1] * scale]);
+        let scale = self.tension_n(plan, 0) / norm(pull).max(1e-9);
+        let ahead = Ahead::after(&now, pull * scale);
         let (hmp, rdm) = (self.models.hmp(), self.models.rdm());
         let refresh_after = self.config.sensitivity_refresh_periods;
         let kept = self.kept.as_mut().filter(|k| k.uses + 1 < refresh_after);
@@ -363,11 +360,7 @@ impl MpcCore {
         self.periods += 1;
         // The RDM's history holds the command being executed: the one this core sent last.
         let executing = msgs::VelocityCommand {
-            twist: Some(msgs::Twist2D {
-                vx: self.command_now[0],
-                vy: self.command_now[1],
-                wz: self.command_now[2],
-            }),
+            twist: Some(self.command_now.into()),
             valid_for_s: self.config.command_valid_for_s,
             ..Default::default()
         };
@@ -446,8 +439,7 @@ impl MpcCore {
                 }
             }
         };
-        let twist = velocity.twist.unwrap_or_default();
-        self.command_now = [twist.vx, twist.vy, twist.wz];
+        self.command_now = velocity.twist.unwrap_or_default().into();
         status.period_time_s = started.elapsed().as_secs_f64();
         status.periods = self.periods;
         status.fallbacks = self.fallbacks;
@@ -467,7 +459,7 @@ impl MpcCore {
         if plan.hold_pull {
             self.config.human.force_min_n
         } else {
-            norm(&plan.forces[from])
+            norm(plan.forces[from])
         }
     }
 
@@ -478,27 +470,13 @@ impl MpcCore {
         from: usize,
     ) -> (msgs::VelocityCommand, msgs::LeashCommand) {
         let valid = self.config.command_valid_for_s;
-        let twists: Vec<msgs::Twist2D> = plan.commands[from..]
-            .iter()
-            .map(|u| msgs::Twist2D {
-                vx: u[0],
-                vy: u[1],
-                wz: u[2],
-            })
-            .collect();
+        let twists: Vec<msgs::Twist2D> = plan.commands[from..].iter().map(|&u| u.into()).collect();
         let velocity = msgs::VelocityCommand {
             header: None,
             twist: twists.first().copied(),
             valid_for_s: valid,
             planned: twists,
-            predicted_poses: plan.poses[from..]
-                .iter()
-                .map(|p| msgs::Pose2D {
-                    x: p[0],
-                    y: p[1],
-                    yaw: p[2],
-                })
-                .collect(),
+            predicted_poses: plan.poses[from..].iter().map(|&p| p.into()).collect(),
         };
         let leash = msgs::LeashCommand {
             header: None,
@@ -508,11 +486,11 @@ impl MpcCore {
             // rod tying the person to the robot's overshoots.
             payout_limit_m: 0.0,
             valid_for_s: valid,
-            planned_tension_n: plan.forces[from..].iter().map(norm).collect(),
-            planned_length_m: plan.offsets[from..].iter().map(norm).collect(),
+            planned_tension_n: plan.forces[from..].iter().map(|&f| norm(f)).collect(),
+            planned_length_m: plan.offsets[from..].iter().map(|&d| norm(d)).collect(),
             predicted_person: plan.person[from..]
                 .iter()
-                .map(|p| msgs::Vec2 { x: p[0], y: p[1] })
+                .map(|p| msgs::Vec2 { x: p.x, y: p.y })
                 .collect(),
         };
         (velocity, leash)
@@ -572,11 +550,11 @@ impl MpcCore {
         ) else {
             return Err(Skip::Idle("a state is stale".into()));
         };
-        let targets: Vec<[f64; 2]> = (0..m)
+        let targets: Vec<Point2> = (0..m)
             .map(|k| {
                 let w = &waypoints.waypoints[k.min(waypoints.waypoints.len() - 1)];
                 let p = w.position.unwrap_or_default();
-                [p.x, p.y]
+                Point2::new(p.x, p.y)
             })
             .collect();
         let x0 = person.position.unwrap_or_default();
@@ -611,7 +589,7 @@ impl MpcCore {
         };
         let m_r = cfg.robot_horizon_steps;
         let problem = HumanProblem {
-            position: [x0.x, x0.y],
+            position: Point2::new(x0.x, x0.y),
             waypoints: &targets,
             force_now,
             offset_now,
@@ -635,7 +613,7 @@ impl MpcCore {
 
         // Robot motion planner, over the first M_r steps of the human plan's targets.
         let rproblem = RobotProblem {
-            pose: [pose.x, pose.y, pose.yaw],
+            pose: pose.into(),
             targets: &hplan.robot_targets[..m_r],
             headings: &robot::path_headings(pose.yaw, &targets, cfg.robot.heading_lookahead_m)
                 [..m_r],
@@ -662,7 +640,7 @@ impl MpcCore {
             hold_pull: pulls_off_way(
                 force_now,
                 offset_now,
-                [x0.x, x0.y],
+                Point2::new(x0.x, x0.y),
                 &targets[..m_r],
                 cfg.human.pull_off_way_max_rad,
             ),
@@ -672,10 +650,10 @@ impl MpcCore {
             .forces
             .iter()
             .chain(&plan.offsets)
-            .chain(&plan.person)
-            .flatten()
-            .chain(plan.commands.iter().chain(&plan.poses).flatten())
-            .copied();
+            .flat_map(|v| [v.x, v.y])
+            .chain(plan.person.iter().flat_map(|p| [p.x, p.y]))
+            .chain(plan.commands.iter().flat_map(Twist::axes))
+            .chain(plan.poses.iter().flat_map(Pose::axes));
         if !finite(values) {
             return Err(Skip::Failed("non-finite plan".into()));
         }
@@ -686,51 +664,52 @@ impl MpcCore {
 #[cfg(test)]
 mod tests {
     use super::pulls_off_way;
+    use bvip_types::{Point2, Vector2};
 
     #[test]
     fn a_pull_far_off_the_persons_way_is_held() {
-        let ahead = [[1.0, 0.0]];
+        let ahead = [Point2::new(1.0, 0.0)];
         // Pulled along the way, and 45° off it: fine; 90° off, or backwards: held.
         assert!(!pulls_off_way(
-            [5.0, 0.0],
-            [1.2, 0.0],
-            [0.0, 0.0],
+            Vector2::new(5.0, 0.0),
+            Vector2::new(1.2, 0.0),
+            Point2::new(0.0, 0.0),
             &ahead,
             1.0
         ));
         assert!(!pulls_off_way(
-            [5.0, 5.0],
-            [1.0, 1.0],
-            [0.0, 0.0],
+            Vector2::new(5.0, 5.0),
+            Vector2::new(1.0, 1.0),
+            Point2::new(0.0, 0.0),
             &ahead,
             1.0
         ));
         assert!(pulls_off_way(
-            [0.0, 5.0],
-            [0.0, 1.2],
-            [0.0, 0.0],
+            Vector2::new(0.0, 5.0),
+            Vector2::new(0.0, 1.2),
+            Point2::new(0.0, 0.0),
             &ahead,
             1.0
         ));
         assert!(pulls_off_way(
-            [-5.0, 0.0],
-            [-1.2, 0.0],
-            [0.0, 0.0],
+            Vector2::new(-5.0, 0.0),
+            Vector2::new(-1.2, 0.0),
+            Point2::new(0.0, 0.0),
             &ahead,
             1.0
         ));
         // A slack leash is judged by where the robot is; at the goal nothing is held.
         assert!(pulls_off_way(
-            [0.0, 0.0],
-            [-1.2, 0.0],
-            [0.0, 0.0],
+            Vector2::new(0.0, 0.0),
+            Vector2::new(-1.2, 0.0),
+            Point2::new(0.0, 0.0),
             &ahead,
             1.0
         ));
         assert!(!pulls_off_way(
-            [-5.0, 0.0],
-            [-1.2, 0.0],
-            [0.99, 0.0],
+            Vector2::new(-5.0, 0.0),
+            Vector2::new(-1.2, 0.0),
+            Point2::new(0.99, 0.0),
             &ahead,
             1.0
         ));

@@ -11,6 +11,7 @@ use bvip_models::online::OnlinePredictor;
 use bvip_mpc::linearise::{
     Ahead, Nominals, Now, Previous, Shape, linearise, nominals, renominalise,
 };
+use bvip_types::{Twist, Vector2};
 
 fn load(task: Task) -> OnlinePredictor {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../onnx/models");
@@ -41,7 +42,7 @@ struct Setup {
     hmp: OnlinePredictor,
     rdm: OnlinePredictor,
     shape: Shape,
-    forces: Vec<[f64; 2]>,
+    forces: Vec<Vector2>,
     now: Now,
     nom: Nominals,
     ahead: Ahead,
@@ -58,16 +59,18 @@ fn setup(extra_force_n: f64) -> Setup {
         robot_blocks: 3,
         force_floor_n: 6.0,
     };
-    let forces: Vec<[f64; 2]> = (0..30)
-        .map(|k| [5.0 + extra_force_n + 0.1 * k as f64, 0.5])
+    let forces: Vec<Vector2> = (0..30)
+        .map(|k| Vector2::new(5.0 + extra_force_n + 0.1 * k as f64, 0.5))
         .collect();
-    let offsets = vec![[1.2, 0.1]; 30];
-    let commands: Vec<[f64; 3]> = (0..12).map(|k| [0.6 + 0.01 * k as f64, 0.0, 0.1]).collect();
+    let offsets = vec![Vector2::new(1.2, 0.1); 30];
+    let commands: Vec<Twist> = (0..12)
+        .map(|k| Twist::from_axes([0.6 + 0.01 * k as f64, 0.0, 0.1]))
+        .collect();
     let now = Now {
-        force: [5.0, 0.5],
-        offset: [1.2, 0.1],
+        force: Vector2::new(5.0, 0.5),
+        offset: Vector2::new(1.2, 0.1),
         command: commands[0],
-        force_on_robot: [-4.5, 0.2],
+        force_on_robot: Vector2::new(-4.5, 0.2),
     };
     let previous = Previous {
         forces: &forces,
@@ -79,11 +82,11 @@ fn setup(extra_force_n: f64) -> Setup {
     let ahead = Ahead {
         force: forces[0],
         robot_row: [
-            commands[0][0],
-            commands[0][1],
-            commands[0][2],
-            now.force_on_robot[0],
-            now.force_on_robot[1],
+            commands[0].vx,
+            commands[0].vy,
+            commands[0].wz,
+            now.force_on_robot.x,
+            now.force_on_robot.y,
         ],
     };
     Setup {

@@ -1,10 +1,17 @@
-//! The vocabulary the cores share, one type per concept: a planar [`Pose`], a body [`Twist`] and a
-//! [`LeashReading`]. The simulator's sensors produce them, the gateway's drivers report them, the
+//! The vocabulary the cores share, one type per concept: a planar [`Point2`] and [`Vector2`]
+//! (nalgebra's), a planar [`Pose`], a body [`Twist`] and a [`LeashReading`]. The simulator's sensors produce them, the gateway's drivers report them, the
 //! mapping service's person filter consumes them; the contract's messages (`bvip.v1`) are their form on
 //! the bus, converted here and nowhere else. [`InvalidSetting`] is the one error of a setting no core
 //! can use.
 
 use bvip_msgs as msgs;
+
+/// A point in the plane, m (map frame unless said otherwise).
+pub type Point2 = nalgebra::Point2<f64>;
+
+/// A vector in the plane: a force, N; an offset, m; a velocity, m/s (the unit is in the name that
+/// holds it).
+pub type Vector2 = nalgebra::Vector2<f64>;
 
 /// A planar pose: position, m, and heading, rad (map frame unless said otherwise).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -28,6 +35,21 @@ impl Pose {
     pub fn to_body(&self, vx: f64, vy: f64) -> (f64, f64) {
         let (s, c) = self.yaw.sin_cos();
         (c * vx + s * vy, -s * vx + c * vy)
+    }
+
+    /// The position.
+    pub fn position(&self) -> Point2 {
+        Point2::new(self.x, self.y)
+    }
+
+    /// (x, y, yaw): the axes a planner's rows index.
+    pub fn axes(&self) -> [f64; 3] {
+        [self.x, self.y, self.yaw]
+    }
+
+    /// The pose of axes (x, y, yaw).
+    pub fn from_axes([x, y, yaw]: [f64; 3]) -> Self {
+        Self { x, y, yaw }
     }
 }
 
@@ -66,6 +88,16 @@ impl Twist {
     /// Zero in every component.
     pub fn is_zero(&self) -> bool {
         self.vx == 0.0 && self.vy == 0.0 && self.wz == 0.0
+    }
+
+    /// (vx, vy, wz): the axes a planner's rows index.
+    pub fn axes(&self) -> [f64; 3] {
+        [self.vx, self.vy, self.wz]
+    }
+
+    /// The twist of axes (vx, vy, wz).
+    pub fn from_axes([vx, vy, wz]: [f64; 3]) -> Self {
+        Self { vx, vy, wz }
     }
 }
 
