@@ -60,6 +60,11 @@ pub struct EvalArgs {
     /// Folder for walks.csv, walks.json, traces.json, report.md and the figures.
     #[arg(long, default_value = "eval-out", value_name = "DIR")]
     pub out: PathBuf,
+    /// Which walks' traces traces.json holds (time, positions, speeds, tension, the next and the last
+    /// waypoint, the MPC's outcome and the contacts so far, every 0.1 s): those the figures draw, or
+    /// all.
+    #[arg(long, value_enum, default_value_t = eval::TraceSet::Drawn)]
+    pub traces: eval::TraceSet,
     /// Continue the unfinished run whose journal (walks.partial.jsonl) is in --out: its walks are kept
     /// and only the rest of the grid runs.
     #[arg(long)]
@@ -317,7 +322,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         .map(|(p, _)| p.clone())
         .collect();
     let journal = std::sync::Mutex::new(
-        eval::Journal::append(&journal_path)
+        eval::Journal::append(&journal_path, args.traces)
             .with_context(|| format!("cannot write {}", journal_path.display()))?,
     );
     eprintln!(
@@ -448,7 +453,11 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     eval::write_json(&out("walks.json"), &info, &walks)
         .with_context(|| format!("cannot write {}", out("walks.json").display()))?;
     let figures = eval::figures(&args.out, &walks)?;
-    write_traces(&out("traces.json"), &walks, &figures.drawn)?;
+    let traced: Vec<usize> = match args.traces {
+        eval::TraceSet::Drawn => figures.drawn.clone(),
+        eval::TraceSet::All => (0..walks.len()).collect(),
+    };
+    write_traces(&out("traces.json"), &walks, &traced)?;
     let report = eval::report::markdown(&info, &rows, &figures.figures);
     std::fs::write(out("report.md"), &report)
         .with_context(|| format!("cannot write {}", out("report.md").display()))?;
@@ -472,9 +481,9 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// `traces.json`: the traces the report's figures draw, with what they are.
-fn write_traces(path: &Path, walks: &[Walked], drawn: &[usize]) -> anyhow::Result<()> {
-    let traces: Vec<serde_json::Value> = drawn
+/// `traces.json`: the traces of the walks at `indices`, with what they are.
+fn write_traces(path: &Path, walks: &[Walked], indices: &[usize]) -> anyhow::Result<()> {
+    let traces: Vec<serde_json::Value> = indices
         .iter()
         .filter_map(|&i| walks.get(i))
         .filter_map(|w| {

@@ -438,7 +438,7 @@ pub const JOURNAL: &str = "walks.partial.jsonl";
 pub struct JournalEntry {
     /// Its row, which names the walk ([`Row::key`]).
     pub row: Row,
-    /// Its trace if [`may_draw`], else empty.
+    /// Its trace if the journal keeps every trace or [`may_draw`], else empty.
     pub trace: Vec<TraceSample>,
 }
 
@@ -469,16 +469,33 @@ pub enum JournalError {
 /// short loses only the walks under way and a `--resume` runs only the rest.
 pub struct Journal {
     file: std::fs::File,
+    traces: TraceSet,
+}
+
+/// Which walks' traces a run keeps (in its journal and `traces.json`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum TraceSet {
+    /// Those the report's figures may draw ([`may_draw`]).
+    Drawn,
+    /// Every walk's, to look into any of them.
+    All,
+}
+
+impl TraceSet {
+    /// Whether the trace of `planned` is kept.
+    pub fn keeps(self, planned: &Planned) -> bool {
+        self == TraceSet::All || may_draw(planned)
+    }
 }
 
 impl Journal {
-    /// Opens `path` to append to it.
-    pub fn append(path: &Path) -> std::io::Result<Journal> {
+    /// Opens `path` to append to it, keeping the `traces` asked for.
+    pub fn append(path: &Path, traces: TraceSet) -> std::io::Result<Journal> {
         let file = std::fs::OpenOptions::new()
             .create(true)
             .append(true)
             .open(path)?;
-        Ok(Journal { file })
+        Ok(Journal { file, traces })
     }
 
     /// Appends a walk that ran (walks that could not run are not journaled: a resume retries them).
@@ -489,7 +506,7 @@ impl Journal {
         };
         let entry = JournalEntry {
             row: row.clone(),
-            trace: if may_draw(&walked.planned) {
+            trace: if self.traces.keeps(&walked.planned) {
                 trace.clone()
             } else {
                 Vec::new()
@@ -764,6 +781,11 @@ mod tests {
             person_speed_mps: 0.5,
             distance_m: 1.0,
             tension_n: 6.0,
+            robot_yaw_rad: 0.0,
+            waypoint_m: Some((1.5, 2.0)),
+            horizon_end_m: Some((2.5, 2.0)),
+            mpc: Some(walk::MpcPeriod::Solved),
+            contacts: (0, 1),
         };
         let turn = walked(Condition::Adaptive, routes::turn().unwrap(), vec![sample]);
         let straight = walked(
@@ -774,7 +796,7 @@ mod tests {
         let mut failed = walked(Condition::Geoc, routes::straight().unwrap(), vec![]);
         failed.result = Err("no models".into());
         {
-            let mut j = Journal::append(&path).unwrap();
+            let mut j = Journal::append(&path, TraceSet::Drawn).unwrap();
             for w in [&turn, &straight, &failed] {
                 j.record(w).unwrap();
             }
@@ -801,5 +823,12 @@ mod tests {
         std::fs::write(&path, format!("not json\n{text}\n")).unwrap();
         let e = Journal::read(&path).unwrap_err().to_string();
         assert!(e.contains(&format!("{}:1:", path.display())), "{e}");
+        // Asked for every trace, the journal keeps the others' too.
+        let all = dir.path().join("all.jsonl");
+        Journal::append(&all, TraceSet::All)
+            .unwrap()
+            .record(&straight)
+            .unwrap();
+        assert_eq!(Journal::read(&all).unwrap()[0].trace, vec![sample]);
     }
 }

@@ -99,6 +99,45 @@ pub struct TraceSample {
     pub distance_m: f64,
     /// Measured leash tension, N.
     pub tension_n: f64,
+    /// Robot heading, rad.
+    pub robot_yaw_rad: f64,
+    /// The person's next waypoint, m (none before the planner's first).
+    pub waypoint_m: Option<(f64, f64)>,
+    /// Their last waypoint, at the end of the horizon: where the person's way leads, m.
+    pub horizon_end_m: Option<(f64, f64)>,
+    /// What the MPC's latest period did (none for the follower, or before its first period).
+    pub mpc: Option<MpcPeriod>,
+    /// Contacts with obstacles since the start, of the robot and of the person.
+    pub contacts: (u64, u64),
+}
+
+/// What an MPC period did, as `status/mpc` says (`bvip.v1.MpcOutcome`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MpcPeriod {
+    /// Both subproblems solved.
+    Solved,
+    /// The previous plan, shifted.
+    Fallback,
+    /// A controlled stop.
+    Stop,
+    /// Nothing to do yet.
+    Idle,
+    /// A strong pull that moved nobody, held off.
+    Released,
+}
+
+impl MpcPeriod {
+    fn of(outcome: msgs::MpcOutcome) -> Option<Self> {
+        match outcome {
+            msgs::MpcOutcome::Solved => Some(Self::Solved),
+            msgs::MpcOutcome::Fallback => Some(Self::Fallback),
+            msgs::MpcOutcome::Stop => Some(Self::Stop),
+            msgs::MpcOutcome::Idle => Some(Self::Idle),
+            msgs::MpcOutcome::Released => Some(Self::Released),
+            msgs::MpcOutcome::Unspecified => None,
+        }
+    }
 }
 
 /// Why a walk ended.
@@ -291,6 +330,10 @@ pub fn run(spec: &WalkSpec) -> Result<WalkResult, WalkError> {
     let mut truth_robot: Option<msgs::RobotState> = None;
     let mut truth_human: Option<msgs::HumanState> = None;
     let mut measured_tension_n = 0.0;
+    let mut waypoint_m: Option<(f64, f64)> = None;
+    let mut horizon_end_m: Option<(f64, f64)> = None;
+    let mut mpc_period: Option<MpcPeriod> = None;
+    let mut contacts = (0, 0);
     let steps = (spec.max_time_s / rates.tick_s).ceil() as u64;
     let mut k = 0;
     let mut ended = Ended::TimeLimit;
@@ -386,7 +429,10 @@ pub fn run(spec: &WalkSpec) -> Result<WalkResult, WalkError> {
                     }
                     truth_human = Some(state);
                 }
-                Outgoing::SimStatus(status) => metrics.on_sim_status(&status),
+                Outgoing::SimStatus(status) => {
+                    contacts = (status.robot_collisions, status.person_collisions);
+                    metrics.on_sim_status(&status);
+                }
                 // No service reads the scan yet.
                 Outgoing::Scan(_) => {}
             }
@@ -419,6 +465,14 @@ pub fn run(spec: &WalkSpec) -> Result<WalkResult, WalkError> {
             match planner.waypoints(now_s) {
                 Some(Ok(mut w)) => {
                     w.header = Some(stampers.2.stamp_at(now_ns));
+                    let at =
+                        |p: Option<&msgs::Waypoint>| p.and_then(|p| p.position).map(|p| (p.x, p.y));
+                    if let Some(p) = at(w.waypoints.first()) {
+                        waypoint_m = Some(p);
+                    }
+                    if let Some(p) = at(w.waypoints.last()) {
+                        horizon_end_m = Some(p);
+                    }
                     if let Guiding::Mpc(core) = &mut guide
                         && core.on_waypoints(&w, now_s).is_err()
                     {
@@ -449,6 +503,7 @@ pub fn run(spec: &WalkSpec) -> Result<WalkResult, WalkError> {
                     period.leash.header = Some(header);
                     period.status.header = Some(stampers.2.stamp_at(now_ns));
                     metrics.on_mpc_status(&period.status);
+                    mpc_period = MpcPeriod::of(period.status.outcome());
                     commands.push_back((now_ns + delay_ns, Incoming::Velocity(period.velocity)));
                     commands.push_back((now_ns + delay_ns, Incoming::Leash(period.leash)));
                     core.prepare(now_s);
@@ -472,8 +527,13 @@ pub fn run(spec: &WalkSpec) -> Result<WalkResult, WalkError> {
             && k % trace_every_ticks == 0
             && have_path
             && let (Some(r), Some(h)) = (&truth_robot, &truth_human)
-            && let Some(sample) = trace_sample(k as f64 * rates.tick_s, r, h, measured_tension_n)
+            && let Some(mut sample) =
+                trace_sample(k as f64 * rates.tick_s, r, h, measured_tension_n)
         {
+            sample.waypoint_m = waypoint_m;
+            sample.horizon_end_m = horizon_end_m;
+            sample.mpc = mpc_period;
+            sample.contacts = contacts;
             trace.push(sample);
         }
         k += 1;
@@ -517,6 +577,11 @@ fn trace_sample(
         person_speed_mps: hv.x.hypot(hv.y),
         distance_m: (p.x - h.x).hypot(p.y - h.y),
         tension_n,
+        robot_yaw_rad: p.yaw,
+        waypoint_m: None,
+        horizon_end_m: None,
+        mpc: None,
+        contacts: (0, 0),
     })
 }
 
