@@ -8,7 +8,7 @@ use std::time::Duration;
 use bvip_bus::topics;
 use bvip_msgs::HeaderStamper;
 use bvip_node::Runtime;
-use bvip_planner::service::PlannerCore;
+use bvip_planner::service::{PlannerCore, REPLAN_RETRY_S};
 use bvip_planner::{Config, SERVICE};
 use clap::Parser;
 
@@ -67,7 +67,11 @@ async fn main() -> anyhow::Result<()> {
     })
     .await?;
     rt.every(period, move |p: &mut Planner, ctx| {
-        if let Some(w) = p.core.waypoints(ctx.now_s()) {
+        let waypoints = p.core.waypoints(ctx.now_s());
+        if let Some(e) = p.core.take_replan_error() {
+            tracing::warn!("the person is off the path and no path starts where they are ({e}): the previous path is kept, tried again every {REPLAN_RETRY_S} s");
+        }
+        if let Some(w) = waypoints {
             let mut w = w?;
             w.header = Some(p.waypoint_stamper.stamp());
             ctx.put(&waypoints_out, w);

@@ -65,6 +65,11 @@ struct Forecast {
     received_s: f64,
 }
 
+/// A failed replan from the person is tried again after this, s: the previous path is kept meanwhile
+/// (a person pressed against a wall may stand where no path starts), and a search that keeps failing
+/// does not run every period.
+pub const REPLAN_RETRY_S: f64 = 1.0;
+
 /// The planner service's state.
 pub struct PlannerCore {
     config: Config,
@@ -76,6 +81,12 @@ pub struct PlannerCore {
     selector: WaypointSelector,
     person: Option<Person>,
     forecast: Option<Forecast>,
+    /// When the replans from the person began failing (none while they succeed).
+    replan_failing_since_s: Option<f64>,
+    /// The last failed replan from the person, s.
+    replan_failed_at_s: Option<f64>,
+    /// The first failure of a run of them, for the shell to report once.
+    replan_error: Option<CoreError>,
 }
 
 fn finite_xy(v: Option<msgs::Vec2>, what: &str) -> Result<(f64, f64), CoreError> {
@@ -104,6 +115,9 @@ impl PlannerCore {
             selector,
             person: None,
             forecast: None,
+            replan_failing_since_s: None,
+            replan_failed_at_s: None,
+            replan_error: None,
         }
     }
 
@@ -196,6 +210,41 @@ impl PlannerCore {
         }
     }
 
+    /// Replans from the person at `now_s` for a person off the path: true with a new plan. On failure the
+    /// previous plan is kept (the selector leads the person back to it) and the attempt is not repeated
+    /// for [`REPLAN_RETRY_S`]; the first failure of a run is kept for [`Self::take_replan_error`].
+    fn replan_from_person(&mut self, now_s: f64) -> bool {
+        if self
+            .replan_failed_at_s
+            .is_some_and(|t| now_s - t < REPLAN_RETRY_S)
+        {
+            return false;
+        }
+        let previous = self.plan.clone();
+        match self.replan() {
+            Ok(()) => {
+                self.replan_failing_since_s = None;
+                self.replan_failed_at_s = None;
+                true
+            }
+            Err(e) => {
+                self.plan = previous;
+                if self.replan_failing_since_s.is_none() {
+                    self.replan_failing_since_s = Some(now_s);
+                    self.replan_error = Some(e);
+                }
+                self.replan_failed_at_s = Some(now_s);
+                false
+            }
+        }
+    }
+
+    /// The error of a replan from the person that failed (the previous path kept), once per run of
+    /// failures.
+    pub fn take_replan_error(&mut self) -> Option<CoreError> {
+        self.replan_error.take()
+    }
+
     /// The path, sampled every `path_step_m`, when it changed since the last call.
     pub fn take_path(&mut self) -> Option<msgs::Path> {
         if !std::mem::take(&mut self.path_changed) {
@@ -211,7 +260,8 @@ impl PlannerCore {
     /// speed, or are `fixed_pace_mps` for everyone when that is set; any is raised to
     /// `min_speed_mps`, so that the targets always lead a person who stands still (before the robot's
     /// first pull, the HMP rightly predicts rest, and targets on the person would ask for no pull).
-    /// A person who strayed beyond `replan_off_path_m` gets a new path first.
+    /// A person who strayed beyond `replan_off_path_m` gets a new path first, or keeps the old one when
+    /// none can be planned from where they are (see [`Self::take_replan_error`]).
     pub fn waypoints(&mut self, now_s: f64) -> Option<Result<msgs::Waypoints, CoreError>> {
         let person = self.person?;
         let (mut speeds, step_s) = match &self.forecast {
@@ -241,10 +291,8 @@ impl PlannerCore {
         };
         if let Ok(s) = &selection
             && s.off_path_m > self.config.replan_off_path_m
+            && self.replan_from_person(now_s)
         {
-            if let Err(e) = self.replan() {
-                return Some(Err(e));
-            }
             let plan = self.plan.as_ref()?;
             selection = self
                 .selector
@@ -315,5 +363,61 @@ impl PlannerCore {
             },
             Err(e) => fail(e.to_string()),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn person_at(x: f64, y: f64) -> msgs::HumanState {
+        msgs::HumanState {
+            position: Some(msgs::Vec2 { x, y }),
+            velocity: Some(msgs::Vec2::default()),
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn a_person_where_no_path_starts_keeps_the_old_path_and_the_failure_is_said_once() {
+        // 10 m x 6 m of 0.1 m cells; a closed box of walls, 2.5 m across, off the way at the top.
+        let mut grid = Grid::filled(100, 60, 0.1, Default::default(), 0).unwrap();
+        for i in 0..=25 {
+            for (c, r) in [(30 + i, 30), (30 + i, 55), (30, 30 + i), (55, 30 + i)] {
+                grid.set(c, r, 100);
+            }
+        }
+        let mut core = PlannerCore::new(Config::default());
+        core.set_map(&grid);
+        core.on_person(&person_at(1.0, 1.0)).unwrap();
+        core.on_goal(&msgs::Goal {
+            position: Some(msgs::Vec2 { x: 9.0, y: 1.0 }),
+            tolerance_m: 0.3,
+            ..Default::default()
+        })
+        .unwrap();
+        assert!(core.take_path().is_some());
+        assert!(matches!(core.waypoints(0.0), Some(Ok(_))));
+        // The person is found inside the box: 3 m off the path, and no path leaves it.
+        core.on_person(&person_at(4.25, 4.25)).unwrap();
+        let w = core.waypoints(0.1).expect("a plan").expect("the old path");
+        assert!(!w.waypoints.is_empty());
+        assert!(core.take_path().is_none(), "the old path is kept");
+        let e = core.take_replan_error().expect("the failure is reported");
+        assert!(
+            matches!(e, CoreError::Plan(PlanError::Unreachable(..))),
+            "{e}"
+        );
+        // Within the retry interval nothing is tried or said again; after it, tried but not said.
+        assert!(matches!(core.waypoints(0.5), Some(Ok(_))));
+        assert!(matches!(core.waypoints(1.2), Some(Ok(_))));
+        assert!(core.take_replan_error().is_none());
+        // Out of the box, a replan succeeds and a later failure is said again.
+        core.on_person(&person_at(6.0, 3.0)).unwrap();
+        assert!(matches!(core.waypoints(2.5), Some(Ok(_))));
+        assert!(core.take_path().is_some(), "a new path from the person");
+        core.on_person(&person_at(4.25, 4.25)).unwrap();
+        assert!(matches!(core.waypoints(4.0), Some(Ok(_))));
+        assert!(core.take_replan_error().is_some());
     }
 }

@@ -482,6 +482,9 @@ pub fn run(spec: &WalkSpec) -> Result<WalkResult, WalkError> {
                 Some(Err(_)) => refuse("planner: waypoints"),
                 None => {}
             }
+            if planner.take_replan_error().is_some() {
+                refuse("planner: no path from the person (the old one kept)");
+            }
         }
         if let Some(mut path) = planner.take_path() {
             path.header = Some(stampers.2.stamp_at(now_ns));
