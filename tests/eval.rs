@@ -132,6 +132,10 @@ fn the_quick_grid_writes_rows_traces_figures_and_a_report() {
 }
 
 fn eval(out: &std::path::Path, extra: &[&str]) -> std::process::Output {
+    eval_with(out, &models(), extra)
+}
+
+fn eval_with(out: &std::path::Path, models: &str, extra: &[&str]) -> std::process::Output {
     Command::new(release_bin("bvip"))
         .args([
             "eval",
@@ -144,7 +148,7 @@ fn eval(out: &std::path::Path, extra: &[&str]) -> std::process::Output {
             "--jobs",
             "1",
             "--models",
-            &models(),
+            models,
             "--out",
         ])
         .arg(out)
@@ -216,4 +220,21 @@ fn a_run_cut_short_resumes_from_its_journal_and_runs_only_the_rest() {
     let report = std::fs::read_to_string(cut.join("report.md")).unwrap();
     assert!(report.contains("2 of the walks were kept"), "{report}");
     assert!(!cut.join("walks.partial.jsonl").exists());
+}
+
+#[test]
+fn walks_that_could_not_run_keep_the_journal_and_a_resume_runs_only_them() {
+    let out = scratch("eval-failed");
+    let failed = eval_with(&out, "/nonexistent/models", &[]);
+    let stderr = String::from_utf8_lossy(&failed.stderr);
+    assert_eq!(failed.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("could not run"), "{stderr}");
+    assert!(out.join("walks.partial.jsonl").exists(), "{stderr}");
+    assert!(stderr.contains("--resume"), "{stderr}");
+    let resumed = eval(&out, &["--resume"]);
+    let stderr = String::from_utf8_lossy(&resumed.stderr);
+    assert!(resumed.status.success(), "{stderr}");
+    assert!(stderr.contains("3 walks on 1 threads"), "{stderr}");
+    assert_eq!(rows(&out).len(), 3);
+    assert!(!out.join("walks.partial.jsonl").exists());
 }

@@ -461,9 +461,19 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     let report = eval::report::markdown(&info, &rows, &figures.figures);
     std::fs::write(out("report.md"), &report)
         .with_context(|| format!("cannot write {}", out("report.md").display()))?;
-    // Everything the journal held is in the outputs now.
-    std::fs::remove_file(&journal_path)
-        .with_context(|| format!("cannot remove {}", journal_path.display()))?;
+    // Everything the journal held is in the outputs now. Walks that could not run are not in it: kept,
+    // it lets `--resume` run only them once their cause is mended.
+    if failed.is_empty() {
+        std::fs::remove_file(&journal_path)
+            .with_context(|| format!("cannot remove {}", journal_path.display()))?;
+    } else {
+        eprintln!(
+            "bvip eval: the journal {} is kept: `--resume` with the same flags runs only the {} walks \
+             that could not run",
+            journal_path.display(),
+            failed.len()
+        );
+    }
     println!("{report}");
     eprintln!(
         "bvip eval: {ran_walks} walks in {wall_s:.0} s ({:.1} simulated s per wall s); wrote {}",
