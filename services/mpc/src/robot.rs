@@ -202,8 +202,7 @@ pub fn build(
     let mut rows = Rows::new(n + 1);
     let lin = linearise(problem);
     let yaw_targets = unwrap_from(problem.pose.yaw, problem.headings);
-    let nominals: Vec<[f64; 3]> = problem.nominal.iter().map(Twist::axes).collect();
-    let nominal = |i: usize| nominals[i / 3][i % 3];
+    let nominal = |i: usize| problem.nominal[i / 3].axes()[i % 3];
     let command_now = problem.command_now.axes();
     for (k, (pose, grad)) in lin.poses.iter().zip(&lin.grads).enumerate() {
         let targets = [problem.targets[k][0], problem.targets[k][1], yaw_targets[k]];
@@ -271,7 +270,6 @@ pub fn plan_from(problem: &RobotProblem<'_>, z: &[f64]) -> RobotPlan {
     let commands: Vec<Twist> = (0..b)
         .map(|k| Twist::from_axes([z[3 * k], z[3 * k + 1], z[3 * k + 2]]))
         .collect();
-    let nominals: Vec<[f64; 3]> = problem.nominal.iter().map(Twist::axes).collect();
     let lin = linearise(problem);
     let poses = lin
         .poses
@@ -281,7 +279,7 @@ pub fn plan_from(problem: &RobotProblem<'_>, z: &[f64]) -> RobotPlan {
             let mut p = *pose;
             for (axis, g) in grad.iter().enumerate() {
                 p[axis] += (0..3 * b)
-                    .map(|i| g[i] * (z[i] - nominals[i / 3][i % 3]))
+                    .map(|i| g[i] * (z[i] - problem.nominal[i / 3].axes()[i % 3]))
                     .sum::<f64>();
             }
             Pose::from_axes(p)

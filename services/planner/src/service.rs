@@ -81,9 +81,7 @@ pub struct PlannerCore {
     selector: WaypointSelector,
     person: Option<Person>,
     forecast: Option<Forecast>,
-    /// When the replans from the person began failing (none while they succeed).
-    replan_failing_since_s: Option<f64>,
-    /// The last failed replan from the person, s.
+    /// The last failed replan from the person, s (none once one succeeds).
     replan_failed_at_s: Option<f64>,
     /// The first failure of a run of them, for the shell to report once.
     replan_error: Option<CoreError>,
@@ -115,7 +113,6 @@ impl PlannerCore {
             selector,
             person: None,
             forecast: None,
-            replan_failing_since_s: None,
             replan_failed_at_s: None,
             replan_error: None,
         }
@@ -189,23 +186,36 @@ impl PlannerCore {
         Ok(())
     }
 
-    /// Replans from the person's position to the goal, when both and a map are known.
-    fn replan(&mut self) -> Result<(), CoreError> {
+    /// A plan from the person's position to the goal, when both and a map are known.
+    fn plan_from_person(&mut self) -> Result<Option<Plan>, CoreError> {
         let (Some(goal), Some(person)) = (&self.goal, self.person) else {
-            return Ok(());
+            return Ok(None);
         };
         let planner = self.planner.as_mut().ok_or(CoreError::NoMap)?;
         let to = finite_xy(goal.position, "goal position")?;
-        match planner.plan(person.position_m, to) {
-            Ok(plan) => {
-                self.plan = Some(plan);
-                self.path_changed = true;
-                self.selector.reset();
+        Ok(Some(planner.plan(person.position_m, to)?))
+    }
+
+    fn use_plan(&mut self, plan: Plan) {
+        self.plan = Some(plan);
+        self.path_changed = true;
+        self.selector.reset();
+    }
+
+    /// Replans from the person's position to the goal, when both and a map are known; a search that
+    /// fails drops the plan (a new goal or map makes the old one wrong).
+    fn replan(&mut self) -> Result<(), CoreError> {
+        match self.plan_from_person() {
+            Ok(Some(plan)) => {
+                self.use_plan(plan);
                 Ok(())
             }
+            Ok(None) => Ok(()),
             Err(e) => {
-                self.plan = None;
-                Err(e.into())
+                if matches!(e, CoreError::Plan(_)) {
+                    self.plan = None;
+                }
+                Err(e)
             }
         }
     }
@@ -220,17 +230,15 @@ impl PlannerCore {
         {
             return false;
         }
-        let previous = self.plan.clone();
-        match self.replan() {
-            Ok(()) => {
-                self.replan_failing_since_s = None;
+        match self.plan_from_person() {
+            Ok(Some(plan)) => {
+                self.use_plan(plan);
                 self.replan_failed_at_s = None;
                 true
             }
+            Ok(None) => false,
             Err(e) => {
-                self.plan = previous;
-                if self.replan_failing_since_s.is_none() {
-                    self.replan_failing_since_s = Some(now_s);
+                if self.replan_failed_at_s.is_none() {
                     self.replan_error = Some(e);
                 }
                 self.replan_failed_at_s = Some(now_s);

@@ -37,11 +37,6 @@ impl Pose {
         (c * vx + s * vy, -s * vx + c * vy)
     }
 
-    /// The position.
-    pub fn position(&self) -> Point2 {
-        Point2::new(self.x, self.y)
-    }
-
     /// (x, y, yaw): the axes a planner's rows index.
     pub fn axes(&self) -> [f64; 3] {
         [self.x, self.y, self.yaw]
