@@ -30,13 +30,16 @@ fn run(person_index: usize, seconds: f64, use_tag: bool, robot_max_mps: f64) -> 
         seed: 40 + person_index as u64,
         ..SimParams::default()
     };
-    let floor = Arc::new(Grid::filled(1200, 1200, 0.05, Origin::default(), FREE).unwrap());
+    // 120 m across, started in the middle: the S-curve drifts about 36 m at 0.9 m/s in 120 s (53 m for
+    // the fastest walker), so the walk never meets the floor's edge (on a 60 m floor it did, and the
+    // pair's sliding along it was tracked as if they walked freely).
+    let floor = Arc::new(Grid::filled(2400, 2400, 0.05, Origin::default(), FREE).unwrap());
     let start = bvip_sim::Pose {
-        x: 30.0,
-        y: 30.0,
+        x: 60.0,
+        y: 60.0,
         yaw: 0.0,
     };
-    let mut world = World::new(params.clone(), floor, start, Some((28.3, 30.0))).unwrap();
+    let mut world = World::new(params.clone(), floor, start, Some((58.3, 60.0))).unwrap();
     let mut filter = PersonFilter::new(config.person_accel_psd);
     let (mut sq_p, mut sq_v, mut n) = (0.0, 0.0, 0usize);
     let (mut sq_slack, mut n_slack) = (0.0, 0usize);
@@ -132,20 +135,13 @@ fn check(e: &Errors, bounds: Bounds, case: &str) {
 #[test]
 fn position_and_velocity_track_the_simulated_person() {
     // The guide keeps ahead of the person within the robot's own forward limit, as the guiding loop
-    // does: the 0.05 m/s holds for the slowest and the medium walker. Since the simulated
-    // person keeps their own pace from a light pull (2026-12-18), two cases fall short and are held
-    // at what they measured (simulated): without the tag the medium walker's position is 0.036 m
-    // RMS (was under 0.010), and the fastest, whom this scripted guide's 14 N leg hurries past
-    // it, 0.069 m and 0.127 m/s. The guiding loop itself keeps its distance to them within
-    // 0.02-0.07 m std (`bvip up`); this scenario's estimate is the mapping issue's to improve.
+    // does: 0.010 m and 0.05 m/s RMS for every case. (On a floor too small for the walk, the fastest
+    // walker and the untagged case measured 0.069 m / 0.127 m/s and 0.036 m: the pair had met the
+    // floor's edge, not a limit of the filter.)
     for (i, use_tag) in CASES {
         let e = run(i, 120.0, use_tag, bvip_msgs::defaults::ROBOT_MAX_TWIST[0]);
         report("guide within the robot's limit", i, use_tag, &e);
-        let bounds = match (i, use_tag) {
-            (9, _) => (0.085, 0.16, 0.16),
-            (_, false) => (0.045, 0.045, 0.050),
-            _ => (0.010, 0.045, 0.050),
-        };
+        let bounds = (0.010, 0.045, 0.050);
         check(&e, bounds, &format!("v{:02} tag {use_tag}", i + 1));
     }
 }

@@ -21,7 +21,11 @@ pub struct LeashTarget {
     pub length_m: f64,
 }
 
-/// Collision events (a contact that begins), robot and person separately.
+/// A contact begins when a body touches an obstacle after at least this long clear of every one, s: a
+/// body sliding along a wall, whose gait sways it on and off it, makes one contact, not one per sway.
+pub const CONTACT_GAP_S: f64 = 0.5;
+
+/// Collision events (a contact that begins, see [`CONTACT_GAP_S`]), robot and person separately.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Collisions {
     /// Times the robot ran into an obstacle.
@@ -77,8 +81,8 @@ pub struct World {
     leash: Leash,
     person: Option<Person>,
     external_force_n: Option<(f64, f64)>,
-    robot_in_contact: bool,
-    person_in_contact: bool,
+    robot_contact: ContactCounter,
+    person_contact: ContactCounter,
     collisions: Collisions,
     last: Option<Truth>,
 }
@@ -128,8 +132,8 @@ impl World {
             leash,
             person,
             external_force_n: None,
-            robot_in_contact: false,
-            person_in_contact: false,
+            robot_contact: ContactCounter::default(),
+            person_contact: ContactCounter::default(),
             collisions: Collisions::default(),
             last: None,
         })
@@ -237,35 +241,35 @@ impl World {
         let tw = self.robot.twist;
         let (s, c) = self.robot_pose.yaw.sin_cos();
         let velocity = (c * tw.vx - s * tw.vy, s * tw.vx + c * tw.vy);
-        let (pos, blocked) = sweep(
+        let (pos, contact) = sweep(
             &self.grid,
             (self.robot_pose.x, self.robot_pose.y),
             velocity,
             dt,
             p.robot.radius_m,
         );
+        let blocked = contact != Contact::Free;
         self.robot_pose = Pose {
             x: pos.0,
             y: pos.1,
             yaw: wrap_angle(self.robot_pose.yaw + tw.wz * dt),
         };
-        if blocked && !self.robot_in_contact {
+        if self.robot_contact.step(blocked, dt) {
             self.collisions.robot += 1;
         }
-        self.robot_in_contact = blocked;
 
         // The person.
         if let Some(person) = &mut self.person {
             let v = person.step(&p.person, dt, force_on_person, &mut self.dynamics_noise);
-            let (pos, blocked) = sweep(&self.grid, person.position_m, v, dt, p.person.radius_m);
+            let (pos, contact) = sweep(&self.grid, person.position_m, v, dt, p.person.radius_m);
             person.position_m = pos;
-            if blocked {
+            let blocked = contact != Contact::Free;
+            if contact == Contact::Stopped {
                 person.stop();
-                if !self.person_in_contact {
-                    self.collisions.person += 1;
-                }
             }
-            self.person_in_contact = blocked;
+            if self.person_contact.step(blocked, dt) {
+                self.collisions.person += 1;
+            }
         }
 
         // The leash's sensors read the line where it is at the end of the step: aimed at the hand's new
@@ -336,31 +340,142 @@ impl World {
     }
 }
 
+/// When one body's contacts begin.
+#[derive(Debug, Clone, Copy)]
+struct ContactCounter {
+    /// Time since the body last touched an obstacle, s.
+    clear_s: f64,
+}
+
+impl Default for ContactCounter {
+    fn default() -> Self {
+        Self {
+            clear_s: f64::INFINITY,
+        }
+    }
+}
+
+impl ContactCounter {
+    /// Records a step of `dt_s`, touching an obstacle or not; true when a contact begins.
+    fn step(&mut self, touching: bool, dt_s: f64) -> bool {
+        let begins = touching && self.clear_s >= CONTACT_GAP_S;
+        self.clear_s = if touching { 0.0 } else { self.clear_s + dt_s };
+        begins
+    }
+}
+
+/// How a body's motion met the obstacles in one step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Contact {
+    /// It moved freely.
+    Free,
+    /// It touched an obstacle and slid along it.
+    Slid,
+    /// It touched an obstacle and could not move on.
+    Stopped,
+}
+
 /// Moves a disc of `radius_m` from `from` with `velocity` for `dt_s`, in sub-steps no longer than a
-/// quarter of a cell or of the radius, stopping at the last free position: it never tunnels through a wall.
-/// Returns the new position and whether the motion was blocked.
+/// quarter of a cell or of the radius: it never tunnels through a wall. A sub-step that would enter an
+/// obstacle slides instead along whichever map axis stays free (the one with the longer move), as a
+/// body brushing a wall does; with neither free it stops there. Stopping dead at every touch instead held
+/// a person whose gait swayed them against a wall in place while the leash pulled them along it: one
+/// brush counted as a contact on every other step.
 fn sweep(
     grid: &Grid,
     from: (f64, f64),
     velocity: (f64, f64),
     dt_s: f64,
     radius_m: f64,
-) -> ((f64, f64), bool) {
+) -> ((f64, f64), Contact) {
     let (dx, dy) = (velocity.0 * dt_s, velocity.1 * dt_s);
     let length = dx.hypot(dy);
     if !(length.is_finite()) || length == 0.0 {
-        return (from, false);
+        return (from, Contact::Free);
     }
     let max_sub = 0.25 * grid.resolution_m().min(radius_m);
     let n = (length / max_sub).ceil().max(1.0) as usize;
+    let (sx, sy) = (dx / n as f64, dy / n as f64);
+    let free = |p: (f64, f64)| grid.disc_is_free(p.0, p.1, radius_m);
     let mut at = from;
-    for i in 1..=n {
-        let f = i as f64 / n as f64;
-        let next = (from.0 + dx * f, from.1 + dy * f);
-        if !grid.disc_is_free(next.0, next.1, radius_m) {
-            return (at, true);
+    let mut contact = Contact::Free;
+    for _ in 0..n {
+        let next = (at.0 + sx, at.1 + sy);
+        if free(next) {
+            at = next;
+            continue;
         }
-        at = next;
+        let along_x = (at.0 + sx, at.1);
+        let along_y = (at.0, at.1 + sy);
+        let slides = if sx.abs() >= sy.abs() {
+            [(along_x, sx), (along_y, sy)]
+        } else {
+            [(along_y, sy), (along_x, sx)]
+        };
+        match slides
+            .into_iter()
+            .find(|(p, step)| *step != 0.0 && free(*p))
+        {
+            Some((p, _)) => {
+                at = p;
+                contact = Contact::Slid;
+            }
+            None => return (at, Contact::Stopped),
+        }
     }
-    (at, false)
+    (at, contact)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// 4 m × 4 m of 0.1 m cells, the top row a wall (y ≥ 3.9).
+    fn walled() -> Grid {
+        let mut grid = Grid::filled(40, 40, 0.1, Default::default(), 0).unwrap();
+        for col in 0..40 {
+            grid.set(col, 39, 100);
+        }
+        grid
+    }
+
+    #[test]
+    fn a_contact_begins_only_after_the_body_was_clear_for_the_gap() {
+        let mut c = ContactCounter::default();
+        let dt = 0.002;
+        assert!(c.step(true, dt), "the first touch");
+        assert!(!c.step(true, dt), "still touching");
+        // Swaying off and back within the gap: the same contact.
+        for _ in 0..100 {
+            assert!(!c.step(false, dt));
+        }
+        assert!(!c.step(true, dt));
+        // Clear for the whole gap: a new one.
+        let clear_steps = (CONTACT_GAP_S / dt).ceil() as usize + 1;
+        for _ in 0..clear_steps {
+            assert!(!c.step(false, dt));
+        }
+        assert!(c.step(true, dt));
+    }
+
+    #[test]
+    fn a_disc_slides_along_a_wall_it_brushes_and_stops_at_one_it_faces() {
+        let grid = walled();
+        // Touching the wall (centre 0.25 m below it), moving along it and a little into it.
+        let (at, contact) = sweep(&grid, (1.0, 3.64), (1.0, 0.2), 0.1, 0.25);
+        assert_eq!(contact, Contact::Slid);
+        assert!((at.0 - 1.1).abs() < 1e-9, "{at:?}");
+        assert!(
+            at.1 <= 3.65 && grid.disc_is_free(at.0, at.1, 0.25),
+            "{at:?}"
+        );
+        // Straight into it: no axis stays free.
+        let (at, contact) = sweep(&grid, (1.0, 3.64), (0.0, 1.0), 0.1, 0.25);
+        assert_eq!(contact, Contact::Stopped);
+        assert!((at.0 - 1.0).abs() < 1e-12 && at.1 <= 3.65, "{at:?}");
+        // In the open, free.
+        let (at, contact) = sweep(&grid, (1.0, 1.0), (1.0, 1.0), 0.1, 0.25);
+        assert_eq!(contact, Contact::Free);
+        assert!((at.0 - 1.1).abs() < 1e-9 && (at.1 - 1.1).abs() < 1e-9);
+    }
 }
