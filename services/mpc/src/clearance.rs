@@ -52,6 +52,11 @@ impl Clearance for ClearanceField {
         let (ux, uy) = (gx / norm, gy / norm);
         Some((here, Vector2::new(c * ux - s * uy, s * ux + c * uy)))
     }
+
+    fn blocked(&self, p: Point2) -> bool {
+        let (col, row) = self.grid.cell_of(p.x, p.y);
+        !self.grid.is_passable(col, row)
+    }
 }
 
 #[cfg(test)]

@@ -20,19 +20,69 @@
 //!   pull: ‖f_b‖ cos(k_b φ_F) ≤ ē_now·f_b (cone; the paper's ⟨F_k, F_{k+1}⟩ ≤ φ_F written as a bound
 //!   on the angle, which is what it means); the leash pulls along itself: f_b and d_b both within φ_θ
 //!   of the nominal direction ē_b (two cones: their angle is at most 2φ_θ); l_min ≤ ē_b·d_b and
-//!   ‖d_b‖ ≤ l_max; clearance r_obs of the person x_k and of the robot target x_k + d_b from the
-//!   nearest obstacle, as half-planes through it at the nominal positions, softened by σ. The robot
-//!   target is x̃_k + d_b (the predicted person plus the offset), so both rows constrain f and d.
+//!   ‖d_b‖ ≤ l_max; clearance r_obs of the person x_k (every [`CLEARANCE_STRIDE`] steps of the
+//!   horizon) and of the robot target x_k + d_b (at each block's end) from the nearest obstacle, as
+//!   half-planes through it at the nominal positions, softened by σ. The robot target is x̃_k + d_b (the
+//!   predicted person plus the offset), so both rows constrain f and d.
+//! - Not in the paper: the leash's line of sight. The segment from the person to the robot target
+//!   keeps r_leash from obstacles where it comes nearest one (from the person's end up to where the
+//!   nominal line first enters an obstacle): a half-plane on x_k + s d_b at that s. The person walks
+//!   along the leash's pull; a line across an inner corner pulls them into it (on the Willow Garage
+//!   map the robot went round corners ahead of the person and the person was pulled into the wall).
 
 use bvip_types::{Point2, Vector2};
 
 use crate::quad::{Cost, Rows};
+
+/// Steps between the clearance half-planes of a predicted position (and the last step always has one).
+pub const CLEARANCE_STRIDE: usize = 5;
+
+/// Spacing of the points at which the leash's line is checked for obstacles, m.
+const LEASH_SAMPLE_M: f64 = 0.1;
 
 /// Nearest obstacle queries for the clearance half-planes.
 pub trait Clearance {
     /// Distance to the nearest obstacle, m, and the unit direction from it to `p`; `None` when no
     /// obstacle is within the field's range.
     fn nearest(&self, p: Point2) -> Option<(f64, Vector2)>;
+
+    /// True when `p` is inside an obstacle (or off the map).
+    fn blocked(&self, p: Point2) -> bool;
+}
+
+/// The steps `stride − 1, 2 stride − 1, …` of a horizon of `m` steps, and its last.
+pub fn clearance_steps(m: usize) -> impl Iterator<Item = usize> {
+    let last = m
+        .checked_sub(1)
+        .filter(|_| !m.is_multiple_of(CLEARANCE_STRIDE));
+    (CLEARANCE_STRIDE - 1..m)
+        .step_by(CLEARANCE_STRIDE)
+        .chain(last)
+}
+
+/// Where the nominal leash from `person` along `offset` comes nearest an obstacle, up to the first
+/// point inside one: (s, distance m, direction from the obstacle) of the point `person + s offset`.
+/// The points are [`LEASH_SAMPLE_M`] apart, from the first past the person to the robot target.
+pub fn leash_nearest(
+    clearance: &dyn Clearance,
+    person: Point2,
+    offset: Vector2,
+) -> Option<(f64, f64, Vector2)> {
+    let samples = (norm(offset) / LEASH_SAMPLE_M).ceil().max(1.0) as usize;
+    let mut nearest: Option<(f64, f64, Vector2)> = None;
+    for i in 1..=samples {
+        let s = i as f64 / samples as f64;
+        let p = person + s * offset;
+        if clearance.blocked(p) {
+            break;
+        }
+        if let Some((dist, nrm)) = clearance.nearest(p)
+            && nearest.is_none_or(|(_, d, _)| dist < d)
+        {
+            nearest = Some((s, dist, nrm));
+        }
+    }
+    nearest
 }
 
 /// Adds the clearance half-plane of `point` to `rows`: when an obstacle is nearer than `horizon_m`,
@@ -63,6 +113,10 @@ pub struct OpenSpace;
 impl Clearance for OpenSpace {
     fn nearest(&self, _p: Point2) -> Option<(f64, Vector2)> {
         None
+    }
+
+    fn blocked(&self, _p: Point2) -> bool {
+        false
     }
 }
 
@@ -111,6 +165,9 @@ pub struct HumanWeights {
     pub force_leash_angle_rad: f64,
     /// r_obs: clearance of the person and the robot target from obstacles, m.
     pub obstacle_clearance_m: f64,
+    /// r_leash: clearance of the leash's line from obstacles, m (the person's radius: they walk along
+    /// the line).
+    pub leash_clearance_m: f64,
     /// Obstacles farther than this from a nominal position get no half-plane, m.
     pub obstacle_horizon_m: f64,
     /// ρ: penalty of the clearance slack, per m (and per m²).
@@ -139,6 +196,7 @@ impl Default for HumanWeights {
             force_turn_per_step_rad: 0.05,
             force_leash_angle_rad: 0.35,
             obstacle_clearance_m: 0.35,
+            leash_clearance_m: 0.25,
             obstacle_horizon_m: 1.0,
             slack_penalty: 1e3,
         }
@@ -282,6 +340,11 @@ pub fn build(
         persons.push((x_bar, c_k, g.clone()));
     }
 
+    let ranges = block_ranges(m - 1, b);
+    // The first and the last step of each block.
+    let first = |k: usize| ranges[k].start;
+    let last = |k: usize| ranges.get(k + 1).map_or(m, |r| r.start) - 1;
+
     // Smoothness, from the force and leash now.
     let l_now = norm(problem.offset_now).max(w.length_min_m);
     for k in 0..b {
@@ -343,10 +406,6 @@ pub fn build(
 
     // Constraints, per block as the sensitivity's blocks fall on the horizon's steps.
     rows.at_least(&[(sigma, 1.0)], 0.0);
-    let ranges = block_ranges(m - 1, b);
-    // The first and the last step of each block.
-    let first = |k: usize| ranges[k].start;
-    let last = |k: usize| ranges.get(k + 1).map_or(m, |r| r.start) - 1;
     // Where a person keeps their own pace whatever the pull's strength, turning the pull across their
     // way is the one lever left to slow them to waypoints a little behind: it swings the robot aside and
     // the leash off the way. Pull along the way instead, and let the waypoints follow their pace.
@@ -384,33 +443,56 @@ pub fn build(
         rows.norm2_at_most(d, w.length_max_m, &[]);
         rows.at_least(&[(d.0, e[0]), (d.1, e[1])], w.length_min_m);
     }
-    // Clearance half-planes: one for the person and one for the robot target at the end of each
-    // block; a row with no obstacle near is kept (zero coefficients) so the problem's shape is fixed.
-    for k in 0..b {
-        let step = last(k);
+    // Clearance half-planes; a row with no obstacle near is kept (zero coefficients) so the problem's
+    // shape is fixed. x = c + G f at the nominal position p̄: n·(c + G f) ≥ n·p̄ − dist + r − σ.
+    let person_coeffs = |g_k: &[Vector2], nrm: Vector2| -> Vec<(usize, f64)> {
+        (0..cols)
+            .map(|c| (c, nrm[0] * g_k[c][0] + nrm[1] * g_k[c][1]))
+            .chain([(sigma, 1.0)])
+            .collect()
+    };
+    // The person, over the whole horizon.
+    for step in clearance_steps(m) {
         let (x_bar, c_k, g_k) = &persons[step];
-        // The robot target x_k + d_b at the nominal person and offset.
-        let target = x_bar + problem.nominal_offset[k];
-        for (point, with_offset) in [(*x_bar, false), (target, true)] {
-            clearance_row(
-                &mut rows,
-                clearance,
-                point,
-                w.obstacle_horizon_m,
-                |dist, nrm| {
-                    // n·(c + G f [+ d]) ≥ n·p̄ − dist + r_obs − σ, with x = c + G f.
-                    let mut coeffs: Vec<(usize, f64)> = (0..cols)
-                        .map(|c| (c, nrm[0] * g_k[c][0] + nrm[1] * g_k[c][1]))
-                        .collect();
-                    if with_offset {
-                        coeffs.extend([(di(k), nrm[0]), (di(k) + 1, nrm[1])]);
-                    }
-                    coeffs.push((sigma, 1.0));
-                    let rhs = nrm.dot(&point.coords) - dist + w.obstacle_clearance_m
-                        - nrm.dot(&c_k.coords);
-                    (coeffs, rhs)
-                },
-            );
+        clearance_row(
+            &mut rows,
+            clearance,
+            *x_bar,
+            w.obstacle_horizon_m,
+            |dist, nrm| {
+                let rhs = nrm.dot(&(x_bar - c_k)) - dist + w.obstacle_clearance_m;
+                (person_coeffs(g_k, nrm), rhs)
+            },
+        );
+    }
+    // The robot target x_k + d_b and the leash's line x_k + s d_b at the end of each block.
+    for k in 0..b {
+        let (x_bar, c_k, g_k) = &persons[last(k)];
+        let offset = problem.nominal_offset[k];
+        let target = x_bar + offset;
+        clearance_row(
+            &mut rows,
+            clearance,
+            target,
+            w.obstacle_horizon_m,
+            |dist, nrm| {
+                let mut coeffs = person_coeffs(g_k, nrm);
+                coeffs.extend([(di(k), nrm[0]), (di(k) + 1, nrm[1])]);
+                let rhs = nrm.dot(&(target - c_k)) - dist + w.obstacle_clearance_m;
+                (coeffs, rhs)
+            },
+        );
+        match leash_nearest(clearance, *x_bar, offset)
+            .filter(|(_, dist, _)| *dist < w.obstacle_horizon_m)
+        {
+            Some((s_at, dist, nrm)) => {
+                let point = x_bar + s_at * offset;
+                let mut coeffs = person_coeffs(g_k, nrm);
+                coeffs.extend([(di(k), s_at * nrm[0]), (di(k) + 1, s_at * nrm[1])]);
+                let rhs = nrm.dot(&(point - c_k)) - dist + w.leash_clearance_m;
+                rows.at_least(&coeffs, rhs);
+            }
+            None => rows.at_least(&[], -1.0),
         }
     }
     (cost, rows)
@@ -610,6 +692,101 @@ pub(crate) mod tests {
                 (y - p.y).abs(),
                 Vector2::new(0.0, if p.y < y { -1.0 } else { 1.0 }),
             ))
+        }
+
+        fn blocked(&self, _p: Point2) -> bool {
+            false
+        }
+    }
+
+    /// The inner block of a left turn: obstacle where x < 1.5 and y > 0.5 (a corridor along +x that
+    /// turns into one along +y).
+    struct InnerCorner;
+    const CORNER: Point2 = Point2::new(1.5, 0.5);
+    impl Clearance for InnerCorner {
+        fn nearest(&self, p: Point2) -> Option<(f64, Vector2)> {
+            if self.blocked(p) {
+                return Some((0.0, Vector2::zeros()));
+            }
+            if p.x >= CORNER.x && p.y > CORNER.y {
+                Some((p.x - CORNER.x, Vector2::x()))
+            } else if p.x < CORNER.x {
+                Some((CORNER.y - p.y, -Vector2::y()))
+            } else {
+                let d = p - CORNER;
+                Some((norm(d), d / norm(d)))
+            }
+        }
+
+        fn blocked(&self, p: Point2) -> bool {
+            p.x < CORNER.x && p.y > CORNER.y
+        }
+    }
+
+    /// Distance from the segment a → a + d to the corner block (0 when it enters the block).
+    fn segment_clearance(a: Point2, d: Vector2) -> f64 {
+        (0..=100)
+            .map(|i| {
+                let p = a + d * (f64::from(i) / 100.0);
+                InnerCorner
+                    .nearest(p)
+                    .map_or(f64::INFINITY, |(dist, _)| dist)
+            })
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    #[test]
+    fn turns_the_leash_off_an_inner_corner_it_would_cross() {
+        let (m, b) = (25, 5);
+        // The person walks +x towards the turn at 1 m/s; the previous plan put the robot round the
+        // corner, so the leash's line from the person to it crosses the inner block.
+        let start = Point2::new(0.5, 0.0);
+        let waypoints: Vec<Point2> = (1..=m)
+            .map(|k| start + Vector2::new(0.02 * k as f64, 0.0))
+            .collect();
+        let offset = Vector2::new(1.4, 1.2);
+        let pull = 10.0 * offset / norm(offset);
+        let nominal = vec![pull; b];
+        let offsets = vec![offset; b];
+        let w = HumanWeights::default();
+        assert_eq!(
+            segment_clearance(start, offset),
+            0.0,
+            "the nominal line crosses"
+        );
+        // One solve per period, each linearised along the plan before it (a real-time iteration):
+        // the first turns the line off the face it crossed, the next ones off the corner itself.
+        let (mut nominal, mut offsets) = (nominal, offsets);
+        let ranges = block_ranges(m - 1, b);
+        for period in 0..4 {
+            let (v, j) = toy(m, b, &nominal, Vector2::new(1.0, 0.0));
+            let problem = HumanProblem {
+                force_now: pull,
+                offset_now: offset,
+                ..walking(start, &waypoints, &nominal, &offsets, &v, &j)
+            };
+            let plan = solve(&problem, &w, &InnerCorner);
+            let clearances: Vec<f64> = (0..b)
+                .map(|k| {
+                    let person = plan.person[ranges.get(k + 1).map_or(m, |r| r.start) - 1];
+                    segment_clearance(person, plan.offsets[k])
+                })
+                .collect();
+            assert!(
+                clearances.iter().all(|c| *c > 0.0),
+                "period {period}: a line still crosses: {clearances:?} {:?}",
+                plan.offsets
+            );
+            if period == 3 {
+                for (k, clear) in clearances.iter().enumerate() {
+                    assert!(
+                        *clear >= w.leash_clearance_m - 0.02 - plan.slack_m,
+                        "block {k}: the line along {:?} clears by {clear}",
+                        plan.offsets[k]
+                    );
+                }
+            }
+            (nominal, offsets) = (plan.forces, plan.offsets);
         }
     }
 

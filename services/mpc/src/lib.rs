@@ -106,6 +106,11 @@ impl Config {
             ("mpc.human.pull_ref_n", self.human.pull_ref_n),
             ("mpc.human.length_max_m", self.human.length_max_m),
             (
+                "mpc.human.obstacle_horizon_m",
+                self.human.obstacle_horizon_m,
+            ),
+            ("mpc.human.slack_penalty", self.human.slack_penalty),
+            (
                 "mpc.human.linearisation_force_min_n",
                 self.human.linearisation_force_min_n,
             ),
@@ -175,6 +180,11 @@ impl Config {
         for (key, v) in [
             ("mpc.human.pull_preference", self.human.pull_preference),
             ("mpc.human.off_way_pull", self.human.off_way_pull),
+            (
+                "mpc.human.obstacle_clearance_m",
+                self.human.obstacle_clearance_m,
+            ),
+            ("mpc.human.leash_clearance_m", self.human.leash_clearance_m),
             ("mpc.robot.reverse_max_mps", self.robot.reverse_max_mps),
         ] {
             if !(v.is_finite() && v >= 0.0) {

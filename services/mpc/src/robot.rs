@@ -12,18 +12,16 @@
 //!   now): the paper's J_r plus what keeps the quadruped's gait steady.
 //! - Constraints: |u_x| ≤ u_xmax, |u_y| ≤ u_ymax, |u_ω| ≤ u_ωmax (the paper's infinity-norm bounds);
 //!   and, beyond the paper, the predicted robot keeps r_robot from the nearest obstacle: a half-plane
-//!   through it at the nominal position every [`CLEARANCE_STRIDE`] steps, softened by one slack σ ≥ 0
+//!   through it at the nominal position every
+//!   [`CLEARANCE_STRIDE`](crate::human::CLEARANCE_STRIDE) steps, softened by one slack σ ≥ 0
 //!   (cost ρσ + ρσ²). The human planner keeps the robot's *target* clear too, but a target the robot
 //!   reaches late or overshoots is no guarantee: on the Willow Garage map the robot, tracking a
 //!   target pulled diagonally by the leash, drove into an obstacle at 1.1 m/s.
 
 use bvip_types::{Point2, Pose, Twist};
 
-use crate::human::{Clearance, clearance_row};
+use crate::human::{Clearance, clearance_row, clearance_steps};
 use crate::quad::{Cost, Rows};
-
-/// Steps between the robot's clearance half-planes (and the last step always has one).
-pub const CLEARANCE_STRIDE: usize = 5;
 
 /// The robot motion planner's weights and bounds.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -236,14 +234,7 @@ pub fn build(
     cost.linear(sigma, w.slack_penalty);
     cost.square(w.slack_penalty, 0.0, &[(sigma, 1.0)]);
     // A row with no obstacle near is kept (zero coefficients) so the problem's shape is fixed.
-    let m = lin.poses.len();
-    let last = m
-        .checked_sub(1)
-        .filter(|_| !m.is_multiple_of(CLEARANCE_STRIDE));
-    for k in (CLEARANCE_STRIDE - 1..m)
-        .step_by(CLEARANCE_STRIDE)
-        .chain(last)
-    {
+    for k in clearance_steps(lin.poses.len()) {
         let (pose, grad) = (&lin.poses[k], &lin.grads[k]);
         clearance_row(
             &mut rows,
@@ -409,7 +400,7 @@ mod tests {
         // ...with the wall, no predicted pose comes closer than r_robot (the rows hold at every
         // CLEARANCE_STRIDE-th step; between them the pose moves by little more than a step's travel).
         assert!(walled.slack_m < 1e-6, "{}", walled.slack_m);
-        let tolerance = CLEARANCE_STRIDE as f64 * 0.02 * 0.5;
+        let tolerance = crate::human::CLEARANCE_STRIDE as f64 * 0.02 * 0.5;
         assert!(
             y_max(&walled) <= 0.6 - w.obstacle_clearance_m + tolerance,
             "{}",
