@@ -64,9 +64,14 @@ fn main() {
     let waypoints: Vec<Point2> = (1..=M).map(|k| Point2::new(0.02 * k as f64, 0.0)).collect();
     let nominal = vec![Vector2::new(6.0, -0.5); BLOCKS];
     let offsets = vec![Vector2::new(1.2, -0.1); BLOCKS];
+    let leads: Vec<Point2> = waypoints
+        .iter()
+        .map(|w| w + Vector2::new(1.2, 0.0))
+        .collect();
     let problem = HumanProblem {
         position: Point2::origin(),
         waypoints: &waypoints,
+        leads: &leads,
         force_now: Vector2::new(6.0, -0.5),
         offset_now: Vector2::new(1.2, -0.1),
         nominal_force: &nominal,

@@ -11,7 +11,11 @@
 //!   nominal direction) + ω4 Σ(1 − cos Δθ) ≈ ω4/2 Σ Δθ², Δθ ≈ n̄·Δd / l̄ + ω5 Σ(ē·Δd)² (length
 //!   change), the first differences taken from the force and leash now; + ω_l Σ(ē·d_b − l_ref)² (the
 //!   offset does not enter the tracking term, so without it the length drifts with the robot's lag);
-//!   then, not in the paper, ω_F Σ(ē·f_b − F_ref)² (a person keeps their pace over a band of pulls,
+//!   then, not in the paper, ω_lead Σ‖d_b − (x^lead_k − x*_k)‖² at each block's last step k (x^lead the
+//!   planner's lead point of waypoint x*_k: the path one lead distance further on), so that the robot
+//!   walks the path's turns ahead of the person rather than going on along the leash past them (relative
+//!   to the waypoint, not to the person, so that a person lagging their targets does not lengthen it);
+//!   ω_F Σ(ē·f_b − F_ref)² (a person keeps their pace over a band of pulls,
 //!   so without it the pull drifts within the band and out of it) and ω_⊥ Σ(n_b·f_b)², n_b the normal
 //!   of the person's way from the start of block b to its last waypoint (without it, a person who
 //!   keeps their pace is slowed by turning the pull across their way); and ρσ + ρσ².
@@ -138,6 +142,9 @@ pub struct HumanWeights {
     pub length_preference: f64,
     /// l_ref: the leash length the planner prefers, m.
     pub length_ref_m: f64,
+    /// Preference for the robot's offset from the person along the waypoints' lead (the path ahead),
+    /// per m² (not in the paper's J_h: see `build`).
+    pub lead_preference: f64,
     /// Preference for the guiding pull F_ref, per N² (not in the paper's J_h: see `build`).
     pub pull_preference: f64,
     /// F_ref: the pull the planner prefers when the waypoints leave it free, N (the guiding pull).
@@ -183,7 +190,8 @@ impl Default for HumanWeights {
             angle_change: 1.0,
             length_change: 1.0,
             length_preference: 1.0,
-            length_ref_m: 1.2,
+            length_ref_m: bvip_msgs::defaults::LEAD_M,
+            lead_preference: 10.0,
             pull_preference: 1.0,
             pull_ref_n: bvip_msgs::defaults::GUIDE_TENSION_N,
             off_way_pull: 5.0,
@@ -210,6 +218,9 @@ pub struct HumanProblem<'a> {
     pub position: Point2,
     /// Waypoints x*_1 .. x*_M, m.
     pub waypoints: &'a [Point2],
+    /// Their lead points (where the robot should lead from, one per waypoint), m; empty when the
+    /// planner gives none.
+    pub leads: &'a [Point2],
     /// The force on the person now (−F e_l), N.
     pub force_now: Vector2,
     /// The robot's offset from the person now (d = x_r − x_h), m.
@@ -392,6 +403,14 @@ pub fn build(
             -w.length_ref_m,
             &[(di(k), d_dir[0]), (di(k) + 1, d_dir[1])],
         );
+        // The robot leads from the path ahead (the lead point of the block's last waypoint, from the
+        // waypoint): at a turn the leash then points round it.
+        if let Some(lead) = problem.leads.get(last(k)) {
+            let ahead = lead - problem.waypoints[last(k)];
+            for axis in 0..2 {
+                cost.square(w.lead_preference, -ahead[axis], &[(di(k) + axis, 1.0)]);
+            }
+        }
         // A person keeps their own pace under any pull between their pickup and their comfortable
         // tension, so there the waypoints (spaced by that pace) are met by many pulls: prefer a light
         // one, or the pull wanders within the band and hurries them when it leaves it.
@@ -578,6 +597,7 @@ pub(crate) mod tests {
         HumanProblem {
             position,
             waypoints,
+            leads: &[],
             force_now: Vector2::new(10.0, 0.0),
             offset_now: Vector2::new(1.2, 0.0),
             nominal_force,
@@ -697,6 +717,40 @@ pub(crate) mod tests {
         fn blocked(&self, _p: Point2) -> bool {
             false
         }
+    }
+
+    #[test]
+    fn the_robot_target_turns_towards_the_lead_points_of_a_turn_ahead() {
+        let (m, b) = (25, 5);
+        let waypoints: Vec<Point2> = (1..=m).map(|k| Point2::new(0.02 * k as f64, 0.0)).collect();
+        // The path turns left 1 m ahead: the lead points are up and to the left of straight on.
+        let leads: Vec<Point2> = waypoints
+            .iter()
+            .map(|w| w + Vector2::new(0.85, 0.85))
+            .collect();
+        let nominal = vec![Vector2::new(10.0, 0.0); b];
+        let offsets = vec![Vector2::new(1.2, 0.0); b];
+        let (v, j) = toy(m, b, &nominal, Vector2::new(1.0, 0.0));
+        let problem = walking(Point2::origin(), &waypoints, &nominal, &offsets, &v, &j);
+        let w = HumanWeights::default();
+        let angle = |d: &Vector2| d.y.atan2(d.x);
+        let straight = solve(&problem, &w, &OpenSpace);
+        let led = solve(
+            &HumanProblem {
+                leads: &leads,
+                ..problem.clone()
+            },
+            &w,
+            &OpenSpace,
+        );
+        let last = |p: &HumanPlan| angle(p.offsets.last().unwrap());
+        assert!(last(&straight).abs() < 0.05, "{:?}", straight.offsets);
+        // Towards the lead (45°), as far as the leash may turn from its direction in one plan.
+        assert!(
+            last(&led) > 0.25 && last(&led) <= w.force_leash_angle_rad + 1e-3,
+            "{:?}",
+            led.offsets
+        );
     }
 
     /// The inner block of a left turn: obstacle where x < 1.5 and y > 0.5 (a corridor along +x that

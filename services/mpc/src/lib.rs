@@ -180,6 +180,7 @@ impl Config {
         for (key, v) in [
             ("mpc.human.pull_preference", self.human.pull_preference),
             ("mpc.human.off_way_pull", self.human.off_way_pull),
+            ("mpc.human.lead_preference", self.human.lead_preference),
             (
                 "mpc.human.obstacle_clearance_m",
                 self.human.obstacle_clearance_m,

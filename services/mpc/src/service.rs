@@ -45,11 +45,13 @@ pub enum InputError {
     /// A state message with a field missing or not finite.
     #[error(transparent)]
     Feature(#[from] FeatureError),
-    /// A waypoint whose position is not finite.
-    #[error("Waypoints.waypoints[{index}].position is not finite")]
+    /// A waypoint whose position or lead point is not finite.
+    #[error("Waypoints.waypoints[{index}].{field} is not finite")]
     Waypoint {
         /// Its index in the message.
         index: usize,
+        /// `position` or `lead`.
+        field: &'static str,
     },
     /// A map that is no grid.
     #[error("map: {0}")]
@@ -227,12 +229,14 @@ impl MpcCore {
         })
     }
 
-    /// The person's waypoints (`plan/waypoints`); a message with a non-finite position is refused.
+    /// The person's waypoints (`plan/waypoints`); a message with a non-finite position or lead point
+    /// is refused.
     pub fn on_waypoints(&mut self, m: &msgs::Waypoints, now_s: f64) -> Result<(), InputError> {
         for (index, w) in m.waypoints.iter().enumerate() {
-            let p = w.position.unwrap_or_default();
-            if !(p.x.is_finite() && p.y.is_finite()) {
-                return Err(InputError::Waypoint { index });
+            for (field, p) in [("position", w.position), ("lead", w.lead)] {
+                if p.is_some_and(|p| !(p.x.is_finite() && p.y.is_finite())) {
+                    return Err(InputError::Waypoint { index, field });
+                }
             }
         }
         self.waypoints = Some((m.clone(), now_s));
@@ -557,6 +561,14 @@ impl MpcCore {
                 Point2::new(p.x, p.y)
             })
             .collect();
+        // Lead points when every waypoint has one (a planner gives all or none).
+        let leads: Vec<Point2> = (0..m)
+            .map_while(|k| {
+                let w = &waypoints.waypoints[k.min(waypoints.waypoints.len() - 1)];
+                w.lead.map(|p| Point2::new(p.x, p.y))
+            })
+            .collect();
+        let leads = if leads.len() == m { &leads[..] } else { &[] };
         let x0 = person.position.unwrap_or_default();
         let pose = robot_state.pose.unwrap_or_default();
         let now = Now::from_states(person, robot_state, leash, self.command_now);
@@ -591,6 +603,7 @@ impl MpcCore {
         let problem = HumanProblem {
             position: Point2::new(x0.x, x0.y),
             waypoints: &targets,
+            leads,
             force_now,
             offset_now,
             nominal_force: &nom.force,

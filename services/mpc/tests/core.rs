@@ -80,6 +80,10 @@ fn feed_walk(core: &mut MpcCore, k: usize, speed_mps: f64, tension_n: f64) {
                 }),
                 t_s: i as f64 * T,
                 s_m: 0.016 * i as f64,
+                lead: Some(msgs::Vec2 {
+                    x: x + 0.016 * i as f64 + bvip_msgs::defaults::LEAD_M,
+                    y: 0.0,
+                }),
             })
             .collect(),
         step_s: T,
@@ -181,6 +185,21 @@ fn stale_waypoints_make_it_stand_and_bad_messages_are_refused() {
     };
     let e = core.on_waypoints(&bad, 2.0).unwrap_err();
     assert!(e.to_string().contains("waypoints[0].position"), "{e}");
+    let bad_lead = msgs::Waypoints {
+        waypoints: vec![
+            msgs::Waypoint::default(),
+            msgs::Waypoint {
+                lead: Some(msgs::Vec2 {
+                    x: 0.0,
+                    y: f64::INFINITY,
+                }),
+                ..Default::default()
+            },
+        ],
+        ..Default::default()
+    };
+    let e = core.on_waypoints(&bad_lead, 2.0).unwrap_err();
+    assert!(e.to_string().contains("waypoints[1].lead"), "{e}");
     let e = core
         .on_leash(
             &msgs::LeashState {

@@ -27,3 +27,6 @@ pub const LEASH_MAX_TENSION_N: f64 = 20.0;
 /// the waypoints are spaced by the pace the person walks when guided, not by whatever pull they feel
 /// now (which would make every pace self-consistent).
 pub const GUIDE_TENSION_N: f64 = 6.0;
+/// How far ahead of the person the robot leads, along the path, m: the planner's lead points and the
+/// leash length the human motion planner prefers (l_ref).
+pub const LEAD_M: f64 = 1.2;

@@ -64,6 +64,10 @@ pub struct Config {
     /// speed to the goal, as the paper's selector does. 0.4: a gentle stop; with no slowing the person
     /// overshot the goal and circled it (`bvip up`, simulated).
     pub goal_decel_mps2: f64,
+    /// Each waypoint's lead point is this far further along the path (beyond the goal, along its last
+    /// direction), m: where the robot leads from, so that it walks the path's turns ahead of the person
+    /// as a guide dog does rather than going on along the leash past them (0: no lead points).
+    pub lead_m: f64,
 }
 
 impl Default for Config {
@@ -83,6 +87,7 @@ impl Default for Config {
             replan_off_path_m: 1.5,
             return_to_path_s: 2.0,
             goal_decel_mps2: 0.4,
+            lead_m: bvip_msgs::defaults::LEAD_M,
         }
     }
 }
@@ -109,6 +114,7 @@ impl Config {
             ("planner.fixed_pace_mps", self.fixed_pace_mps),
             ("planner.return_to_path_s", self.return_to_path_s),
             ("planner.goal_decel_mps2", self.goal_decel_mps2),
+            ("planner.lead_m", self.lead_m),
         ];
         for (key, v) in positive {
             if !(v.is_finite() && v > 0.0) {

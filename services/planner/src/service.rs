@@ -306,6 +306,22 @@ impl PlannerCore {
                 .selector
                 .select(&plan.spline, person.position_m, &speeds, step_s);
         }
+        let plan = self.plan.as_ref()?;
+        let lead_m = self.config.lead_m;
+        // Beyond the goal, the path's last direction goes on: the robot stops a lead ahead of the
+        // person there rather than coming back onto them.
+        let lead = |s_m: f64| {
+            (lead_m > 0.0).then(|| {
+                let length = plan.spline.length();
+                let p = plan.spline.sample((s_m + lead_m).min(length));
+                let beyond = (s_m + lead_m - length).max(0.0);
+                let (sin, cos) = p.heading_rad.sin_cos();
+                msgs::Vec2 {
+                    x: p.x + beyond * cos,
+                    y: p.y + beyond * sin,
+                }
+            })
+        };
         Some(selection.map_err(CoreError::from).map(|s| {
             msgs::Waypoints {
                 header: None,
@@ -316,6 +332,7 @@ impl PlannerCore {
                         position: Some(msgs::Vec2 { x: t.x_m, y: t.y_m }),
                         t_s: t.t_s,
                         s_m: t.s_m,
+                        lead: lead(t.s_m),
                     })
                     .collect(),
                 step_s,
@@ -384,6 +401,50 @@ mod tests {
             velocity: Some(msgs::Vec2::default()),
             ..Default::default()
         }
+    }
+
+    /// A core on an open room, the person at (1, 1) and the goal at (4, 1): a straight path (along
+    /// the cells' centres, y = 1.05).
+    fn open_room(config: Config) -> PlannerCore {
+        let grid = Grid::filled(60, 30, 0.1, Default::default(), 0).unwrap();
+        let mut core = PlannerCore::new(config);
+        core.set_map(&grid);
+        core.on_person(&person_at(1.0, 1.0)).unwrap();
+        core.on_goal(&msgs::Goal {
+            position: Some(msgs::Vec2 { x: 4.0, y: 1.0 }),
+            tolerance_m: 0.3,
+            ..Default::default()
+        })
+        .unwrap();
+        core
+    }
+
+    #[test]
+    fn every_waypoint_leads_a_lead_distance_along_the_path_and_on_past_the_goal() {
+        let config = Config::default();
+        let mut core = open_room(config.clone());
+        let check = |w: &msgs::Waypoints| {
+            for p in &w.waypoints {
+                let (at, lead) = (p.position.unwrap(), p.lead.expect("a lead point"));
+                assert!(
+                    (lead.x - at.x - config.lead_m).abs() < 0.05 && (lead.y - 1.0).abs() < 0.1,
+                    "{at:?} leads from {lead:?}"
+                );
+            }
+        };
+        check(&core.waypoints(0.0).unwrap().unwrap());
+        // Near the goal the lead points go on beyond it along the path's last direction.
+        core.on_person(&person_at(3.6, 1.0)).unwrap();
+        let w = core.waypoints(0.1).unwrap().unwrap();
+        check(&w);
+        assert!(w.waypoints.iter().all(|p| p.lead.unwrap().x > 4.5));
+        // Without a lead distance, none.
+        let mut core = open_room(Config {
+            lead_m: 0.0,
+            ..config
+        });
+        let w = core.waypoints(0.0).unwrap().unwrap();
+        assert!(w.waypoints.iter().all(|p| p.lead.is_none()));
     }
 
     #[test]
