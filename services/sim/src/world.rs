@@ -248,13 +248,12 @@ impl World {
             dt,
             p.robot.radius_m,
         );
-        let blocked = contact != Contact::Free;
         self.robot_pose = Pose {
             x: pos.0,
             y: pos.1,
             yaw: wrap_angle(self.robot_pose.yaw + tw.wz * dt),
         };
-        if self.robot_contact.step(blocked, dt) {
+        if self.robot_contact.step(contact, dt) {
             self.collisions.robot += 1;
         }
 
@@ -263,11 +262,10 @@ impl World {
             let v = person.step(&p.person, dt, force_on_person, &mut self.dynamics_noise);
             let (pos, contact) = sweep(&self.grid, person.position_m, v, dt, p.person.radius_m);
             person.position_m = pos;
-            let blocked = contact != Contact::Free;
             if contact == Contact::Stopped {
                 person.stop();
             }
-            if self.person_contact.step(blocked, dt) {
+            if self.person_contact.step(contact, dt) {
                 self.collisions.person += 1;
             }
         }
@@ -356,8 +354,9 @@ impl Default for ContactCounter {
 }
 
 impl ContactCounter {
-    /// Records a step of `dt_s`, touching an obstacle or not; true when a contact begins.
-    fn step(&mut self, touching: bool, dt_s: f64) -> bool {
+    /// Records a step of `dt_s` that met the obstacles as `contact`; true when a contact begins.
+    fn step(&mut self, contact: Contact, dt_s: f64) -> bool {
+        let touching = contact != Contact::Free;
         let begins = touching && self.clear_s >= CONTACT_GAP_S;
         self.clear_s = if touching { 0.0 } else { self.clear_s + dt_s };
         begins
@@ -443,19 +442,19 @@ mod tests {
     fn a_contact_begins_only_after_the_body_was_clear_for_the_gap() {
         let mut c = ContactCounter::default();
         let dt = 0.002;
-        assert!(c.step(true, dt), "the first touch");
-        assert!(!c.step(true, dt), "still touching");
+        assert!(c.step(Contact::Slid, dt), "the first touch");
+        assert!(!c.step(Contact::Slid, dt), "still touching");
         // Swaying off and back within the gap: the same contact.
         for _ in 0..100 {
-            assert!(!c.step(false, dt));
+            assert!(!c.step(Contact::Free, dt));
         }
-        assert!(!c.step(true, dt));
+        assert!(!c.step(Contact::Slid, dt));
         // Clear for the whole gap: a new one.
         let clear_steps = (CONTACT_GAP_S / dt).ceil() as usize + 1;
         for _ in 0..clear_steps {
-            assert!(!c.step(false, dt));
+            assert!(!c.step(Contact::Free, dt));
         }
-        assert!(c.step(true, dt));
+        assert!(c.step(Contact::Slid, dt));
     }
 
     #[test]
