@@ -554,21 +554,15 @@ impl MpcCore {
         ) else {
             return Err(Skip::Idle("a state is stale".into()));
         };
+        // The horizon's M waypoints, the last held when the message has fewer.
+        let waypoint = |k: usize| &waypoints.waypoints[k.min(waypoints.waypoints.len() - 1)];
+        let point = |p: msgs::Vec2| Point2::new(p.x, p.y);
         let targets: Vec<Point2> = (0..m)
-            .map(|k| {
-                let w = &waypoints.waypoints[k.min(waypoints.waypoints.len() - 1)];
-                let p = w.position.unwrap_or_default();
-                Point2::new(p.x, p.y)
-            })
+            .map(|k| point(waypoint(k).position.unwrap_or_default()))
             .collect();
         // Lead points when every waypoint has one (a planner gives all or none).
-        let leads: Vec<Point2> = (0..m)
-            .map_while(|k| {
-                let w = &waypoints.waypoints[k.min(waypoints.waypoints.len() - 1)];
-                w.lead.map(|p| Point2::new(p.x, p.y))
-            })
-            .collect();
-        let leads = if leads.len() == m { &leads[..] } else { &[] };
+        let leads: Option<Vec<Point2>> = (0..m).map(|k| waypoint(k).lead.map(point)).collect();
+        let leads = leads.as_deref().unwrap_or(&[]);
         let x0 = person.position.unwrap_or_default();
         let pose = robot_state.pose.unwrap_or_default();
         let now = Now::from_states(person, robot_state, leash, self.command_now);
