@@ -111,7 +111,10 @@ fn the_quick_grid_writes_rows_traces_figures_and_a_report() {
     for w in walks {
         let ended = w["ended"].as_str().expect("ended");
         assert_eq!(ended == "goal", w["reached"] == true, "{w}");
-        assert!(["goal", "time-limit", "stalled"].contains(&ended), "{w}");
+        assert!(
+            ["goal", "time-limit", "stalled", "guide-stopped"].contains(&ended),
+            "{w}"
+        );
     }
 
     let report = std::fs::read_to_string(out.join("report.md")).expect("report.md");

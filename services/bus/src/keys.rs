@@ -189,6 +189,8 @@ catalog! {
         GATEWAY_STATUS: msgs::GatewayStatus = Topic::new("status/gateway").from_robot();
         /// What the MPC did in each control period.
         MPC_STATUS: msgs::MpcStatus = Topic::new("status/mpc");
+        /// What the guide does for the current goal (stalls, recoveries), with every waypoints message.
+        GUIDE_STATUS: msgs::GuideStatus = Topic::new("status/guide");
         /// One heartbeat per service and second: `heartbeat/<service>`.
         HEARTBEAT: msgs::Heartbeat = Topic::new("heartbeat").per_instance();
         /// Simulator ground truth of the robot, for evaluation only (never an input of the loop).

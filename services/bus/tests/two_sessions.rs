@@ -151,6 +151,7 @@ async fn every_message_type_round_trips_field_for_field() {
     roundtrip(&a, &b, topics::ESTOP).await;
     roundtrip(&a, &b, topics::GATEWAY_STATUS).await;
     roundtrip(&a, &b, topics::MPC_STATUS).await;
+    roundtrip(&a, &b, topics::GUIDE_STATUS).await;
     roundtrip(&a, &b, topics::SIM_TRUTH_ROBOT).await;
     roundtrip(&a, &b, topics::SIM_TRUTH_HUMAN).await;
     roundtrip(&a, &b, topics::SIM_STATUS).await;
@@ -188,7 +189,7 @@ async fn every_message_type_round_trips_field_for_field() {
     );
 
     // Every catalog topic and service was exercised above (the catalog cannot grow untested).
-    let exercised = 20 + 3 + 1;
+    let exercised = 21 + 3 + 1;
     assert_eq!(bvip_bus::catalog().len(), exercised);
 }
 

@@ -71,6 +71,15 @@ pub struct Summary {
     pub stalls: u64,
     /// The longest span without that much movement, s (a stall when at least [`STALL_S`]).
     pub longest_still_s: f64,
+    /// The longest span without that much movement in which the guide began no recovery, s: how long
+    /// a stalled person stood before the guide did something about it.
+    pub longest_still_unanswered_s: f64,
+    /// Stalls the guide itself recognised (`status/guide`).
+    pub guide_stalls: u64,
+    /// Recoveries the guide began, by kind (`wait`, `replan`, `relead`).
+    pub recoveries: BTreeMap<String, u64>,
+    /// Why the guide stopped before the goal, in its own words (none: it did not).
+    pub guide_stopped: Option<String>,
     /// Gateway sensor sample → velocity command back at the gateway, p50, ms.
     pub control_latency_p50_ms: Option<f64>,
     /// Its 99th percentile, ms.
@@ -187,6 +196,10 @@ pub struct RunMetrics {
     in_stall: bool,
     stalls: u64,
     longest_still_s: f64,
+    longest_still_unanswered_s: f64,
+    /// The guide's latest status, and when it last began a recovery, s.
+    guide: Option<msgs::GuideStatus>,
+    recovery_at_s: Option<f64>,
     person_speeds: Vec<f64>,
     straight_speeds: Vec<f64>,
     distances: Vec<f64>,
@@ -281,6 +294,8 @@ impl RunMetrics {
         }
         let still_s = t - t0;
         self.longest_still_s = self.longest_still_s.max(still_s);
+        let unanswered_s = t - self.recovery_at_s.map_or(t0, |r| r.max(t0));
+        self.longest_still_unanswered_s = self.longest_still_unanswered_s.max(unanswered_s);
         if still_s >= STALL_S && !self.in_stall {
             self.in_stall = true;
             self.stalls += 1;
@@ -431,6 +446,29 @@ impl RunMetrics {
         self.in_release = outcome == msgs::MpcOutcome::Released;
     }
 
+    /// The guide's status (`status/guide`): its stalls and recoveries.
+    pub fn on_guide_status(&mut self, status: &msgs::GuideStatus) {
+        if self.started_s.is_none() || self.reached() {
+            return;
+        }
+        let begun = |s: &msgs::GuideStatus| {
+            s.waits + s.replans + s.releads + u64::from(s.state() == msgs::GuideState::Stopped)
+        };
+        if self.guide.as_ref().map_or(0, begun) < begun(status)
+            && let Some(t) = stamp_s(status.header.as_ref())
+        {
+            self.recovery_at_s = Some(t);
+        }
+        self.guide = Some(status.clone());
+    }
+
+    /// Whether the guide has stopped before the goal.
+    pub fn guide_stopped(&self) -> bool {
+        self.guide
+            .as_ref()
+            .is_some_and(|g| g.state() == msgs::GuideState::Stopped)
+    }
+
     /// The simulation backend's account (`sim/status`).
     pub fn on_sim_status(&mut self, status: &msgs::SimStatus) {
         // The run's collisions count from the last account before it started (or its first).
@@ -491,6 +529,24 @@ impl RunMetrics {
             tension_max_n: self.tensions.iter().copied().fold(0.0, f64::max),
             stalls: self.stalls,
             longest_still_s: self.longest_still_s,
+            longest_still_unanswered_s: self.longest_still_unanswered_s,
+            guide_stalls: self.guide.as_ref().map_or(0, |g| g.stalls),
+            recoveries: self.guide.as_ref().map_or_else(BTreeMap::new, |g| {
+                [
+                    ("wait", g.waits),
+                    ("replan", g.replans),
+                    ("relead", g.releads),
+                ]
+                .into_iter()
+                .filter(|(_, n)| *n > 0)
+                .map(|(k, n)| (k.to_owned(), n))
+                .collect()
+            }),
+            guide_stopped: self
+                .guide
+                .as_ref()
+                .filter(|_| self.guide_stopped())
+                .map(|g| g.detail.clone()),
             tension_rate_mean_nps: mean_std(&self.tension_rates).0,
             tension_rate_p99_nps: summarize(&self.tension_rates).map_or(0.0, |s| s.p99),
             control_latency_p50_ms: latency.map(|s| s.p50),
@@ -646,6 +702,57 @@ mod tests {
         assert!(
             (errors[0] - 0.05).abs() < 1e-9 && (errors[1] - 0.1).abs() < 1e-9,
             "{errors:?}"
+        );
+    }
+
+    #[test]
+    fn the_guide_s_recoveries_are_counted_and_the_longest_unanswered_stillness_measured() {
+        let mut m = RunMetrics::new((100.0, 0.0), 0.5);
+        let guide = |t: f64, waits: u64, replans: u64, state: msgs::GuideState| {
+            let mut g = msgs::GuideStatus {
+                header: Some(msgs::Header {
+                    stamp_ns: (t * 1e9) as u64,
+                    ..Default::default()
+                }),
+                stalls: u64::from(waits > 0),
+                waits,
+                replans,
+                detail: "stopped 99.0 m from the goal: …".into(),
+                ..Default::default()
+            };
+            g.set_state(state);
+            g
+        };
+        // Still from 1 s to 21 s; a wait begun at 8 s, a replan at 13 s, then the guide stops at 19 s.
+        for k in 0..=200 {
+            let t = 1.0 + k as f64 * 0.1;
+            m.on_person(&person(t, 0.0, 0.0));
+            let (waits, replans, state) = match t {
+                t if t < 8.0 => (0, 0, msgs::GuideState::Guiding),
+                t if t < 13.0 => (1, 0, msgs::GuideState::Recovering),
+                t if t < 19.0 => (1, 1, msgs::GuideState::Recovering),
+                _ => (1, 1, msgs::GuideState::Stopped),
+            };
+            m.on_guide_status(&guide(t, waits, replans, state));
+        }
+        assert!(m.guide_stopped());
+        let s = m.summary(&BTreeMap::new());
+        assert_eq!(s.guide_stalls, 1);
+        assert_eq!(
+            s.recoveries,
+            BTreeMap::from([("replan".to_owned(), 1), ("wait".to_owned(), 1)])
+        );
+        // 7 s to the wait, 5 s to the replan, 6 s to the stop, 2 s after it: the longest is 7 s.
+        assert!(
+            (s.longest_still_unanswered_s - 7.0).abs() < 0.15,
+            "{}",
+            s.longest_still_unanswered_s
+        );
+        assert!((s.longest_still_s - 20.0).abs() < 0.15);
+        assert!(
+            s.guide_stopped
+                .as_deref()
+                .is_some_and(|w| w.starts_with("stopped"))
         );
     }
 

@@ -190,6 +190,7 @@ pub async fn watch(
     let path = bus.subscriber(topics::PATH).await?;
     let gateway = bus.subscriber(topics::GATEWAY_STATUS).await?;
     let mpc = bus.subscriber(topics::MPC_STATUS).await?;
+    let guide_status = bus.subscriber(topics::GUIDE_STATUS).await?;
     let sim = bus.subscriber(topics::SIM_STATUS).await?;
     let leash_cmd = bus.subscriber(topics::LEASH_COMMAND).await?;
     let goal_pub = bus.publisher(topics::GOAL).await?;
@@ -275,6 +276,15 @@ pub async fn watch(
                 live.mpc_ms = m.period_time_s * 1e3;
                 live.mpc_outcome = m.outcome();
             }
+            r = guide_status.recv() => {
+                let m = r?.message;
+                record(&mut recorder, topics::GUIDE_STATUS.name, &m)?;
+                metrics.on_guide_status(&m);
+                if m.state() == msgs::GuideState::Recovering && live.guide != m.detail {
+                    progress.suspend(|| eprintln!("{tool}: stalled {:.1} m from the goal: {}", m.remaining_m, m.detail));
+                }
+                live.guide = m.detail;
+            }
             r = sim.recv() => {
                 let m = r?.message;
                 record(&mut recorder, topics::SIM_STATUS.name, &m)?;
@@ -292,7 +302,7 @@ pub async fn watch(
                 break;
             }
         }
-        if metrics.reached() || Instant::now() > run_until {
+        if metrics.reached() || metrics.guide_stopped() || Instant::now() > run_until {
             break;
         }
         if last_supervise.elapsed() >= SUPERVISE_EVERY {
@@ -352,6 +362,15 @@ pub fn report(watched: &Watched, run: &Run, where_to_look: &str) -> anyhow::Resu
             summary.time_s
         )));
     }
+    if let Some(why) = summary
+        .guide_stopped
+        .as_ref()
+        .filter(|_| !summary.reached_goal)
+    {
+        return Err(Exit::CheckFailed.error(format!(
+            "the guide stopped before the goal: {why} (simulated run; {where_to_look})"
+        )));
+    }
     if !summary.reached_goal {
         return Err(Exit::CheckFailed.error(format!(
             "the person did not reach the goal within {} s (simulated run; {where_to_look})",
@@ -365,6 +384,8 @@ pub fn report(watched: &Watched, run: &Run, where_to_look: &str) -> anyhow::Resu
 #[derive(Debug, Default)]
 struct Live {
     distance_to_goal_m: Option<f64>,
+    /// The guide's last word on a stall (empty while guiding).
+    guide: String,
     person_speed_mps: f64,
     comfortable_mps: f64,
     robot_speed_mps: f64,
@@ -473,6 +494,15 @@ fn print_summary(s: &Summary) {
         bvip_cli::run_metrics::STALL_PROGRESS_M,
         bvip_cli::run_metrics::STALL_S,
         s.longest_still_s
+    );
+    println!(
+        "  guide               {} stalls seen, recoveries {:?}, longest still without one {:.1} s{}",
+        s.guide_stalls,
+        s.recoveries,
+        s.longest_still_unanswered_s,
+        s.guide_stopped
+            .as_ref()
+            .map_or(String::new(), |w| format!("; stopped: {w}"))
     );
     println!(
         "  control latency     {} ({} commands)",

@@ -534,9 +534,15 @@ impl MpcCore {
         let cfg = &self.config;
         let m = cfg.horizon_steps;
         let waypoints = match &self.waypoints {
-            Some((w, at)) if now_s - at <= cfg.waypoints_timeout_s && !w.waypoints.is_empty() => w,
+            Some((w, at)) if now_s - at <= cfg.waypoints_timeout_s => w,
             _ => return Err(Skip::Idle("no fresh waypoints".into())),
         };
+        if waypoints.waypoints.is_empty() {
+            return Err(Skip::Idle(
+                "the planner gives no waypoints: the guide waits or has stopped (status/guide says which)"
+                    .into(),
+            ));
+        }
         if !(sampled.hmp && sampled.rdm) {
             let (h, r) = (self.models.hmp(), self.models.rdm());
             return Err(Skip::Idle(format!(

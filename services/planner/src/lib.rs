@@ -3,9 +3,11 @@
 //! The paper's global path planning system, in the order data flows: [`dijkstra`] (8-connected octile
 //! search without corner cutting, exact on the MovingAI benchmark) → [`smooth`] (LOPS and WRPS) →
 //! [`spline`] (IPS, the analytical path) — chained with clearance checks by [`plan`] — and
-//! [`waypoints`] (the speed-adaptive waypoint selector). [`scen`] reads MovingAI scenario files.
+//! [`waypoints`] (the speed-adaptive waypoint selector), watched by [`guide`] (stall detection and
+//! recovery). [`scen`] reads MovingAI scenario files.
 
 pub mod dijkstra;
+pub mod guide;
 pub mod plan;
 pub mod scen;
 pub mod service;
@@ -68,6 +70,8 @@ pub struct Config {
     /// direction), m: where the robot leads from, so that it walks the path's turns ahead of the person
     /// as a guide dog does rather than going on along the leash past them (0: no lead points).
     pub lead_m: f64,
+    /// The watch over the pair's progress: stall detection and recoveries (`[planner.guide]`).
+    pub guide: guide::GuideConfig,
 }
 
 impl Default for Config {
@@ -88,6 +92,7 @@ impl Default for Config {
             return_to_path_s: 2.0,
             goal_decel_mps2: 0.4,
             lead_m: bvip_msgs::defaults::LEAD_M,
+            guide: guide::GuideConfig::default(),
         }
     }
 }
@@ -133,7 +138,7 @@ impl Config {
                 "must be at least 1",
             ));
         }
-        Ok(())
+        self.guide.validate()
     }
 
     /// The planning parameters these settings give.

@@ -1,12 +1,12 @@
 //! `bvip-planner`: the global path planning service. Gets the map from the mapping service (a query,
 //! then map updates), plans from the person's position to each goal (Dijkstra → LOPS → WRPS → spline),
-//! publishes the path when it changes and the person's waypoints at the control rate, and answers
-//! `srv/plan` queries. The algorithms live in the library; this file only wires them to the bus.
+//! publishes the path when it changes and the person's waypoints at the control rate with the guide's
+//! status (its watch over the pair's progress, stalls and recoveries), and answers `srv/plan` queries. The algorithms live in the library; this file only wires them to the bus.
 
 use std::time::Duration;
 
 use bvip_bus::topics;
-use bvip_msgs::HeaderStamper;
+use bvip_msgs::{self as msgs, HeaderStamper};
 use bvip_node::Runtime;
 use bvip_planner::service::{PlannerCore, REPLAN_RETRY_S};
 use bvip_planner::{Config, SERVICE};
@@ -26,7 +26,10 @@ struct Planner {
     core: PlannerCore,
     path_stamper: HeaderStamper,
     waypoint_stamper: HeaderStamper,
+    status_stamper: HeaderStamper,
     reply_stamper: HeaderStamper,
+    /// The guide's state last said in the log.
+    said: Option<(msgs::GuideState, msgs::GuideRecovery)>,
 }
 
 #[tokio::main]
@@ -41,6 +44,7 @@ async fn main() -> anyhow::Result<()> {
     let mut rt = Runtime::new(node);
     let path_out = rt.output(topics::PATH).await?;
     let waypoints_out = rt.output(topics::WAYPOINTS).await?;
+    let status_out = rt.output(topics::GUIDE_STATUS).await?;
     rt.on_map(|p: &mut Planner, map, _| {
         p.core.on_map(&map)?;
         tracing::info!(width = map.width, height = map.height, source = %map.source, "map received");
@@ -54,6 +58,14 @@ async fn main() -> anyhow::Result<()> {
     .await?;
     rt.on(topics::HUMAN_STATE, |p: &mut Planner, person, _| {
         Ok(p.core.on_person(&person)?)
+    })
+    .await?;
+    rt.on(topics::ROBOT_STATE, |p: &mut Planner, robot, _| {
+        Ok(p.core.on_robot(&robot)?)
+    })
+    .await?;
+    rt.on(topics::LEASH_STATE, |p: &mut Planner, leash, _| {
+        Ok(p.core.on_leash(&leash)?)
     })
     .await?;
     rt.on(topics::HUMAN_FORECAST, |p: &mut Planner, forecast, ctx| {
@@ -71,6 +83,18 @@ async fn main() -> anyhow::Result<()> {
         if let Some(e) = p.core.take_replan_error() {
             tracing::warn!("the person is off the path and no path starts where they are ({e}): the previous path is kept, tried again every {REPLAN_RETRY_S} s");
         }
+        let mut status = p.core.guide_status();
+        let now = (status.state(), status.recovery());
+        if p.said != Some(now) {
+            match now.0 {
+                msgs::GuideState::Recovering => tracing::warn!(goal_id = %status.goal_id, remaining_m = status.remaining_m, "stalled, recovering: {}", status.detail),
+                msgs::GuideState::Stopped => tracing::error!(goal_id = %status.goal_id, "{}", status.detail),
+                state => tracing::info!(goal_id = %status.goal_id, "guide: {}", state.as_str_name()),
+            }
+            p.said = Some(now);
+        }
+        status.header = Some(p.status_stamper.stamp());
+        ctx.put(&status_out, status);
         if let Some(w) = waypoints {
             let mut w = w?;
             w.header = Some(p.waypoint_stamper.stamp());
@@ -94,6 +118,8 @@ async fn main() -> anyhow::Result<()> {
         core: PlannerCore::new(settings),
         path_stamper: HeaderStamper::new(robot_id.clone(), "map"),
         waypoint_stamper: HeaderStamper::new(robot_id.clone(), "map"),
+        status_stamper: HeaderStamper::new(robot_id.clone(), "map"),
+        said: None,
         reply_stamper: HeaderStamper::new(robot_id, "map"),
     };
     rt.run(planner).await

@@ -7,8 +7,9 @@ use bvip_grid::Grid;
 use bvip_msgs as msgs;
 
 use crate::Config;
+use crate::guide::{Action, GuideWatch, PairNow, Recovery};
 use crate::plan::{GlobalPlanner, Plan, PlanError};
-use crate::waypoints::{SelectError, WaypointSelector};
+use crate::waypoints::{SelectError, Selection, WaypointSelector, project};
 
 /// What the core could not do, with the reason.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -70,6 +71,10 @@ struct Forecast {
 /// does not run every period.
 pub const REPLAN_RETRY_S: f64 = 1.0;
 
+/// The robot is looked for on the path this far either side of the person's projection, m: the leash
+/// is at most a few metres long.
+const ROBOT_SEARCH_M: f64 = 5.0;
+
 /// The planner service's state.
 pub struct PlannerCore {
     config: Config,
@@ -85,6 +90,12 @@ pub struct PlannerCore {
     replan_failed_at_s: Option<f64>,
     /// The first failure of a run of them, for the shell to report once.
     replan_error: Option<CoreError>,
+    /// The watch over the pair's progress towards the current goal.
+    watch: GuideWatch,
+    /// The localized robot's position, m.
+    robot_m: Option<(f64, f64)>,
+    /// The measured leash tension, N.
+    tension_n: Option<f64>,
 }
 
 fn finite_xy(v: Option<msgs::Vec2>, what: &str) -> Result<(f64, f64), CoreError> {
@@ -103,6 +114,7 @@ impl PlannerCore {
     pub fn new(config: Config) -> Self {
         let selector = WaypointSelector::with_return_time(config.return_to_path_s)
             .braking_to_goal(config.goal_decel_mps2);
+        let watch = GuideWatch::new(config.guide);
         Self {
             config,
             map: None,
@@ -115,6 +127,9 @@ impl PlannerCore {
             forecast: None,
             replan_failed_at_s: None,
             replan_error: None,
+            watch,
+            robot_m: None,
+            tension_n: None,
         }
     }
 
@@ -136,7 +151,35 @@ impl PlannerCore {
     pub fn on_goal(&mut self, goal: &msgs::Goal) -> Result<(), CoreError> {
         finite_xy(goal.position, "goal position")?;
         self.goal = Some(goal.clone());
+        self.watch = GuideWatch::new(self.config.guide);
         self.replan()
+    }
+
+    /// The localized robot (`state/robot`): where it is along the path tells whether it still leads.
+    pub fn on_robot(&mut self, state: &msgs::RobotState) -> Result<(), CoreError> {
+        match state.pose {
+            Some(p) if p.x.is_finite() && p.y.is_finite() => {
+                self.robot_m = Some((p.x, p.y));
+                Ok(())
+            }
+            Some(p) => Err(CoreError::BadInput(format!(
+                "robot position ({}, {}) is not finite",
+                p.x, p.y
+            ))),
+            None => Err(CoreError::BadInput("robot pose is missing".into())),
+        }
+    }
+
+    /// The leash (`state/leash`): a strong pull on a person who does not move is a blocked pull.
+    pub fn on_leash(&mut self, state: &msgs::LeashState) -> Result<(), CoreError> {
+        if !state.tension_n.is_finite() {
+            return Err(CoreError::BadInput(format!(
+                "leash tension {} N is not finite",
+                state.tension_n
+            )));
+        }
+        self.tension_n = Some(state.tension_n);
+        Ok(())
     }
 
     /// The person's latest state (position and velocity from the mapping service).
@@ -292,6 +335,9 @@ impl PlannerCore {
         for v in &mut speeds {
             *v = v.max(self.config.min_speed_mps);
         }
+        if self.watch.stopped() {
+            return Some(Ok(self.no_waypoints(step_s)));
+        }
         let mut selection = {
             let plan = self.plan.as_ref()?;
             self.selector
@@ -301,13 +347,25 @@ impl PlannerCore {
             && s.off_path_m > self.config.replan_off_path_m
             && self.replan_from_person(now_s)
         {
+            self.watch.new_path(now_s);
+            let plan = self.plan.as_ref()?;
+            selection = self
+                .selector
+                .select(&plan.spline, person.position_m, &speeds, step_s);
+        }
+        if let Ok(s) = &selection
+            && self.watch_pair(now_s, person, s)
+        {
+            if self.watch.stopped() {
+                return Some(Ok(self.no_waypoints(step_s)));
+            }
             let plan = self.plan.as_ref()?;
             selection = self
                 .selector
                 .select(&plan.spline, person.position_m, &speeds, step_s);
         }
         let plan = self.plan.as_ref()?;
-        let lead_m = self.config.lead_m;
+        let lead_m = self.watch.lead_m(self.config.lead_m);
         // Beyond the goal, the path's last direction goes on: the robot stops a lead ahead of the
         // person there rather than coming back onto them.
         let lead = |s_m: f64| {
@@ -322,6 +380,10 @@ impl PlannerCore {
                 }
             })
         };
+        // A wait gives no waypoints: the MPC stands the robot with the leash gently taut.
+        if self.watch.waiting() {
+            return Some(Ok(self.no_waypoints(step_s)));
+        }
         Some(selection.map_err(CoreError::from).map(|s| {
             msgs::Waypoints {
                 header: None,
@@ -340,6 +402,85 @@ impl PlannerCore {
                 remaining_m: s.remaining_m,
             }
         }))
+    }
+
+    /// Feeds the watch the pair's state along `selection` and carries out the recovery it begins:
+    /// true when the path changed (select again) or the guide stopped.
+    fn watch_pair(&mut self, now_s: f64, person: Person, selection: &Selection) -> bool {
+        let Some(plan) = self.plan.as_ref() else {
+            return false;
+        };
+        if let Some(goal) = &self.goal
+            && let Ok((gx, gy)) = finite_xy(goal.position, "goal position")
+            && selection.ends_at_goal
+            && (person.position_m.0 - gx).hypot(person.position_m.1 - gy) <= goal.tolerance_m
+        {
+            self.watch.arrive();
+            return false;
+        }
+        let s_p = selection.projection_s_m;
+        // Along the path, signed: beyond either end of it, along its direction there (a path planned
+        // from the person starts at them, and a robot behind them projects onto its start).
+        let robot_lead_m = self.robot_m.map(|r| {
+            let window = (s_p - ROBOT_SEARCH_M, s_p + ROBOT_SEARCH_M);
+            let s_r = project(&plan.spline, r, Some(window)).0;
+            let at = plan.spline.sample(s_r);
+            let (sin, cos) = at.heading_rad.sin_cos();
+            s_r - s_p + (r.0 - at.x) * cos + (r.1 - at.y) * sin
+        });
+        let pair = PairNow {
+            now_s,
+            remaining_m: selection.remaining_m,
+            person_m: person.position_m,
+            person_speed_mps: person.speed_mps,
+            robot_lead_m,
+            tension_n: self.tension_n,
+        };
+        let mut action = self.watch.update(&pair);
+        // A replan with no path from the person goes on up the ladder; a re-lead without one keeps
+        // the path and only shortens the lead.
+        loop {
+            match action {
+                Action::Begin(r @ (Recovery::Replan | Recovery::Relead)) => {
+                    match self.plan_from_person() {
+                        Ok(Some(plan)) => {
+                            self.use_plan(plan);
+                            self.watch.new_path(now_s);
+                            return true;
+                        }
+                        _ if r == Recovery::Replan => action = self.watch.failed(&pair),
+                        _ => return false,
+                    }
+                }
+                Action::Begin(Recovery::Stop) => return true,
+                Action::Begin(Recovery::Wait) | Action::Guide => return false,
+            }
+        }
+    }
+
+    /// The waypoints of a guide that waits or stopped: none, so the MPC stands.
+    fn no_waypoints(&self, step_s: f64) -> msgs::Waypoints {
+        msgs::Waypoints {
+            step_s,
+            remaining_m: self.watch.status().remaining_m,
+            ..Default::default()
+        }
+    }
+
+    /// The guide's status for `status/guide` (header left to the caller).
+    pub fn guide_status(&self) -> msgs::GuideStatus {
+        let Some(goal) = self.goal.as_ref().filter(|_| self.plan.is_some()) else {
+            let mut s = msgs::GuideStatus::default();
+            s.set_state(msgs::GuideState::NoGoal);
+            if let Some(g) = &self.goal {
+                s.goal_id = g.goal_id.clone();
+            }
+            return s;
+        };
+        msgs::GuideStatus {
+            goal_id: goal.goal_id.clone(),
+            ..self.watch.status()
+        }
     }
 
     /// Answers a `PlanRequest` (a radius other than the configured one inflates the map afresh).
@@ -445,6 +586,135 @@ mod tests {
         });
         let w = core.waypoints(0.0).unwrap().unwrap();
         assert!(w.waypoints.iter().all(|p| p.lead.is_none()));
+    }
+
+    #[test]
+    fn a_person_who_makes_no_progress_is_waited_for_replanned_re_led_then_stopped_with_a_reason() {
+        let config = Config::default();
+        let mut core = open_room(config.clone());
+        core.on_robot(&msgs::RobotState {
+            pose: Some(msgs::Pose2D {
+                x: 2.2,
+                y: 1.05,
+                ..Default::default()
+            }),
+            ..Default::default()
+        })
+        .unwrap();
+        assert!(core.take_path().is_some());
+        let mut seen = Vec::new();
+        let mut t = 0.0;
+        while t < 25.0 {
+            let w = core.waypoints(t).expect("a plan").expect("waypoints");
+            let status = core.guide_status();
+            let lead = w
+                .waypoints
+                .first()
+                .and_then(|p| Some((p.lead?.x, p.position?.x)));
+            let state = (status.state(), status.recovery());
+            if seen.last().is_none_or(|(_, s, _, _)| *s != state) {
+                let held = w
+                    .waypoints
+                    .iter()
+                    .all(|p| (p.position.unwrap().x - 1.0).abs() < 1e-9);
+                seen.push((t, state, held, lead));
+            }
+            t += 0.02;
+        }
+        use msgs::GuideRecovery as R;
+        use msgs::GuideState as S;
+        let states: Vec<_> = seen.iter().map(|s| s.1).collect();
+        assert_eq!(
+            states,
+            [
+                (S::Guiding, R::None),
+                (S::Recovering, R::Wait),
+                (S::Recovering, R::Replan),
+                (S::Recovering, R::Relead),
+                (S::Stopped, R::Stop),
+            ],
+            "{seen:?}"
+        );
+        // Guiding, the targets lead the person; waiting, there are none; the re-lead leads from 0.5 m
+        // instead of 1.2 m; stopped, there are none.
+        assert!(!seen[0].2 && seen[1].2 && !seen[2].2, "{seen:?}");
+        let (lead, at) = seen[3].3.unwrap();
+        assert!(
+            (lead - at - config.guide.relead_lead_m).abs() < 0.05,
+            "{seen:?}"
+        );
+        assert!(seen[4].2 && seen[4].3.is_none());
+        assert!(core.take_path().is_some(), "the replans made new paths");
+        let status = core.guide_status();
+        assert_eq!(
+            (status.stalls, status.waits, status.replans, status.releads),
+            (1, 1, 1, 1)
+        );
+        assert!(status.detail.contains("no progress"), "{}", status.detail);
+        assert_eq!(status.goal_id, "");
+        // A new goal starts afresh.
+        core.on_goal(&msgs::Goal {
+            position: Some(msgs::Vec2 { x: 5.0, y: 2.0 }),
+            tolerance_m: 0.3,
+            goal_id: "again".into(),
+            ..Default::default()
+        })
+        .unwrap();
+        assert!(!core.waypoints(30.0).unwrap().unwrap().waypoints.is_empty());
+        let status = core.guide_status();
+        assert_eq!(
+            (status.state(), status.stalls, status.goal_id.as_str()),
+            (S::Guiding, 0, "again")
+        );
+    }
+
+    #[test]
+    fn a_person_ahead_of_the_robot_is_re_led_at_once_and_a_person_at_the_goal_has_arrived() {
+        let mut core = open_room(Config::default());
+        // The robot behind the person on the path.
+        core.on_robot(&msgs::RobotState {
+            pose: Some(msgs::Pose2D {
+                x: 0.3,
+                y: 1.05,
+                ..Default::default()
+            }),
+            ..Default::default()
+        })
+        .unwrap();
+        let mut t = 0.0;
+        while core.guide_status().state() == msgs::GuideState::Guiding {
+            core.waypoints(t).unwrap().unwrap();
+            t += 0.02;
+        }
+        let s = core.guide_status();
+        assert_eq!(
+            (s.recovery(), s.cause()),
+            (msgs::GuideRecovery::Relead, msgs::StallCause::PersonAhead)
+        );
+        assert!((t - 5.0).abs() < 0.1, "{t}");
+        let bad = msgs::RobotState {
+            pose: Some(msgs::Pose2D {
+                x: f64::NAN,
+                ..Default::default()
+            }),
+            ..Default::default()
+        };
+        assert!(
+            core.on_robot(&bad)
+                .unwrap_err()
+                .to_string()
+                .contains("robot position")
+        );
+        assert!(
+            core.on_leash(&msgs::LeashState {
+                tension_n: f64::INFINITY,
+                ..Default::default()
+            })
+            .is_err()
+        );
+        core.on_person(&person_at(3.9, 1.05)).unwrap();
+        core.waypoints(t).unwrap().unwrap();
+        assert_eq!(core.guide_status().state(), msgs::GuideState::Arrived);
     }
 
     #[test]

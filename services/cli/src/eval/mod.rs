@@ -208,12 +208,23 @@ pub struct Row {
     pub route_turns: usize,
     /// Narrowest passage, m.
     pub route_narrowest_m: f64,
+    /// The robot's start and heading, m and rad, and the goal, m: enough to walk the route again
+    /// from a `--routes` file.
+    pub start_x_m: f64,
+    /// See `start_x_m`.
+    pub start_y_m: f64,
+    /// See `start_x_m`.
+    pub start_yaw_rad: f64,
+    /// See `start_x_m`.
+    pub goal_x_m: f64,
+    /// See `start_x_m`.
+    pub goal_y_m: f64,
     /// Seed.
     pub seed: u64,
     /// The person reached the goal.
     pub reached: bool,
-    /// Why the walk ended: `goal`, `time-limit`, or `stalled` (abandoned after
-    /// [`walk::ABANDON_STILL_S`] without moving).
+    /// Why the walk ended: `goal`, `time-limit`, `stalled` (abandoned after
+    /// [`walk::ABANDON_STILL_S`] without moving) or `guide-stopped` (the guide gave up and said why).
     pub ended: walk::Ended,
     /// Time to the goal (or walked), s.
     pub time_s: f64,
@@ -227,6 +238,12 @@ pub struct Row {
     pub stalls: u64,
     /// Longest time without 0.5 m of progress, s.
     pub longest_still_s: f64,
+    /// Longest time without 0.5 m of progress in which the guide began no recovery, s.
+    pub longest_still_unanswered_s: f64,
+    /// Stalls the guide recognised.
+    pub guide_stalls: u64,
+    /// Recoveries the guide began (waits, replans, re-leads).
+    pub recoveries: u64,
     /// Median straight-stretch speed over comfortable speed (empty without a straight stretch).
     pub pace_ratio: Option<f64>,
     /// Robot–person distance, mean, m.
@@ -299,6 +316,11 @@ pub fn run_one(planned: &Planned, models_dir: &Path) -> Walked {
                 route_length_m: planned.route.length_m,
                 route_turns: planned.route.turns,
                 route_narrowest_m: planned.route.narrowest_m,
+                start_x_m: planned.route.robot.x,
+                start_y_m: planned.route.robot.y,
+                start_yaw_rad: planned.route.robot.yaw,
+                goal_x_m: planned.route.goal_m.0,
+                goal_y_m: planned.route.goal_m.1,
                 seed: planned.seed,
                 reached: s.reached_goal,
                 ended: w.ended,
@@ -308,6 +330,9 @@ pub fn run_one(planned: &Planned, models_dir: &Path) -> Walked {
                 person_contacts: s.person_collisions,
                 stalls: s.stalls,
                 longest_still_s: s.longest_still_s,
+                longest_still_unanswered_s: s.longest_still_unanswered_s,
+                guide_stalls: s.guide_stalls,
+                recoveries: s.recoveries.values().sum(),
                 pace_ratio: s.speed_ratio_straight,
                 distance_mean_m: s.distance_mean_m,
                 distance_std_m: s.distance_std_m,
@@ -720,6 +745,11 @@ pub(crate) fn test_row(condition: Condition, pace: f64, std: f64) -> Row {
         route_length_m: 16.0,
         route_turns: 0,
         route_narrowest_m: 8.0,
+        start_x_m: 3.2,
+        start_y_m: 3.0,
+        start_yaw_rad: 0.0,
+        goal_x_m: 19.0,
+        goal_y_m: 3.0,
         seed: 1,
         reached: true,
         ended: walk::Ended::Goal,
@@ -729,6 +759,9 @@ pub(crate) fn test_row(condition: Condition, pace: f64, std: f64) -> Row {
         person_contacts: 0,
         stalls: 0,
         longest_still_s: 1.0,
+        longest_still_unanswered_s: 1.0,
+        guide_stalls: 0,
+        recoveries: 0,
         pace_ratio: Some(pace),
         distance_mean_m: 1.2,
         distance_std_m: std,
@@ -785,6 +818,7 @@ mod tests {
             waypoint_m: Some((1.5, 2.0)),
             horizon_end_m: Some((2.5, 2.0)),
             mpc: Some(walk::MpcPeriod::Solved),
+            guide: Some(walk::GuidePhase::Wait),
             contacts: (0, 1),
         };
         let turn = walked(Condition::Adaptive, routes::turn().unwrap(), vec![sample]);

@@ -21,6 +21,12 @@ pub struct Cell {
     pub stalls: u64,
     /// Walks abandoned after standing still ([`super::walk::Ended::Stalled`]).
     pub abandoned: usize,
+    /// Recoveries the guide began, in all.
+    pub recoveries: u64,
+    /// Walks the guide gave up on ([`super::walk::Ended::GuideStopped`]).
+    pub guide_stopped: usize,
+    /// The longest a person stood still with no recovery begun, over the walks, s.
+    pub unanswered_worst_s: Option<f64>,
     /// Median over walks of the pace ratio.
     pub pace_median: Option<f64>,
     /// The worst pace ratio: farthest from 1.
@@ -70,6 +76,15 @@ pub fn cell<'a>(rows: impl Iterator<Item = &'a Row>) -> Cell {
             .iter()
             .filter(|r| r.ended == super::walk::Ended::Stalled)
             .count(),
+        recoveries: rows.iter().map(|r| r.recoveries).sum(),
+        guide_stopped: rows
+            .iter()
+            .filter(|r| r.ended == super::walk::Ended::GuideStopped)
+            .count(),
+        unanswered_worst_s: rows
+            .iter()
+            .map(|r| r.longest_still_unanswered_s)
+            .reduce(f64::max),
         pace_median: median(paces.clone()),
         pace_worst: paces
             .iter()
@@ -141,7 +156,9 @@ pub fn markdown(info: &RunInfo, rows: &[Row], figures: &[super::Figure]) -> Stri
         "Pace ratio: the person's median speed on straight stretches over their comfortable speed; \
          the worst is the one farthest from 1. Distance std: the standard deviation of the \
          robot–person distance over the walk. A stall: the person moved less than 0.5 m in 10 s; a walk \
-         is abandoned (`abandoned`) when they have not in {:.0} s. `fixed-pace` \
+         is abandoned (`abandoned`) when they have not in {:.0} s. Recoveries: the guide's own \
+         (waits, replans, re-leads) when it saw no progress; `gave up`: walks it stopped after all of \
+         them, saying why; unanswered: the longest a person stood still with no recovery begun. `fixed-pace` \
          spaces the waypoints at {:.2} m/s for everyone (the volunteers' mean comfortable speed).\n",
         super::walk::ABANDON_STILL_S,
         info.fixed_pace_mps
@@ -155,13 +172,14 @@ pub fn markdown(info: &RunInfo, rows: &[Row], figures: &[super::Figure]) -> Stri
         let _ = writeln!(md, "## {kind}\n");
         let _ = writeln!(
             md,
-            "| condition | group | walks | reached | with contact | contacts | stalls | abandoned | pace median | \
+            "| condition | group | walks | reached | with contact | contacts | stalls | abandoned | recoveries | \
+             gave up | unanswered worst (s) | pace median | \
              pace worst | dist. std median (m) | dist. std worst (m) | tension p99 median (N) | \
              \\|dF/dt\\| p99 median (N/s) |"
         );
         let _ = writeln!(
             md,
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
         );
         for condition in Condition::ALL {
             for group in [Group::Volunteers, Group::HeldOut] {
@@ -175,7 +193,7 @@ pub fn markdown(info: &RunInfo, rows: &[Row], figures: &[super::Figure]) -> Stri
                 }
                 let _ = writeln!(
                     md,
-                    "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                    "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
                     condition.name(),
                     group.name(),
                     c.walks,
@@ -184,6 +202,9 @@ pub fn markdown(info: &RunInfo, rows: &[Row], figures: &[super::Figure]) -> Stri
                     c.contacts,
                     c.stalls,
                     c.abandoned,
+                    c.recoveries,
+                    c.guide_stopped,
+                    f(c.unanswered_worst_s, 1),
                     f(c.pace_median, 2),
                     f(c.pace_worst, 2),
                     f(c.distance_std_median_m, 3),

@@ -107,6 +107,8 @@ pub struct TraceSample {
     pub horizon_end_m: Option<(f64, f64)>,
     /// What the MPC's latest period did (none for the follower, or before its first period).
     pub mpc: Option<MpcPeriod>,
+    /// What the guide was doing (`status/guide`; none before the planner's first status).
+    pub guide: Option<GuidePhase>,
     /// Contacts with obstacles since the start, of the robot and of the person.
     pub contacts: (u64, u64),
 }
@@ -140,6 +142,45 @@ impl MpcPeriod {
     }
 }
 
+/// What the guide was doing, as `status/guide` says (its state, and the recovery while recovering).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum GuidePhase {
+    /// No goal or no path yet.
+    NoGoal,
+    /// Leading along the path.
+    Guiding,
+    /// Recovering by waiting.
+    Wait,
+    /// Recovering by a new path.
+    Replan,
+    /// Recovering by re-leading.
+    Relead,
+    /// At the goal.
+    Arrived,
+    /// Given up.
+    Stopped,
+}
+
+impl GuidePhase {
+    fn of(status: &msgs::GuideStatus) -> Option<Self> {
+        use msgs::GuideState as S;
+        Some(match status.state() {
+            S::Unspecified => return None,
+            S::NoGoal => Self::NoGoal,
+            S::Guiding => Self::Guiding,
+            S::Arrived => Self::Arrived,
+            S::Stopped => Self::Stopped,
+            S::Recovering => match status.recovery() {
+                msgs::GuideRecovery::Wait => Self::Wait,
+                msgs::GuideRecovery::Replan => Self::Replan,
+                msgs::GuideRecovery::Relead => Self::Relead,
+                msgs::GuideRecovery::None | msgs::GuideRecovery::Stop => return None,
+            },
+        })
+    }
+}
+
 /// Why a walk ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -150,6 +191,8 @@ pub enum Ended {
     TimeLimit,
     /// The person stood still for [`ABANDON_STILL_S`].
     Stalled,
+    /// The guide gave up after its recoveries (`status/guide`: stopped).
+    GuideStopped,
 }
 
 /// What a walk gave.
@@ -333,6 +376,7 @@ pub fn run(spec: &WalkSpec) -> Result<WalkResult, WalkError> {
     let mut waypoint_m: Option<(f64, f64)> = None;
     let mut horizon_end_m: Option<(f64, f64)> = None;
     let mut mpc_period: Option<MpcPeriod> = None;
+    let mut guide_phase: Option<GuidePhase> = None;
     let mut contacts = (0, 0);
     let steps = (spec.max_time_s / rates.tick_s).ceil() as u64;
     let mut k = 0;
@@ -344,6 +388,10 @@ pub fn run(spec: &WalkSpec) -> Result<WalkResult, WalkError> {
         }
         if metrics.still_for_s() >= ABANDON_STILL_S {
             ended = Ended::Stalled;
+            break;
+        }
+        if metrics.guide_stopped() {
+            ended = Ended::GuideStopped;
             break;
         }
         let now_ns = EPOCH_NS + k * tick_ns;
@@ -367,6 +415,9 @@ pub fn run(spec: &WalkSpec) -> Result<WalkResult, WalkError> {
                         if predictor.on_robot(&state, now_s).is_err() {
                             refuse("predictor: state/robot");
                         }
+                        if planner.on_robot(&state).is_err() {
+                            refuse("planner: state/robot");
+                        }
                         match &mut guide {
                             Guiding::Mpc(core) => {
                                 if core.on_robot(&state, now_s).is_err() {
@@ -383,6 +434,9 @@ pub fn run(spec: &WalkSpec) -> Result<WalkResult, WalkError> {
                     metrics.on_leash(&leash);
                     if predictor.on_leash(&leash, now_s).is_err() {
                         refuse("predictor: state/leash");
+                    }
+                    if planner.on_leash(&leash).is_err() {
+                        refuse("planner: state/leash");
                     }
                     match &mut guide {
                         Guiding::Mpc(core) => {
@@ -462,7 +516,15 @@ pub fn run(spec: &WalkSpec) -> Result<WalkResult, WalkError> {
                     Err(_) => refuse("predictor: tick"),
                 }
             }
-            match planner.waypoints(now_s) {
+            let waypoints = planner.waypoints(now_s);
+            // The guide's watch acts through the waypoints, which only the MPC follows.
+            if matches!(guide, Guiding::Mpc(_)) {
+                let mut status = planner.guide_status();
+                status.header = Some(stampers.2.stamp_at(now_ns));
+                metrics.on_guide_status(&status);
+                guide_phase = GuidePhase::of(&status);
+            }
+            match waypoints {
                 Some(Ok(mut w)) => {
                     w.header = Some(stampers.2.stamp_at(now_ns));
                     let at =
@@ -536,6 +598,7 @@ pub fn run(spec: &WalkSpec) -> Result<WalkResult, WalkError> {
             sample.waypoint_m = waypoint_m;
             sample.horizon_end_m = horizon_end_m;
             sample.mpc = mpc_period;
+            sample.guide = guide_phase;
             sample.contacts = contacts;
             trace.push(sample);
         }
@@ -584,6 +647,7 @@ fn trace_sample(
         waypoint_m: None,
         horizon_end_m: None,
         mpc: None,
+        guide: None,
         contacts: (0, 0),
     })
 }
