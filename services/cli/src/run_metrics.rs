@@ -100,6 +100,13 @@ pub struct Summary {
     pub mpc_overruns: u64,
     /// MPC periods solved.
     pub mpc_solved: u64,
+    /// Solved MPC periods planned over shorter horizons than configured: the MPC degraded them on a
+    /// machine too busy for the full ones (`mpc.degrade`).
+    pub mpc_degraded_periods: u64,
+    /// The shortest human planner horizon of a solved period, steps.
+    pub mpc_shortest_horizon_steps: Option<u32>,
+    /// Times the MPC went down a level during the run.
+    pub mpc_degradations: u64,
     /// MPC periods that fell back to the previous plan.
     pub fallbacks: u64,
     /// MPC periods that commanded a controlled stop.
@@ -214,6 +221,10 @@ pub struct RunMetrics {
     mpc_prepare_ms: Vec<f64>,
     mpc_overruns: u64,
     mpc_solved: u64,
+    mpc_degraded_periods: u64,
+    mpc_shortest_horizon_steps: Option<u32>,
+    /// The MPC's count of degradations at its first and latest status in the run.
+    mpc_degradations: Option<(u64, u64)>,
     fallbacks: u64,
     mpc_stops: u64,
     pull_releases: u64,
@@ -425,9 +436,20 @@ impl RunMetrics {
             return;
         }
         let outcome = status.outcome();
+        let first = self.mpc_degradations.map_or(status.degradations, |d| d.0);
+        self.mpc_degradations = Some((first, status.degradations));
         match outcome {
             msgs::MpcOutcome::Solved => {
                 self.mpc_solved += 1;
+                if status.degrade_level > 0 {
+                    self.mpc_degraded_periods += 1;
+                }
+                if status.horizon_steps > 0 {
+                    self.mpc_shortest_horizon_steps = Some(
+                        self.mpc_shortest_horizon_steps
+                            .map_or(status.horizon_steps, |h| h.min(status.horizon_steps)),
+                    );
+                }
                 self.mpc_period_ms.push(status.period_time_s * 1e3);
                 let mut work_s = status.period_time_s;
                 if status.linearised_ahead {
@@ -558,6 +580,11 @@ impl RunMetrics {
             mpc_prepare_p99_ms: prepare.map(|s| s.p99),
             mpc_overruns: self.mpc_overruns,
             mpc_solved: self.mpc_solved,
+            mpc_degraded_periods: self.mpc_degraded_periods,
+            mpc_shortest_horizon_steps: self.mpc_shortest_horizon_steps,
+            mpc_degradations: self
+                .mpc_degradations
+                .map_or(0, |(a, b)| b.saturating_sub(a)),
             fallbacks: self.fallbacks,
             mpc_stops: self.mpc_stops,
             pull_releases: self.pull_releases,
@@ -871,20 +898,25 @@ mod tests {
         }
         // (outcome, period, preparation it used): the second solved period's 12 + 9 ms is over T.
         use msgs::MpcOutcome::{Fallback, Released, Solved};
-        for (outcome, period_s, prepare_s) in [
-            (Solved, 0.008, None),
-            (Released, 0.0, None),
-            (Released, 0.0, None),
-            (Solved, 0.012, Some(0.009)),
-            (Solved, 0.002, Some(0.004)),
-            (Fallback, 0.0, None),
-            (Released, 0.0, None),
+        // The last solved period came after the MPC had shortened its horizons once (it had once
+        // before the run, too).
+        for (outcome, period_s, prepare_s, level, degradations) in [
+            (Solved, 0.008, None, 0, 1),
+            (Released, 0.0, None, 0, 1),
+            (Released, 0.0, None, 0, 1),
+            (Solved, 0.012, Some(0.009), 0, 1),
+            (Solved, 0.002, Some(0.004), 1, 2),
+            (Fallback, 0.0, None, 1, 2),
+            (Released, 0.0, None, 1, 2),
         ] {
             m.on_mpc_status(&msgs::MpcStatus {
                 outcome: outcome as i32,
                 period_time_s: period_s,
                 linearised_ahead: prepare_s.is_some(),
                 prepare_time_s: prepare_s.unwrap_or(0.0),
+                horizon_steps: if level > 0 { 50 } else { 75 },
+                degrade_level: level,
+                degradations,
                 ..Default::default()
             });
         }
@@ -897,6 +929,14 @@ mod tests {
         assert_eq!(s.mpc_solve_p99_ms, Some(12.0));
         assert_eq!(s.mpc_prepare_p99_ms, Some(9.0));
         assert_eq!(s.mpc_overruns, 1);
+        assert_eq!(
+            (
+                s.mpc_degradations,
+                s.mpc_degraded_periods,
+                s.mpc_shortest_horizon_steps
+            ),
+            (1, 1, Some(50))
+        );
         assert_eq!((s.interventions, s.clamped_ticks), (2, 7));
         assert_eq!(
             s.interventions_by_reason.get("INTERVENTION_REASON_DEADMAN"),

@@ -537,6 +537,15 @@ fn print_summary(s: &Summary) {
         "  safety              {} interventions, {} clamped ticks {:?}, {} restarts {:?}",
         s.interventions, s.clamped_ticks, s.interventions_by_reason, restarts, s.service_restarts
     );
+    if s.mpc_degraded_periods > 0 {
+        println!(
+            "  mpc degraded        {} times; {} of {} solved periods planned over shorter horizons (down to {} steps of the human planner's)",
+            s.mpc_degradations,
+            s.mpc_degraded_periods,
+            s.mpc_solved,
+            s.mpc_shortest_horizon_steps.unwrap_or_default()
+        );
+    }
     if s.mpc_overruns as f64 > OVERRUN_WARN_SHARE * s.mpc_solved as f64 {
         println!(
             "  warning: the MPC's work outlasted the {:.0} ms sample interval in {:.0}% of its periods: \

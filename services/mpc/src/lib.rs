@@ -5,10 +5,11 @@
 //! person tracks the waypoints) → [`robot`] (the robot motion planner: velocity commands so that the
 //! RDM-predicted robot reaches the targets). Each is one convex subproblem per period, built with
 //! [`quad`] and solved by [`qp`] (Clarabel); [`clearance`] gives the map's obstacles; [`release`] stops
-//! pulling a person who does not move under a strong pull; [`service`] runs both every period with the
-//! fallbacks, without a bus.
+//! pulling a person who does not move under a strong pull; [`degrade`] shortens the horizons on a
+//! machine too busy for them; [`service`] runs both every period with the fallbacks, without a bus.
 
 pub mod clearance;
+pub mod degrade;
 pub mod human;
 pub mod linearise;
 pub mod qp;
@@ -71,6 +72,8 @@ pub struct Config {
     pub robot: RobotWeights,
     /// When a strong pull that moves nobody is released.
     pub release: ReleaseConfig,
+    /// Shorter horizons when the periods overrun (`[mpc.degrade]`).
+    pub degrade: degrade::DegradeConfig,
 }
 
 impl Default for Config {
@@ -90,6 +93,7 @@ impl Default for Config {
             human: HumanWeights::default(),
             robot: RobotWeights::default(),
             release: ReleaseConfig::default(),
+            degrade: degrade::DegradeConfig::default(),
         }
     }
 }
@@ -237,7 +241,7 @@ impl Config {
                 ));
             }
         }
-        Ok(())
+        self.degrade.validate()
     }
 }
 

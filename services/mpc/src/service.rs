@@ -16,7 +16,8 @@
 //! held at F_min). Without fresh waypoints or while the models fill their history, the robot stands
 //! (`MpcOutcome::Idle`). A strong pull that has not moved the person for a while is released
 //! (`MpcOutcome::Released`, see [`crate::release`]): the robot stands and the leash holds F_min, then planning
-//! starts afresh.
+//! starts afresh. A machine too busy for the configured horizons plans over shorter ones for a while
+//! (see [`crate::degrade`]).
 
 use std::time::Instant;
 
@@ -30,6 +31,7 @@ use bvip_types::{Point2, Pose, Twist, Vector2};
 
 use crate::Config;
 use crate::clearance::ClearanceField;
+use crate::degrade::{Degrader, Horizons};
 use crate::human::{self, Clearance, HumanProblem, OpenSpace, norm, per_step};
 use crate::linearise::{
     Ahead, Nominals, Now, Previous, Shape, largest_batches, linearise, nominals, renominalise,
@@ -153,6 +155,7 @@ pub struct MpcCore {
     kept: Option<Kept>,
     failures_in_row: u32,
     release: PullRelease,
+    degrade: Degrader,
     trigger: PeriodTrigger,
     periods: u64,
     fallbacks: u64,
@@ -209,8 +212,17 @@ impl MpcCore {
         let (hmp_batch, rdm_batch) = largest_batches(&shape_of(&config));
         models.hmp().warm_batch_plans(hmp_batch)?;
         models.rdm().warm_batch_plans(rdm_batch)?;
+        let degrade = Degrader::new(
+            config.degrade.clone(),
+            Horizons {
+                human_steps: config.horizon_steps,
+                robot_steps: config.robot_horizon_steps,
+            },
+            (config.human_blocks, config.robot_blocks),
+        );
         Ok(Self {
             config,
+            degrade,
             models,
             waypoints: None,
             clearance: None,
@@ -288,8 +300,14 @@ impl MpcCore {
         self.config.solve_time_limit_s = time_limit_s;
     }
 
+    /// The shape of the level the degradation is at (the configured one unless degraded).
     fn shape(&self) -> Shape {
-        shape_of(&self.config)
+        let h = self.degrade.horizons();
+        Shape {
+            human_steps: h.human_steps,
+            robot_steps: h.robot_steps,
+            ..shape_of(&self.config)
+        }
     }
 
     /// The preparation phase of the next period, to run right after [`MpcCore::step`] has given its
@@ -445,6 +463,24 @@ impl MpcCore {
         };
         self.command_now = velocity.twist.unwrap_or_default().into();
         status.period_time_s = started.elapsed().as_secs_f64();
+        status.horizon_steps = self.shape().human_steps as u32;
+        if status.outcome() == msgs::MpcOutcome::Solved {
+            let work_s = status.period_time_s
+                + if status.linearised_ahead {
+                    status.prepare_time_s
+                } else {
+                    0.0
+                };
+            // A new level plans afresh: the previous plan and its linearisations have the old
+            // horizons.
+            if self.degrade.observe(work_s) {
+                self.previous = None;
+                self.prepared = None;
+                self.kept = None;
+            }
+        }
+        status.degrade_level = self.degrade.level() as u32;
+        status.degradations = self.degrade.degradations();
         status.periods = self.periods;
         status.fallbacks = self.fallbacks;
         status.stops = self.stops;
@@ -532,7 +568,7 @@ impl MpcCore {
         let limits = self.limits();
         let shape = self.shape();
         let cfg = &self.config;
-        let m = cfg.horizon_steps;
+        let (m, m_r) = (shape.human_steps, shape.robot_steps);
         let waypoints = match &self.waypoints {
             Some((w, at)) if now_s - at <= cfg.waypoints_timeout_s => w,
             _ => return Err(Skip::Idle("no fresh waypoints".into())),
@@ -599,7 +635,6 @@ impl MpcCore {
                 (nom, h, r)
             }
         };
-        let m_r = cfg.robot_horizon_steps;
         let problem = HumanProblem {
             position: Point2::new(x0.x, x0.y),
             waypoints: &targets,

@@ -19,6 +19,11 @@ fn config() -> Config {
         },
         // Debug builds solve several times slower than the release default of 8 ms allows for.
         solve_time_limit_s: 1.0,
+        // And outlast the period: the configured horizons always, but where degradation is tested.
+        degrade: bvip_mpc::degrade::DegradeConfig {
+            enabled: false,
+            ..Default::default()
+        },
         ..Config::default()
     }
 }
@@ -160,6 +165,45 @@ fn solves_each_period_and_falls_back_then_stops_on_failures() {
     let p = core.step(87.0 * T);
     assert_eq!(p.status.outcome(), MpcOutcome::Solved, "{:?}", p.status);
     assert_eq!((p.status.fallbacks, p.status.stops), (5, 2));
+}
+
+#[test]
+fn periods_that_outlast_their_budget_shorten_the_horizons_and_planning_goes_on() {
+    // A budget no period can keep: every solved period overran.
+    let mut c = config();
+    c.degrade = bvip_mpc::degrade::DegradeConfig {
+        enabled: true,
+        budget_s: 1e-9,
+        window_periods: 10,
+        ..Default::default()
+    };
+    let mut core = MpcCore::new(c).unwrap();
+    let mut seen = Vec::new();
+    let mut others = Vec::new();
+    for k in 0..150 {
+        feed(&mut core, k);
+        let p = core.step(k as f64 * T);
+        core.prepare(k as f64 * T);
+        let s = &p.status;
+        if s.outcome() == MpcOutcome::Solved {
+            seen.push((s.horizon_steps, s.degrade_level, p.velocity.planned.len()));
+        } else if !seen.is_empty() {
+            others.push(s.clone());
+        }
+    }
+    // Once solving, every period solved: a change of horizons is planned afresh, not failed.
+    assert!(others.is_empty(), "{others:?}");
+    let first = seen.first().copied().expect("solved periods");
+    let last = seen.last().copied().unwrap();
+    assert_eq!(
+        first,
+        (HUMAN_HORIZON_STEPS as u32, 0, HORIZON_STEPS),
+        "{seen:?}"
+    );
+    // Two levels down (0.67 and 0.5 of each horizon), solving all along.
+    assert_eq!(last, (38, 2, 13), "{seen:?}");
+    assert!(seen.iter().any(|s| s.1 == 1 && s.0 == 50), "{seen:?}");
+    assert_eq!(core.step(150.0 * T).status.degradations, 2);
 }
 
 #[test]

@@ -339,6 +339,8 @@ pub fn run(spec: &WalkSpec) -> Result<WalkResult, WalkError> {
             // Determinism: Clarabel stops on its iteration limit only, never on the wall clock (a
             // loaded machine would otherwise change the walk). The real-time cost is the mpc bench's.
             config.solve_time_limit_s = 1e3;
+            // For the same reason, the configured horizons always (no degradation on overruns).
+            config.degrade.enabled = false;
             config.validate()?;
             let mut core = MpcCore::new(config).map_err(models_error)?;
             core.on_map(&map).map_err(|e| WalkError::Map {

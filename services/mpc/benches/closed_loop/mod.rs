@@ -182,10 +182,15 @@ pub fn run(
     .expect("predictor");
     let weights = config.human;
     let bounds = config.robot.command_max;
+    // On simulated time: the configured horizons always, whatever this machine's speed.
     let mut mpc = MpcCore::new(Config {
         models: ModelsConfig {
             dir: models(),
             ..config.models.clone()
+        },
+        degrade: bvip_mpc::degrade::DegradeConfig {
+            enabled: false,
+            ..config.degrade.clone()
         },
         ..config
     })
