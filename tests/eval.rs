@@ -2,28 +2,14 @@
 
 use std::process::Command;
 
-use bvip_system_tests::{models, release_bin, scratch};
+use bvip_system_tests::{eval_walks, models, release_bin, scratch};
 
 #[test]
 fn the_quick_grid_writes_rows_traces_figures_and_a_report() {
     let out = scratch("eval");
     // The quick grid, as CI runs it: the slowest, middle and fastest held-out person on the three
     // fixed routes under adaptive, fixed-pace and fixed-tension: 27 walks.
-    let status = Command::new(release_bin("bvip"))
-        .args([
-            "eval",
-            "--grid",
-            "quick",
-            "--jobs",
-            "2",
-            "--models",
-            &models(),
-            "--out",
-        ])
-        .arg(&out)
-        .status()
-        .expect("bvip eval runs");
-    assert!(status.success(), "bvip eval: {status}");
+    let json = eval_walks(&out, &["--grid", "quick"]);
 
     let csv = std::fs::read_to_string(out.join("walks.csv")).expect("walks.csv");
     let mut lines = csv.lines();
@@ -40,9 +26,6 @@ fn the_quick_grid_writes_rows_traces_figures_and_a_report() {
     }
     assert_eq!(lines.count(), 27, "{csv}");
 
-    let json: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("walks.json")).expect("walks.json"))
-            .unwrap();
     assert_eq!(json["run"]["walks"], 27);
     assert_eq!(json["run"]["failed"].as_array().map(Vec::len), Some(0));
     let walks = json["walks"].as_array().expect("walks");

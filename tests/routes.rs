@@ -7,10 +7,8 @@
 //! recoveries per map — are printed for the record; the targets for them (95 % reached, no contact)
 //! are not met yet and not asserted here.
 
+use bvip_system_tests::{eval_walks, scratch};
 use std::collections::BTreeMap;
-use std::process::Command;
-
-use bvip_system_tests::{models, release_bin, scratch};
 
 /// The most a stalled person may stand with no recovery begun, s.
 const UNANSWERED_MAX_S: f64 = 10.0;
@@ -26,28 +24,17 @@ fn on_random_routes_of_every_shared_map_no_stall_goes_unanswered() {
         return;
     }
     let out = scratch("routes");
-    let status = Command::new(release_bin("bvip"))
-        .args([
-            "eval",
+    let json = eval_walks(
+        &out,
+        &[
             "--people",
             "v01,v05,v10",
             "--conditions",
             "adaptive",
             "--routes-per-map",
             "20",
-            "--jobs",
-            "2",
-            "--models",
-            &models(),
-            "--out",
-        ])
-        .arg(&out)
-        .status()
-        .expect("bvip eval runs");
-    assert!(status.success(), "bvip eval: {status}");
-    let json: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("walks.json")).expect("walks.json"))
-            .unwrap();
+        ],
+    );
     let walks = json["walks"].as_array().expect("walks");
     assert_eq!(json["run"]["failed"].as_array().map(Vec::len), Some(0));
     let num = |w: &serde_json::Value, k: &str| w[k].as_f64().unwrap_or_else(|| panic!("{k}: {w}"));

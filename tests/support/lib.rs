@@ -296,3 +296,18 @@ pub fn make_certs(out: &std::path::Path, extra: &[&str]) {
         String::from_utf8_lossy(&made.stderr)
     );
 }
+
+/// Runs `bvip eval` with `args`, on two threads, the project's models and `--out out`; panics unless it
+/// succeeds, and returns its `walks.json`.
+pub fn eval_walks(out: &std::path::Path, args: &[&str]) -> serde_json::Value {
+    let status = Command::new(release_bin("bvip"))
+        .arg("eval")
+        .args(args)
+        .args(["--jobs", "2", "--models", &models(), "--out"])
+        .arg(out)
+        .status()
+        .expect("bvip eval runs");
+    assert!(status.success(), "bvip eval: {status}");
+    serde_json::from_slice(&std::fs::read(out.join("walks.json")).expect("walks.json"))
+        .expect("walks.json is JSON")
+}

@@ -75,16 +75,7 @@ impl GuideConfig {
             ("planner.guide.relead_lead_m", self.relead_lead_m),
             ("planner.guide.person_ahead_m", self.person_ahead_m),
         ];
-        for (key, v) in positive {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(InvalidSetting::new(key, v, "must be positive"));
-            }
-        }
-        for (key, v) in non_negative {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(InvalidSetting::new(key, v, "must be zero or positive"));
-            }
-        }
+        crate::require(&positive, &non_negative)?;
         if self.wait_s >= self.stall_after_s {
             return Err(InvalidSetting::new(
                 "planner.guide.wait_s",

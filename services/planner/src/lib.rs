@@ -121,16 +121,7 @@ impl Config {
             ("planner.goal_decel_mps2", self.goal_decel_mps2),
             ("planner.lead_m", self.lead_m),
         ];
-        for (key, v) in positive {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(InvalidSetting::new(key, v, "must be positive"));
-            }
-        }
-        for (key, v) in non_negative {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(InvalidSetting::new(key, v, "must be zero or positive"));
-            }
-        }
+        require(&positive, &non_negative)?;
         if self.horizon_steps == 0 {
             return Err(InvalidSetting::new(
                 "planner.horizon_steps",
@@ -150,6 +141,25 @@ impl Config {
             knot_spacing_m: self.knot_spacing_m,
         }
     }
+}
+
+/// Refuses the first of `positive` that is not finite and positive, then of `non_negative` that is
+/// not finite and at least 0, naming its key.
+pub(crate) fn require(
+    positive: &[(&str, f64)],
+    non_negative: &[(&str, f64)],
+) -> Result<(), InvalidSetting> {
+    for &(key, v) in positive {
+        if !(v.is_finite() && v > 0.0) {
+            return Err(InvalidSetting::new(key, v, "must be positive"));
+        }
+    }
+    for &(key, v) in non_negative {
+        if !(v.is_finite() && v >= 0.0) {
+            return Err(InvalidSetting::new(key, v, "must be zero or positive"));
+        }
+    }
+    Ok(())
 }
 
 /// Result of running a scenario file.

@@ -544,6 +544,17 @@ mod tests {
         }
     }
 
+    fn robot_at(x: f64, y: f64) -> msgs::RobotState {
+        msgs::RobotState {
+            pose: Some(msgs::Pose2D {
+                x,
+                y,
+                ..Default::default()
+            }),
+            ..Default::default()
+        }
+    }
+
     /// A core on an open room, the person at (1, 1) and the goal at (4, 1): a straight path (along
     /// the cells' centres, y = 1.05).
     fn open_room(config: Config) -> PlannerCore {
@@ -592,15 +603,7 @@ mod tests {
     fn a_person_who_makes_no_progress_is_waited_for_replanned_re_led_then_stopped_with_a_reason() {
         let config = Config::default();
         let mut core = open_room(config.clone());
-        core.on_robot(&msgs::RobotState {
-            pose: Some(msgs::Pose2D {
-                x: 2.2,
-                y: 1.05,
-                ..Default::default()
-            }),
-            ..Default::default()
-        })
-        .unwrap();
+        core.on_robot(&robot_at(2.2, 1.05)).unwrap();
         assert!(core.take_path().is_some());
         let mut seen = Vec::new();
         let mut t = 0.0;
@@ -672,15 +675,7 @@ mod tests {
     fn a_person_ahead_of_the_robot_is_re_led_at_once_and_a_person_at_the_goal_has_arrived() {
         let mut core = open_room(Config::default());
         // The robot behind the person on the path.
-        core.on_robot(&msgs::RobotState {
-            pose: Some(msgs::Pose2D {
-                x: 0.3,
-                y: 1.05,
-                ..Default::default()
-            }),
-            ..Default::default()
-        })
-        .unwrap();
+        core.on_robot(&robot_at(0.3, 1.05)).unwrap();
         let mut t = 0.0;
         while core.guide_status().state() == msgs::GuideState::Guiding {
             core.waypoints(t).unwrap().unwrap();
@@ -692,15 +687,8 @@ mod tests {
             (msgs::GuideRecovery::Relead, msgs::StallCause::PersonAhead)
         );
         assert!((t - 5.0).abs() < 0.1, "{t}");
-        let bad = msgs::RobotState {
-            pose: Some(msgs::Pose2D {
-                x: f64::NAN,
-                ..Default::default()
-            }),
-            ..Default::default()
-        };
         assert!(
-            core.on_robot(&bad)
+            core.on_robot(&robot_at(f64::NAN, 0.0))
                 .unwrap_err()
                 .to_string()
                 .contains("robot position")
