@@ -70,6 +70,17 @@ pub struct Config {
     /// direction), m: where the robot leads from, so that it walks the path's turns ahead of the person
     /// as a guide dog does rather than going on along the leash past them (0: no lead points).
     pub lead_m: f64,
+    /// The lead distance where the way ahead is narrow, m: where the path passes `narrow_clearance_m`
+    /// or less from the map's nearest obstacle the robot leads from this close, from
+    /// `wide_clearance_m` on from `lead_m`, in between in proportion (`lead_m` or more: never
+    /// narrowed). 0.6 m within 0.3–0.6 m: on the shared maps' random routes the middle volunteer
+    /// reached the goal on 40 of 63 against 34 of 63 with the lead never narrowed (`bvip eval`,
+    /// simulated).
+    pub narrow_lead_m: f64,
+    /// See `narrow_lead_m`, m.
+    pub narrow_clearance_m: f64,
+    /// See `narrow_lead_m`, m.
+    pub wide_clearance_m: f64,
     /// The watch over the pair's progress: stall detection and recoveries (`[planner.guide]`).
     pub guide: guide::GuideConfig,
 }
@@ -92,6 +103,10 @@ impl Default for Config {
             return_to_path_s: 2.0,
             goal_decel_mps2: 0.4,
             lead_m: bvip_msgs::defaults::LEAD_M,
+            narrow_lead_m: 0.6,
+            // The middle of a way 0.6 m wide, and of one 1.2 m wide.
+            narrow_clearance_m: 0.3,
+            wide_clearance_m: 0.6,
             guide: guide::GuideConfig::default(),
         }
     }
@@ -120,8 +135,20 @@ impl Config {
             ("planner.return_to_path_s", self.return_to_path_s),
             ("planner.goal_decel_mps2", self.goal_decel_mps2),
             ("planner.lead_m", self.lead_m),
+            ("planner.narrow_lead_m", self.narrow_lead_m),
+            ("planner.narrow_clearance_m", self.narrow_clearance_m),
         ];
         require(&positive, &non_negative)?;
+        if !(self.wide_clearance_m.is_finite() && self.wide_clearance_m > self.narrow_clearance_m) {
+            return Err(InvalidSetting::new(
+                "planner.wide_clearance_m",
+                self.wide_clearance_m,
+                format!(
+                    "must be more than planner.narrow_clearance_m ({} m)",
+                    self.narrow_clearance_m
+                ),
+            ));
+        }
         if self.horizon_steps == 0 {
             return Err(InvalidSetting::new(
                 "planner.horizon_steps",

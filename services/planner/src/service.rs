@@ -75,6 +75,9 @@ pub const REPLAN_RETRY_S: f64 = 1.0;
 /// is at most a few metres long.
 const ROBOT_SEARCH_M: f64 = 5.0;
 
+/// Spacing of the clearance samples along the way ahead that narrow the lead, m.
+const NARROW_SAMPLE_M: f64 = 0.1;
+
 /// The planner service's state.
 pub struct PlannerCore {
     config: Config,
@@ -365,7 +368,7 @@ impl PlannerCore {
                 .select(&plan.spline, person.position_m, &speeds, step_s);
         }
         let plan = self.plan.as_ref()?;
-        let lead_m = self.watch.lead_m(self.config.lead_m);
+        let lead_m = self.watch.lead_m(self.narrowed_lead_m(&selection));
         // Beyond the goal, the path's last direction goes on: the robot stops a lead ahead of the
         // person there rather than coming back onto them.
         let lead = |s_m: f64| {
@@ -402,6 +405,35 @@ impl PlannerCore {
                 remaining_m: s.remaining_m,
             }
         }))
+    }
+
+    /// The lead distance for the way ahead of `selection`, m: `lead_m` where the path is wide, down to
+    /// `narrow_lead_m` where it is narrow (the least clearance from the map's obstacles, from the
+    /// person's place to a lead beyond the last target), so that in a narrow room or door the pair
+    /// keeps together.
+    fn narrowed_lead_m(&self, selection: &Result<Selection, SelectError>) -> f64 {
+        let c = &self.config;
+        let (Some(plan), Some(planner), Ok(s)) = (&self.plan, &self.planner, selection) else {
+            return c.lead_m;
+        };
+        if c.narrow_lead_m >= c.lead_m {
+            return c.lead_m;
+        }
+        let to_m = s.targets.last().map_or(s.projection_s_m, |t| t.s_m) + c.lead_m;
+        let steps = ((to_m - s.projection_s_m) / NARROW_SAMPLE_M)
+            .ceil()
+            .max(1.0) as usize;
+        let length = plan.spline.length();
+        let least_m = (0..=steps)
+            .map(|k| (s.projection_s_m + k as f64 * NARROW_SAMPLE_M).min(length))
+            .filter_map(|s_m| {
+                let p = plan.spline.sample(s_m);
+                planner.clearance_at(p.x, p.y)
+            })
+            .fold(f64::INFINITY, f64::min);
+        let (lo, hi) = (c.narrow_clearance_m, c.wide_clearance_m);
+        let wide = ((least_m - lo) / (hi - lo)).clamp(0.0, 1.0);
+        c.narrow_lead_m + wide * (c.lead_m - c.narrow_lead_m)
     }
 
     /// Feeds the watch the pair's state along `selection` and carries out the recovery it begins:
@@ -703,6 +735,56 @@ mod tests {
         core.on_person(&person_at(3.9, 1.05)).unwrap();
         core.waypoints(t).unwrap().unwrap();
         assert_eq!(core.guide_status().state(), msgs::GuideState::Arrived);
+    }
+
+    #[test]
+    fn in_a_narrow_corridor_the_robot_leads_from_closer() {
+        // 10 m long, walls but for a door-wide corridor, 0.8 m (rows 16..24 of 0.1 m cells): its
+        // middle is about 0.45 m from the walls, half way between narrow (0.3) and wide (0.6).
+        let mut grid = Grid::filled(100, 40, 0.1, Default::default(), 0).unwrap();
+        for c in 0..100 {
+            for r in (0..16).chain(24..40) {
+                grid.set(c, r, 100);
+            }
+        }
+        let config = Config::default();
+        let mut core = PlannerCore::new(config.clone());
+        core.set_map(&grid);
+        core.on_person(&person_at(1.0, 2.0)).unwrap();
+        core.on_goal(&msgs::Goal {
+            position: Some(msgs::Vec2 { x: 9.0, y: 2.0 }),
+            tolerance_m: 0.3,
+            ..Default::default()
+        })
+        .unwrap();
+        let w = core.waypoints(0.0).unwrap().unwrap();
+        for p in &w.waypoints {
+            let (at, lead) = (p.position.unwrap(), p.lead.unwrap());
+            let ahead = (lead.x - at.x).hypot(lead.y - at.y);
+            let between = 0.5 * (config.narrow_lead_m + config.lead_m);
+            assert!((ahead - between).abs() < 0.15, "{at:?} leads from {lead:?}");
+        }
+        // Never narrowed when the narrow lead is the lead.
+        let mut core = PlannerCore::new(Config {
+            narrow_lead_m: config.lead_m,
+            ..config.clone()
+        });
+        core.set_map(&grid);
+        core.on_person(&person_at(1.0, 2.0)).unwrap();
+        core.on_goal(&msgs::Goal {
+            position: Some(msgs::Vec2 { x: 9.0, y: 2.0 }),
+            tolerance_m: 0.3,
+            ..Default::default()
+        })
+        .unwrap();
+        let w = core.waypoints(0.0).unwrap().unwrap();
+        let p = &w.waypoints[0];
+        assert!((p.lead.unwrap().x - p.position.unwrap().x - config.lead_m).abs() < 0.05);
+        let bad = Config {
+            wide_clearance_m: 0.2,
+            ..config
+        };
+        assert_eq!(bad.validate().unwrap_err().key, "planner.wide_clearance_m");
     }
 
     #[test]
