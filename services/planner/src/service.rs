@@ -591,11 +591,19 @@ mod tests {
     /// the cells' centres, y = 1.05).
     fn open_room(config: Config) -> PlannerCore {
         let grid = Grid::filled(60, 30, 0.1, Default::default(), 0).unwrap();
+        core_on(&grid, config, (1.0, 1.0), (4.0, 1.0))
+    }
+
+    /// A core on `grid`, the person at `person` and the goal (tolerance 0.3 m) at `goal`.
+    fn core_on(grid: &Grid, config: Config, person: (f64, f64), goal: (f64, f64)) -> PlannerCore {
         let mut core = PlannerCore::new(config);
-        core.set_map(&grid);
-        core.on_person(&person_at(1.0, 1.0)).unwrap();
+        core.set_map(grid);
+        core.on_person(&person_at(person.0, person.1)).unwrap();
         core.on_goal(&msgs::Goal {
-            position: Some(msgs::Vec2 { x: 4.0, y: 1.0 }),
+            position: Some(msgs::Vec2 {
+                x: goal.0,
+                y: goal.1,
+            }),
             tolerance_m: 0.3,
             ..Default::default()
         })
@@ -748,15 +756,7 @@ mod tests {
             }
         }
         let config = Config::default();
-        let mut core = PlannerCore::new(config.clone());
-        core.set_map(&grid);
-        core.on_person(&person_at(1.0, 2.0)).unwrap();
-        core.on_goal(&msgs::Goal {
-            position: Some(msgs::Vec2 { x: 9.0, y: 2.0 }),
-            tolerance_m: 0.3,
-            ..Default::default()
-        })
-        .unwrap();
+        let mut core = core_on(&grid, config.clone(), (1.0, 2.0), (9.0, 2.0));
         let w = core.waypoints(0.0).unwrap().unwrap();
         for p in &w.waypoints {
             let (at, lead) = (p.position.unwrap(), p.lead.unwrap());
@@ -765,18 +765,11 @@ mod tests {
             assert!((ahead - between).abs() < 0.15, "{at:?} leads from {lead:?}");
         }
         // Never narrowed when the narrow lead is the lead.
-        let mut core = PlannerCore::new(Config {
+        let never = Config {
             narrow_lead_m: config.lead_m,
             ..config.clone()
-        });
-        core.set_map(&grid);
-        core.on_person(&person_at(1.0, 2.0)).unwrap();
-        core.on_goal(&msgs::Goal {
-            position: Some(msgs::Vec2 { x: 9.0, y: 2.0 }),
-            tolerance_m: 0.3,
-            ..Default::default()
-        })
-        .unwrap();
+        };
+        let mut core = core_on(&grid, never, (1.0, 2.0), (9.0, 2.0));
         let w = core.waypoints(0.0).unwrap().unwrap();
         let p = &w.waypoints[0];
         assert!((p.lead.unwrap().x - p.position.unwrap().x - config.lead_m).abs() < 0.05);
@@ -796,15 +789,7 @@ mod tests {
                 grid.set(c, r, 100);
             }
         }
-        let mut core = PlannerCore::new(Config::default());
-        core.set_map(&grid);
-        core.on_person(&person_at(1.0, 1.0)).unwrap();
-        core.on_goal(&msgs::Goal {
-            position: Some(msgs::Vec2 { x: 9.0, y: 1.0 }),
-            tolerance_m: 0.3,
-            ..Default::default()
-        })
-        .unwrap();
+        let mut core = core_on(&grid, Config::default(), (1.0, 1.0), (9.0, 1.0));
         assert!(core.take_path().is_some());
         assert!(matches!(core.waypoints(0.0), Some(Ok(_))));
         // The person is found inside the box: 3 m off the path, and no path leaves it.
