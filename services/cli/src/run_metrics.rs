@@ -451,12 +451,10 @@ impl RunMetrics {
                     );
                 }
                 self.mpc_period_ms.push(status.period_time_s * 1e3);
-                let mut work_s = status.period_time_s;
                 if status.linearised_ahead {
                     self.mpc_prepare_ms.push(status.prepare_time_s * 1e3);
-                    work_s += status.prepare_time_s;
                 }
-                if work_s > PLANNING_STEP_S {
+                if bvip_mpc::degrade::period_work_s(status) > PLANNING_STEP_S {
                     self.mpc_overruns += 1;
                 }
             }

@@ -101,6 +101,17 @@ impl DegradeConfig {
     }
 }
 
+/// A period's work as its status reports it, s: the period's own time and, when it used a
+/// linearisation made ahead, that preparation's. More than T, and the commands lag their samples.
+pub fn period_work_s(status: &bvip_msgs::MpcStatus) -> f64 {
+    status.period_time_s
+        + if status.linearised_ahead {
+            status.prepare_time_s
+        } else {
+            0.0
+        }
+}
+
 /// The horizons one level plans over.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Horizons {

@@ -26,9 +26,8 @@ pub struct ReleaseConfig {
 impl Default for ReleaseConfig {
     fn default() -> Self {
         Self {
-            // Well above what a walking person needs (4–10 N), below F_max = 20 N.
-            tension_n: 12.0,
-            speed_mps: 0.1,
+            tension_n: bvip_msgs::defaults::STRONG_PULL_N,
+            speed_mps: bvip_msgs::defaults::STILL_SPEED_MPS,
             // Setting off from rest takes a person about a second under a strong pull.
             after_s: 3.0,
             for_s: 2.0,

@@ -31,7 +31,7 @@ use bvip_types::{Point2, Pose, Twist, Vector2};
 
 use crate::Config;
 use crate::clearance::ClearanceField;
-use crate::degrade::{Degrader, Horizons};
+use crate::degrade::{Degrader, Horizons, period_work_s};
 use crate::human::{self, Clearance, HumanProblem, OpenSpace, norm, per_step};
 use crate::linearise::{
     Ahead, Nominals, Now, Previous, Shape, largest_batches, linearise, nominals, renominalise,
@@ -465,15 +465,9 @@ impl MpcCore {
         status.period_time_s = started.elapsed().as_secs_f64();
         status.horizon_steps = self.shape().human_steps as u32;
         if status.outcome() == msgs::MpcOutcome::Solved {
-            let work_s = status.period_time_s
-                + if status.linearised_ahead {
-                    status.prepare_time_s
-                } else {
-                    0.0
-                };
             // A new level plans afresh: the previous plan and its linearisations have the old
             // horizons.
-            if self.degrade.observe(work_s) {
+            if self.degrade.observe(period_work_s(&status)) {
                 self.previous = None;
                 self.prepared = None;
                 self.kept = None;

@@ -30,3 +30,9 @@ pub const GUIDE_TENSION_N: f64 = 6.0;
 /// How far ahead of the person the robot leads, along the path, m: the planner's lead points and the
 /// leash length the human motion planner prefers (l_ref).
 pub const LEAD_M: f64 = 1.2;
+/// A pull at or above this on a person who does not move is a blocked pull, N: the MPC releases it
+/// and the planner's watch names a stall by it. Well above what walking needs (4–10 N), below
+/// F_max = 20 N.
+pub const STRONG_PULL_N: f64 = 12.0;
+/// A person slower than this is not moving, m/s (the blocked pull's other half).
+pub const STILL_SPEED_MPS: f64 = 0.1;

@@ -52,9 +52,9 @@ impl Default for GuideConfig {
             recovered_m: 1.0,
             // The leash's shortest comfortable length is about 0.5 m: the robot just in front.
             relead_lead_m: 0.5,
-            // As the MPC's release guard: well above what walking needs (4–10 N), below F_max.
-            blocked_tension_n: 12.0,
-            still_speed_mps: 0.1,
+            // As the MPC's release guard.
+            blocked_tension_n: bvip_msgs::defaults::STRONG_PULL_N,
+            still_speed_mps: bvip_msgs::defaults::STILL_SPEED_MPS,
             person_ahead_m: 0.2,
         }
     }
@@ -260,6 +260,11 @@ impl GuideWatch {
         matches!(self.recovery, Some((Recovery::Wait, _, since, _)) if self.now_s - since < self.config.wait_s)
     }
 
+    /// Arc length left to the goal at the last tick, m.
+    pub fn remaining_m(&self) -> f64 {
+        self.remaining_m
+    }
+
     /// Whether the guide gave up.
     pub fn stopped(&self) -> bool {
         self.recovery() == Some(Recovery::Stop)
@@ -364,7 +369,7 @@ impl GuideWatch {
     /// The status for `status/guide` (header and goal id left to the caller).
     pub fn status(&self) -> msgs::GuideStatus {
         let mut s = msgs::GuideStatus {
-            remaining_m: self.remaining_m,
+            remaining_m: self.remaining_m(),
             since_progress_s: if self.best_remaining_m.is_some() {
                 (self.now_s - self.progress_at_s).max(0.0)
             } else {

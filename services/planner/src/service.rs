@@ -358,14 +358,17 @@ impl PlannerCore {
         }
         if let Ok(s) = &selection
             && self.watch_pair(now_s, person, s)
+            && !self.watch.stopped()
         {
-            if self.watch.stopped() {
-                return Some(Ok(self.no_waypoints(step_s)));
-            }
             let plan = self.plan.as_ref()?;
             selection = self
                 .selector
                 .select(&plan.spline, person.position_m, &speeds, step_s);
+        }
+        // A wait gives no waypoints, nor does a guide that stopped: the MPC stands the robot with the
+        // leash gently taut.
+        if self.watch.waiting() || self.watch.stopped() {
+            return Some(Ok(self.no_waypoints(step_s)));
         }
         let plan = self.plan.as_ref()?;
         let lead_m = self.watch.lead_m(self.narrowed_lead_m(&selection));
@@ -383,10 +386,6 @@ impl PlannerCore {
                 }
             })
         };
-        // A wait gives no waypoints: the MPC stands the robot with the leash gently taut.
-        if self.watch.waiting() {
-            return Some(Ok(self.no_waypoints(step_s)));
-        }
         Some(selection.map_err(CoreError::from).map(|s| {
             msgs::Waypoints {
                 header: None,
@@ -494,7 +493,7 @@ impl PlannerCore {
     fn no_waypoints(&self, step_s: f64) -> msgs::Waypoints {
         msgs::Waypoints {
             step_s,
-            remaining_m: self.watch.status().remaining_m,
+            remaining_m: self.watch.remaining_m(),
             ..Default::default()
         }
     }
