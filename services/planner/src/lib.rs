@@ -81,6 +81,20 @@ pub struct Config {
     pub narrow_clearance_m: f64,
     /// See `narrow_lead_m`, m.
     pub wide_clearance_m: f64,
+    /// Targets round a turn at this lateral acceleration at most, v ≤ √(a/|κ|) with κ the path's
+    /// curvature, m/s² (0: turns are not slowed).
+    pub turn_lateral_accel_mps2: f64,
+    /// Targets pass where the path comes `narrow_clearance_m` or less from the map's nearest obstacle
+    /// at this speed at most, the cap rising without bound towards `wide_clearance_m` (v ≤ v_n / (1 −
+    /// w), w the clearance's share of the way from narrow to wide), m/s (0: narrow passages are not
+    /// slowed). With 0.5 m/s and turns at 0.5 m/s², the middle volunteer touched walls 53 times on the
+    /// shared maps' random routes against 80 with neither, in 32 walks of 63 against 35; the robot's
+    /// contacts and the walks reaching the goal were about the same (76 and 39 against 76 and 40;
+    /// `bvip eval`, simulated).
+    pub narrow_speed_mps: f64,
+    /// The targets slow to a turn's or a narrow passage's cap at this deceleration at most, m/s², so
+    /// that the person is slowed before it rather than in it.
+    pub slowing_decel_mps2: f64,
     /// The watch over the pair's progress: stall detection and recoveries (`[planner.guide]`).
     pub guide: guide::GuideConfig,
 }
@@ -107,6 +121,9 @@ impl Default for Config {
             // The middle of a way 0.6 m wide, and of one 1.2 m wide.
             narrow_clearance_m: 0.3,
             wide_clearance_m: 0.6,
+            turn_lateral_accel_mps2: 0.5,
+            narrow_speed_mps: 0.5,
+            slowing_decel_mps2: 0.4,
             guide: guide::GuideConfig::default(),
         }
     }
@@ -137,6 +154,12 @@ impl Config {
             ("planner.lead_m", self.lead_m),
             ("planner.narrow_lead_m", self.narrow_lead_m),
             ("planner.narrow_clearance_m", self.narrow_clearance_m),
+            (
+                "planner.turn_lateral_accel_mps2",
+                self.turn_lateral_accel_mps2,
+            ),
+            ("planner.narrow_speed_mps", self.narrow_speed_mps),
+            ("planner.slowing_decel_mps2", self.slowing_decel_mps2),
         ];
         require(&positive, &non_negative)?;
         if !(self.wide_clearance_m.is_finite() && self.wide_clearance_m > self.narrow_clearance_m) {

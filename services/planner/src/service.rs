@@ -9,7 +9,7 @@ use bvip_msgs as msgs;
 use crate::Config;
 use crate::guide::{Action, GuideWatch, PairNow, Recovery};
 use crate::plan::{GlobalPlanner, Plan, PlanError};
-use crate::waypoints::{SelectError, Selection, WaypointSelector, project};
+use crate::waypoints::{SelectError, Selection, Slowing, SpeedLimits, WaypointSelector, project};
 
 /// What the core could not do, with the reason.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -243,9 +243,24 @@ impl PlannerCore {
     }
 
     fn use_plan(&mut self, plan: Plan) {
+        let c = &self.config;
+        let slowing = Slowing {
+            turn_lateral_accel_mps2: c.turn_lateral_accel_mps2,
+            narrow_speed_mps: c.narrow_speed_mps,
+            narrow_clearance_m: c.narrow_clearance_m,
+            wide_clearance_m: c.wide_clearance_m,
+            decel_mps2: c.slowing_decel_mps2,
+            floor_mps: c.min_speed_mps,
+        };
+        let limits = match &self.planner {
+            Some(planner) => {
+                SpeedLimits::along(&plan.spline, &slowing, |x, y| planner.clearance_at(x, y))
+            }
+            None => SpeedLimits::none(),
+        };
+        self.selector.new_path(limits);
         self.plan = Some(plan);
         self.path_changed = true;
-        self.selector.reset();
     }
 
     /// Replans from the person's position to the goal, when both and a map are known; a search that

@@ -11,6 +11,12 @@
 //! path, along the path's normal at that target. Targets all on the path would ask a person standing
 //! 0.5 m beside it to be on it within the first step: the human motion planner then pulls hard sideways,
 //! the person (who turns with a lag) overshoots, and the next correction pulls the other way.
+//!
+//! Turns and narrow passages slow the targets (beyond the paper, whose selector spaces them by the
+//! forecast alone): [`SpeedLimits`] caps the speed along the path by its curvature (a lateral
+//! acceleration) and its clearance, with the braking to reach each cap in time. A person carried into a
+//! turn at their full pace overshoots it towards the outer wall, and one walking on at full pace into a
+//! door the robot must thread slowly walks into the robot.
 
 use crate::spline::Spline;
 
@@ -115,6 +121,99 @@ fn zero_unless_positive(v: f64) -> f64 {
     if v.is_finite() { v.max(0.0) } else { 0.0 }
 }
 
+/// How turns and narrow passages slow the targets.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Slowing {
+    /// Targets round a turn at this lateral acceleration at most, v ≤ √(a/|κ|), m/s²; 0: turns are not
+    /// slowed.
+    pub turn_lateral_accel_mps2: f64,
+    /// Targets pass where the path's clearance is `narrow_clearance_m` or less at this speed at most,
+    /// m/s; the cap rises without bound as the clearance nears `wide_clearance_m` (v ≤ v_n / (1 − w), w
+    /// the clearance's share of the way from narrow to wide); 0: narrow passages are not slowed.
+    pub narrow_speed_mps: f64,
+    /// See `narrow_speed_mps`, m.
+    pub narrow_clearance_m: f64,
+    /// See `narrow_speed_mps`, m.
+    pub wide_clearance_m: f64,
+    /// The targets slow to each cap at this deceleration at most, m/s² (0: at once, where it begins).
+    pub decel_mps2: f64,
+    /// No cap is below this, m/s: the targets always lead a person at rest.
+    pub floor_mps: f64,
+}
+
+/// Speed caps along a path, sampled every [`SpeedLimits::STEP_M`] of arc length: each the least of the
+/// turn's and the passage's cap there and of the braking to every cap further on.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SpeedLimits {
+    cap_mps: Vec<f64>,
+}
+
+impl SpeedLimits {
+    /// Spacing of the caps along the path, m.
+    pub const STEP_M: f64 = 0.1;
+
+    /// No caps: the paper's selector.
+    pub fn none() -> Self {
+        Self::default()
+    }
+
+    /// The caps along `path` by `slowing`, `clearance_m` giving the clearance of a point from the
+    /// map's obstacles (`None`: unknown, no passage cap there).
+    pub fn along(
+        path: &Spline,
+        slowing: &Slowing,
+        clearance_m: impl Fn(f64, f64) -> Option<f64>,
+    ) -> Self {
+        let a_turn = zero_unless_positive(slowing.turn_lateral_accel_mps2);
+        let v_narrow = zero_unless_positive(slowing.narrow_speed_mps);
+        if a_turn == 0.0 && v_narrow == 0.0 {
+            return Self::none();
+        }
+        let (lo, hi) = (slowing.narrow_clearance_m, slowing.wide_clearance_m);
+        let floor = zero_unless_positive(slowing.floor_mps);
+        let n = (path.length() / Self::STEP_M).ceil() as usize + 1;
+        let mut cap_mps: Vec<f64> = (0..n)
+            .map(|i| {
+                let p = path.sample((i as f64 * Self::STEP_M).min(path.length()));
+                let turn = if a_turn > 0.0 && p.curvature.abs() > 1e-9 {
+                    (a_turn / p.curvature.abs()).sqrt()
+                } else {
+                    f64::INFINITY
+                };
+                let narrow = match clearance_m(p.x, p.y) {
+                    Some(c) if v_narrow > 0.0 && c < hi => {
+                        let w = ((c - lo) / (hi - lo)).clamp(0.0, 1.0);
+                        v_narrow / (1.0 - w)
+                    }
+                    _ => f64::INFINITY,
+                };
+                turn.min(narrow).max(floor)
+            })
+            .collect();
+        // v² = v_next² + 2 a Δs: slow in time for every cap ahead.
+        let a = zero_unless_positive(slowing.decel_mps2);
+        if a > 0.0 {
+            for i in (0..n.saturating_sub(1)).rev() {
+                let reach = (cap_mps[i + 1].powi(2) + 2.0 * a * Self::STEP_M).sqrt();
+                cap_mps[i] = cap_mps[i].min(reach);
+            }
+        }
+        Self { cap_mps }
+    }
+
+    /// The cap at arc length `s_m`, m/s (infinite without caps); between samples, the lesser of the
+    /// two around it.
+    pub fn at(&self, s_m: f64) -> f64 {
+        if self.cap_mps.is_empty() || !s_m.is_finite() {
+            return f64::INFINITY;
+        }
+        let x = (s_m / Self::STEP_M).max(0.0);
+        let last = self.cap_mps.len() - 1;
+        let i = (x.floor() as usize).min(last);
+        self.cap_mps[i].min(self.cap_mps[(i + 1).min(last)])
+    }
+}
+
 /// The waypoint selector, keeping the last projection so that the person's progress is followed along the
 /// path (a path passing near itself cannot make the projection jump).
 #[derive(Debug, Clone)]
@@ -131,6 +230,8 @@ pub struct WaypointSelector {
     /// The targets slow to a stop on the goal at this deceleration at most, m/s²; 0 keeps the forecast
     /// speed to the goal (the paper's selector).
     goal_decel_mps2: f64,
+    /// The current path's speed caps.
+    limits: SpeedLimits,
 }
 
 impl Default for WaypointSelector {
@@ -143,6 +244,7 @@ impl Default for WaypointSelector {
             lost_m: 1.0,
             return_time_s: 0.0,
             goal_decel_mps2: 0.0,
+            limits: SpeedLimits::none(),
         }
     }
 }
@@ -168,9 +270,10 @@ impl WaypointSelector {
         }
     }
 
-    /// Forgets the last projection (a new path).
-    pub fn reset(&mut self) {
+    /// Forgets the last projection and takes the speed caps of a new path.
+    pub fn new_path(&mut self, limits: SpeedLimits) {
         self.last_s_m = None;
+        self.limits = limits;
     }
 
     /// The next targets for the person at `person_m` with forecast speeds ‖ṽ_1‖ .. ‖ṽ_M‖ (m/s), one
@@ -218,6 +321,7 @@ impl WaypointSelector {
             .iter()
             .enumerate()
             .map(|(k, &v)| {
+                let v = v.min(self.limits.at(s));
                 let a = self.goal_decel_mps2;
                 // v² = 2 a d to stop on the goal, plus a T so that the last steps still arrive.
                 let v = if a > 0.0 {
@@ -374,9 +478,89 @@ mod tests {
         // Nearer the return leg, but the person is still walking out.
         assert!(b.projection_s_m < 3.0, "{}", b.projection_s_m);
         // Far off the window: a global search finds the return leg.
-        sel.reset();
+        sel.new_path(SpeedLimits::none());
         let c = sel.select(&path, (1.0, 0.65), &[1.0], 0.1).unwrap();
         assert!(c.projection_s_m > path.length() - 2.0);
+    }
+
+    fn slowing(turn: f64, narrow: f64, decel: f64) -> Slowing {
+        Slowing {
+            turn_lateral_accel_mps2: turn,
+            narrow_speed_mps: narrow,
+            narrow_clearance_m: 0.3,
+            wide_clearance_m: 0.6,
+            decel_mps2: decel,
+            floor_mps: 0.2,
+        }
+    }
+
+    #[test]
+    fn turns_cap_the_speed_by_the_lateral_acceleration_and_are_braked_for() {
+        // 10 m straight, a quarter circle of radius 2 m, 10 m straight.
+        let r = 2.0;
+        let mut pts: Vec<(f64, f64)> = (0..10).map(|k| (k as f64, 0.0)).collect();
+        pts.extend((0..=12).map(|k| {
+            let a = std::f64::consts::FRAC_PI_2 * k as f64 / 12.0;
+            (10.0 + r * a.sin(), r - r * a.cos())
+        }));
+        pts.extend((1..=10).map(|k| (12.0, 2.0 + k as f64)));
+        let path = Spline::through(&pts).unwrap();
+        let limits = SpeedLimits::along(&path, &slowing(0.5, 0.0, 0.4), |_, _| None);
+        let mid_turn = 10.0 + std::f64::consts::FRAC_PI_4 * r;
+        let v_turn = (0.5 * r).sqrt();
+        assert!(
+            (limits.at(mid_turn) - v_turn).abs() < 0.05,
+            "{}",
+            limits.at(mid_turn)
+        );
+        // Before the turn, no faster than braking at 0.4 m/s² allows; far before and far after, no cap.
+        for d in [0.5, 1.0, 2.0] {
+            let cap = limits.at(10.0 - d);
+            assert!(
+                cap <= (v_turn.powi(2) + 2.0 * 0.4 * (d + 0.1)).sqrt() + 0.05,
+                "{d}: {cap}"
+            );
+            assert!(cap > v_turn, "{d}: {cap}");
+        }
+        assert!(limits.at(1.0) > 2.0 && limits.at(path.length() - 1.0) > 2.0);
+        // The selector's targets keep to the cap: spacing at most the cap times T.
+        let mut sel = WaypointSelector::default();
+        sel.new_path(limits.clone());
+        let got = sel
+            .select(&path, (mid_turn - 0.5, 0.0), &[1.2; 20], 0.1)
+            .unwrap();
+        let mut prev = got.projection_s_m;
+        for t in &got.targets {
+            let v = (t.s_m - prev) / 0.1;
+            assert!(v <= limits.at(prev) + 1e-9 && v < 1.2, "{t:?}: {v} m/s");
+            prev = t.s_m;
+        }
+        // Turns off: no caps at all.
+        let off = SpeedLimits::along(&path, &slowing(0.0, 0.0, 0.4), |_, _| Some(0.1));
+        assert_eq!(off, SpeedLimits::none());
+        assert!(off.at(mid_turn).is_infinite());
+    }
+
+    #[test]
+    fn narrow_passages_cap_the_speed_by_the_clearance() {
+        // A straight 20 m path through a door 0.6 m wide between 9.8 and 10.2 m; 1.6 m wide elsewhere.
+        let path = line(20.0);
+        let clearance = |x: f64, _y: f64| Some(if (9.8..=10.2).contains(&x) { 0.3 } else { 0.8 });
+        let limits = SpeedLimits::along(&path, &slowing(0.0, 0.5, 0.4), clearance);
+        assert!((limits.at(10.0) - 0.5).abs() < 1e-9, "{}", limits.at(10.0));
+        // Braked for: at 1 m before the door v² ≤ 0.5² + 2 · 0.4 · 1.
+        let before = limits.at(8.8);
+        assert!(
+            before <= (0.25 + 0.8f64 * 1.0).sqrt() + 1e-9 && before > 0.5,
+            "{before}"
+        );
+        assert!(limits.at(2.0) > 2.0 && limits.at(15.0).is_infinite());
+        // Between narrow and wide, in between: half way, twice the narrow speed.
+        let half = SpeedLimits::along(&path, &slowing(0.0, 0.5, 0.0), |_, _| Some(0.45));
+        assert!((half.at(5.0) - 1.0).abs() < 1e-9, "{}", half.at(5.0));
+        // The floor holds however narrow.
+        let tight = SpeedLimits::along(&path, &slowing(0.0, 0.05, 0.0), |_, _| Some(0.0));
+        assert!((tight.at(5.0) - 0.2).abs() < 1e-12);
     }
 
     #[test]
