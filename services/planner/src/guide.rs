@@ -204,6 +204,8 @@ pub struct GuideWatch {
     last: Option<(Recovery, Cause)>,
     arrived: bool,
     counts: Counts,
+    /// The recoveries begun since the current stall was seen, in order: what a stop says it tried.
+    tried: Vec<Recovery>,
     now_s: f64,
     remaining_m: f64,
 }
@@ -228,6 +230,7 @@ impl GuideWatch {
             last: None,
             arrived: false,
             counts: Counts::default(),
+            tried: Vec::new(),
             now_s: 0.0,
             remaining_m: 0.0,
         }
@@ -321,6 +324,7 @@ impl GuideWatch {
             return Action::Guide;
         }
         self.counts.stalls += 1;
+        self.tried.clear();
         let cause = self.classify(pair);
         let first = if cause == Cause::PersonAhead {
             Recovery::Relead
@@ -361,6 +365,9 @@ impl GuideWatch {
             Recovery::Relead => self.counts.releads += 1,
             Recovery::Stop => {}
         }
+        if r != Recovery::Stop {
+            self.tried.push(r);
+        }
         self.recovery = Some((r, cause, pair.now_s, at_m));
         self.last = Some((r, cause));
         Action::Begin(r)
@@ -390,9 +397,15 @@ impl GuideWatch {
         } else {
             match self.recovery {
                 Some((Recovery::Stop, cause, ..)) => {
+                    let tried: Vec<&str> = self.tried.iter().map(|r| r.words()).collect();
+                    let tried = match tried.split_last() {
+                        Some((last, [])) => (*last).to_owned(),
+                        Some((last, rest)) => format!("{} and {last}", rest.join(", ")),
+                        None => "nothing".to_owned(),
+                    };
                     s.detail = format!(
-                        "stopped {:.1} m from the goal: {} for {:.0} s, and waiting, a new path and \
-                         re-leading did not bring progress back; a new goal starts again",
+                        "stopped {:.1} m from the goal: {} for {:.0} s, and {tried} did not bring \
+                         progress back; a new goal starts again",
                         self.remaining_m,
                         cause.words(),
                         self.config.stall_after_s
@@ -491,7 +504,12 @@ mod tests {
         assert_eq!(s.state(), msgs::GuideState::Stopped);
         assert_eq!(s.cause(), msgs::StallCause::NoProgress);
         assert!(
-            s.detail.contains("stopped 19.") && s.detail.contains("no progress"),
+            s.detail.contains("stopped 19.")
+                && s.detail.contains("no progress")
+                && s.detail.contains(
+                    "waiting without a pull, a new path from the person and re-leading from close \
+                     in front on a new path did not bring progress back"
+                ),
             "{}",
             s.detail
         );
@@ -543,6 +561,21 @@ mod tests {
         );
         assert_eq!(w.status().cause(), msgs::StallCause::PersonAhead);
         assert!((w.lead_m(1.2) - 0.5).abs() < 1e-12);
+        // A re-lead that brings no progress is the last recovery: the stop names only what it tried.
+        run(&mut w, 6.0, 12.0, |t| PairNow {
+            robot_lead_m: Some(-0.8),
+            ..pair(t, 20.0)
+        });
+        let s = w.status();
+        assert_eq!(s.state(), msgs::GuideState::Stopped);
+        assert!(
+            s.detail.contains(
+                "the person ahead of the robot for 5 s, and re-leading from close in front on a \
+                 new path did not bring progress back"
+            ),
+            "{}",
+            s.detail
+        );
         let mut w = GuideWatch::new(GuideConfig::default());
         run(&mut w, 0.0, 6.0, |t| PairNow {
             tension_n: Some(15.0),
