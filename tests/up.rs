@@ -1,7 +1,8 @@
 //! `bvip up` headless, as a user runs it: a router and the five services as separate processes guide
 //! a simulated person to the goal. Slow, medium and fast walkers on the project's default map and down
 //! a corridor of the Willow Garage map from the shared data; and the MPC killed mid-run: the
-//! gateway stops the robot, `bvip up` restarts the MPC, and the run still reaches the goal. Every figure
+//! gateway stops the robot, `bvip up` restarts the MPC, and the run still reaches the goal; and a random
+//! route of every shared ROS map walked in real time, where no stall may go unanswered. Every figure
 //! here is simulated.
 //!
 //! These tests run the release binaries (an unoptimised MPC misses its 20 ms period: measured in a debug
@@ -12,7 +13,7 @@ use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use bvip_system_tests::{Proc, models, release_bin, scratch};
+use bvip_system_tests::{Proc, eval_walks, models, release_bin, scratch};
 
 /// Slow, medium and fast walkers among the ten simulated volunteers (`bvip sim people`): the slowest
 /// (0.42 m/s), the middle (0.89 m/s) and the fastest (1.33 m/s).
@@ -167,6 +168,103 @@ fn a_medium_walker_is_guided_down_a_willow_garage_corridor() {
 #[test]
 fn a_fast_walker_is_guided_down_a_willow_garage_corridor() {
     willow_run("willow-fast", WALKERS[2]);
+}
+
+/// The most a stalled person may stand with no recovery begun, s (as on the random routes `bvip eval`
+/// walks).
+const UNANSWERED_MAX_S: f64 = 10.0;
+
+/// The first seeded random route of each shared ROS map, as `bvip eval` draws it, walked again in real
+/// time by the processes: the guide must answer every stall within 10 s and stop only after a recovery,
+/// saying why. Reaching the goal without contact is the target on such routes, not met on all of them
+/// yet: each run's outcome is printed beside the one `bvip eval` walked on simulated time.
+#[test]
+fn random_routes_walked_in_real_time_leave_no_stall_unanswered() {
+    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/maps/ros");
+    if !data.is_dir() {
+        eprintln!(
+            "!! SKIPPED: {} is missing: the random routes need the shared ROS maps",
+            data.display()
+        );
+        return;
+    }
+    let person = WALKERS[1];
+    let routes = eval_walks(
+        &scratch("random-routes-eval"),
+        &[
+            "--people",
+            person,
+            "--conditions",
+            "adaptive",
+            "--routes-per-map",
+            "1",
+        ],
+    );
+    let walks: Vec<&serde_json::Value> = routes["walks"]
+        .as_array()
+        .expect("walks")
+        .iter()
+        .filter(|w| data.join(w["map"].as_str().expect("map")).is_dir())
+        .collect();
+    assert_eq!(walks.len(), 3, "one random route per shared ROS map");
+    let num = |w: &serde_json::Value, k: &str| w[k].as_f64().unwrap_or_else(|| panic!("{k}: {w}"));
+    for w in walks {
+        let map_dir = data.join(w["map"].as_str().expect("map"));
+        let yaml = std::fs::read_dir(&map_dir)
+            .expect("map directory")
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .find(|p| p.extension().is_some_and(|x| x == "yaml"))
+            .unwrap_or_else(|| panic!("no map YAML in {}", map_dir.display()));
+        let route = w["route"].as_str().expect("route");
+        let xy = |x: &str, y: &str| format!("{},{}", num(w, x), num(w, y));
+        let s = up(
+            &route.replace('/', "-"),
+            &[
+                "--person",
+                person,
+                "--map",
+                &yaml.display().to_string(),
+                "--start",
+                &xy("start_x_m", "start_y_m"),
+                "--goal",
+                &xy("goal_x_m", "goal_y_m"),
+                "--start-yaw-deg",
+                &num(w, "start_yaw_rad").to_degrees().to_string(),
+            ],
+        );
+        eprintln!(
+            "{route} (simulated): real time: reached {}, contacts {}, stalls {}, recoveries {}, \
+             stopped {}, latency p99 {} ms; bvip eval: reached {}, contacts {}, ended {}",
+            s["reached_goal"],
+            s["collisions"],
+            s["guide_stalls"],
+            s["recoveries"],
+            s["guide_stopped"],
+            s["control_latency_p99_ms"],
+            w["reached"],
+            num(w, "robot_contacts") + num(w, "person_contacts"),
+            w["ended"],
+        );
+        let unanswered = s["longest_still_unanswered_s"]
+            .as_f64()
+            .unwrap_or_else(|| panic!("longest_still_unanswered_s: {s:#}"));
+        assert!(
+            unanswered <= UNANSWERED_MAX_S,
+            "{route}: the person stood {unanswered:.1} s with no recovery begun: {s:#}"
+        );
+        let recoveries: u64 = s["recoveries"]
+            .as_object()
+            .expect("recoveries")
+            .values()
+            .filter_map(serde_json::Value::as_u64)
+            .sum();
+        if let Some(why) = s["guide_stopped"].as_str() {
+            assert!(
+                recoveries > 0 && !why.is_empty(),
+                "{route}: the guide stopped before any recovery, or without a reason: {s:#}"
+            );
+        }
+    }
 }
 
 /// Each change of the gateway's mode in `record` lines, as "t_s MODE (deadman count)".
