@@ -2,7 +2,7 @@
 
 use std::process::Command;
 
-use bvip_system_tests::{eval_walks, models, release_bin, scratch};
+use bvip_system_tests::{eval_walks, models, num, release_bin, scratch};
 
 #[test]
 fn the_quick_grid_writes_rows_traces_figures_and_a_report() {
@@ -30,7 +30,6 @@ fn the_quick_grid_writes_rows_traces_figures_and_a_report() {
     assert_eq!(json["run"]["failed"].as_array().map(Vec::len), Some(0));
     let walks = json["walks"].as_array().expect("walks");
     assert_eq!(walks.len(), 27);
-    let num = |w: &serde_json::Value, k: &str| w[k].as_f64().unwrap_or_else(|| panic!("{k}: {w}"));
     for w in walks {
         assert_eq!(w["group"], "held-out");
         assert!(w["reached"].is_boolean());

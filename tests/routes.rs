@@ -7,20 +7,12 @@
 //! recoveries per map — are printed for the record; the targets for them (95 % reached, no contact)
 //! are not met yet and not asserted here.
 
-use bvip_system_tests::{eval_walks, scratch};
+use bvip_system_tests::{UNANSWERED_MAX_S, eval_walks, num, scratch, shared_ros_maps};
 use std::collections::BTreeMap;
-
-/// The most a stalled person may stand with no recovery begun, s.
-const UNANSWERED_MAX_S: f64 = 10.0;
 
 #[test]
 fn on_random_routes_of_every_shared_map_no_stall_goes_unanswered() {
-    let data = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/maps/ros");
-    if !data.is_dir() {
-        eprintln!(
-            "!! SKIPPED: {} is missing: the random routes need the shared ROS maps",
-            data.display()
-        );
+    if shared_ros_maps().is_none() {
         return;
     }
     let out = scratch("routes");
@@ -37,7 +29,6 @@ fn on_random_routes_of_every_shared_map_no_stall_goes_unanswered() {
     );
     let walks = json["walks"].as_array().expect("walks");
     assert_eq!(json["run"]["failed"].as_array().map(Vec::len), Some(0));
-    let num = |w: &serde_json::Value, k: &str| w[k].as_f64().unwrap_or_else(|| panic!("{k}: {w}"));
 
     // Per map: walks, reached, with contact, guide stalls, recoveries, given up.
     let mut maps: BTreeMap<String, [u64; 6]> = BTreeMap::new();

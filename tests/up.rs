@@ -13,7 +13,9 @@ use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use bvip_system_tests::{Proc, eval_walks, models, release_bin, scratch};
+use bvip_system_tests::{
+    Proc, UNANSWERED_MAX_S, eval_walks, models, num, release_bin, scratch, shared_ros_maps,
+};
 
 /// Slow, medium and fast walkers among the ten simulated volunteers (`bvip sim people`): the slowest
 /// (0.42 m/s), the middle (0.89 m/s) and the fastest (1.33 m/s).
@@ -170,24 +172,15 @@ fn a_fast_walker_is_guided_down_a_willow_garage_corridor() {
     willow_run("willow-fast", WALKERS[2]);
 }
 
-/// The most a stalled person may stand with no recovery begun, s (as on the random routes `bvip eval`
-/// walks).
-const UNANSWERED_MAX_S: f64 = 10.0;
-
 /// The first seeded random route of each shared ROS map, as `bvip eval` draws it, walked again in real
 /// time by the processes: the guide must answer every stall within 10 s and stop only after a recovery,
 /// saying why. Reaching the goal without contact is the target on such routes, not met on all of them
 /// yet: each run's outcome is printed beside the one `bvip eval` walked on simulated time.
 #[test]
 fn random_routes_walked_in_real_time_leave_no_stall_unanswered() {
-    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/maps/ros");
-    if !data.is_dir() {
-        eprintln!(
-            "!! SKIPPED: {} is missing: the random routes need the shared ROS maps",
-            data.display()
-        );
+    let Some(data) = shared_ros_maps() else {
         return;
-    }
+    };
     let person = WALKERS[1];
     let routes = eval_walks(
         &scratch("random-routes-eval"),
@@ -207,7 +200,6 @@ fn random_routes_walked_in_real_time_leave_no_stall_unanswered() {
         .filter(|w| data.join(w["map"].as_str().expect("map")).is_dir())
         .collect();
     assert_eq!(walks.len(), 3, "one random route per shared ROS map");
-    let num = |w: &serde_json::Value, k: &str| w[k].as_f64().unwrap_or_else(|| panic!("{k}: {w}"));
     for w in walks {
         let map_dir = data.join(w["map"].as_str().expect("map"));
         let yaml = std::fs::read_dir(&map_dir)

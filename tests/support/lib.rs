@@ -1,7 +1,7 @@
 //! Helpers of the workspace-level tests in `tests/`: they start the real binaries as OS processes.
 
 use std::io::{BufRead, BufReader};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
@@ -295,6 +295,29 @@ pub fn make_certs(out: &std::path::Path, extra: &[&str]) {
         "make-certs.sh {extra:?}: {}",
         String::from_utf8_lossy(&made.stderr)
     );
+}
+
+/// A number field of a `walks.json` row (or of a trace sample); panics naming it when absent.
+pub fn num(row: &serde_json::Value, key: &str) -> f64 {
+    row[key].as_f64().unwrap_or_else(|| panic!("{key}: {row}"))
+}
+
+/// The most a stalled person may stand with no recovery begun, s: the guide's promise on any route.
+pub const UNANSWERED_MAX_S: f64 = 10.0;
+
+/// The shared ROS maps' folder (`../shared/data/maps/ros`), or `None` after saying loudly that the test
+/// that needs it skips.
+pub fn shared_ros_maps() -> Option<PathBuf> {
+    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/maps/ros");
+    if data.is_dir() {
+        Some(data)
+    } else {
+        eprintln!(
+            "!! SKIPPED: {} is missing: the random routes need the shared ROS maps",
+            data.display()
+        );
+        None
+    }
 }
 
 /// Runs `bvip eval` with `args`, on two threads, the project's models and `--out out`; panics unless it

@@ -180,8 +180,14 @@ impl SpeedLimits {
                 } else {
                     f64::INFINITY
                 };
-                let narrow = match clearance_m(p.x, p.y) {
-                    Some(c) if v_narrow > 0.0 && c < hi => {
+                // The clearance is looked up only where a narrow passage can cap the speed.
+                let clearance = if v_narrow > 0.0 {
+                    clearance_m(p.x, p.y)
+                } else {
+                    None
+                };
+                let narrow = match clearance {
+                    Some(c) if c < hi => {
                         let w = ((c - lo) / (hi - lo)).clamp(0.0, 1.0);
                         v_narrow / (1.0 - w)
                     }
