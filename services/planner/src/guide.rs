@@ -252,6 +252,20 @@ impl GuideWatch {
         self.recovery = None;
     }
 
+    /// Whether the person has reached the goal (and not left it since).
+    pub fn arrived(&self) -> bool {
+        self.arrived
+    }
+
+    /// The person, taken to have arrived, is well away from the goal again (an estimate that passed
+    /// through the goal's tolerance while the person stood short of it): the watch guides again, its
+    /// progress measured afresh from `now_s`.
+    pub fn depart(&mut self, now_s: f64) {
+        self.arrived = false;
+        self.best_remaining_m = None;
+        self.progress_at_s = now_s;
+    }
+
     /// The recovery under way, if any.
     pub fn recovery(&self) -> Option<Recovery> {
         self.recovery.map(|(r, ..)| r)
@@ -480,6 +494,25 @@ mod tests {
         let s = w.status();
         assert_eq!(s.state(), msgs::GuideState::Guiding);
         assert_eq!(s.stalls, 0);
+    }
+
+    #[test]
+    fn an_arrival_is_watched_no_more_until_the_person_departs() {
+        let mut w = GuideWatch::new(GuideConfig::default());
+        w.arrive();
+        assert!(w.arrived());
+        // Standing still long after arriving: no stall.
+        assert!(run(&mut w, 0.0, 30.0, |t| pair(t, 1.2)).is_empty());
+        // Taken to have arrived by mistake: once departed, standing still is a stall again.
+        w.depart(30.0);
+        assert!(!w.arrived());
+        let begun = run(&mut w, 30.0, 40.0, |t| pair(t, 1.2));
+        assert_eq!(
+            begun.first().map(|b| b.1),
+            Some(Recovery::Wait),
+            "{begun:?}"
+        );
+        assert!((begun[0].0 - 35.0).abs() < 0.05, "{begun:?}");
     }
 
     #[test]

@@ -57,6 +57,9 @@ struct Person {
     speed_mps: f64,
 }
 
+/// A person taken to have arrived who is this much beyond the goal's tolerance is guided again, m.
+const DEPART_MARGIN_M: f64 = 0.5;
+
 /// The latest HMP forecast and when it arrived.
 #[derive(Debug, Clone)]
 struct Forecast {
@@ -458,11 +461,20 @@ impl PlannerCore {
         };
         if let Some(goal) = &self.goal
             && let Ok((gx, gy)) = finite_xy(goal.position, "goal position")
-            && selection.ends_at_goal
-            && (person.position_m.0 - gx).hypot(person.position_m.1 - gy) <= goal.tolerance_m
         {
-            self.watch.arrive();
-            return false;
+            let to_goal_m = (person.position_m.0 - gx).hypot(person.position_m.1 - gy);
+            if selection.ends_at_goal && to_goal_m <= goal.tolerance_m {
+                self.watch.arrive();
+                return false;
+            }
+            // The person's estimate can pass through the goal's tolerance while they stand short of
+            // it (a filter overshooting a person stopped dead): well away again, they are guided again.
+            if self.watch.arrived() {
+                if to_goal_m <= goal.tolerance_m + DEPART_MARGIN_M {
+                    return false;
+                }
+                self.watch.depart(now_s);
+            }
         }
         let s_p = selection.projection_s_m;
         // Along the path, signed: beyond either end of it, along its direction there (a path planned
