@@ -2,8 +2,9 @@
 //! a simulated person to the goal. Slow, medium and fast walkers on the project's default map and down
 //! a corridor of the Willow Garage map from the shared data; and the MPC killed mid-run: the
 //! gateway stops the robot, `bvip up` restarts the MPC, and the run still reaches the goal; and a random
-//! route of every shared ROS map walked in real time, where no stall may go unanswered. Every figure
-//! here is simulated.
+//! route of every shared ROS map walked in real time, where no stall may go unanswered; and a
+//! pedestrian in the way, whom the robot's own collision monitor keeps it off. Every figure here is
+//! simulated.
 //!
 //! These tests run the release binaries (an unoptimised MPC misses its 20 ms period: measured in a debug
 //! build, p50 21 ms, and the Willow corridor then saw collisions), and they run alone (see
@@ -170,6 +171,37 @@ fn a_medium_walker_is_guided_down_a_willow_garage_corridor() {
 #[test]
 fn a_fast_walker_is_guided_down_a_willow_garage_corridor() {
     willow_run("willow-fast", WALKERS[2]);
+}
+
+/// A slow pedestrian walks ahead of the robot on the default route (they appear 2.3 m ahead when the
+/// robot sets off, at 0.4 m/s, and turn aside after 4.5 m): the robot's own collision monitor holds it
+/// back behind them whatever the MPC commands, nobody touches them, and the walk goes on to the goal
+/// once they have left the way.
+#[test]
+fn a_pedestrian_in_the_way_is_not_touched_and_the_walk_goes_on() {
+    let dir = scratch("crowd");
+    let crowd = dir.join("crowd.toml");
+    std::fs::write(
+        &crowd,
+        "[[pedestrian]]\npath_m = [[5.5, 3.32], [10.0, 3.95], [10.0, 6.5]]\nspeed_mps = 0.4\n",
+    )
+    .unwrap();
+    let s = up(
+        "crowd-walk",
+        &[
+            "--person",
+            WALKERS[1],
+            "--crowd",
+            &crowd.display().to_string(),
+        ],
+    );
+    assert_eq!(s["reached_goal"], true, "{s:#}");
+    assert_eq!(s["robot_pedestrian_collisions"], 0, "{s:#}");
+    assert_eq!(s["person_pedestrian_collisions"], 0, "{s:#}");
+    assert_eq!(s["collisions"], 0, "{s:#}");
+    // The pedestrian really was in the way: the monitor acted.
+    let held = s["monitor_slowdowns"].as_u64().unwrap() + s["monitor_stops"].as_u64().unwrap();
+    assert!(held >= 1, "the collision monitor never acted: {s:#}");
 }
 
 /// The first seeded random route of each shared ROS map, as `bvip eval` draws it, walked again in real

@@ -34,6 +34,15 @@ pub struct Summary {
     pub robot_collisions: u64,
     /// Person contacts.
     pub person_collisions: u64,
+    /// Robot contacts with pedestrians of the simulated crowd (not counted in `collisions`).
+    pub robot_pedestrian_collisions: u64,
+    /// Person contacts with pedestrians of the simulated crowd.
+    pub person_pedestrian_collisions: u64,
+    /// Times the gateway's collision monitor stopped the robot (a point in its stop zone, or no fresh
+    /// scan), whatever the planner commanded.
+    pub monitor_stops: u64,
+    /// Times it began to slow the robot (slowdown zone or approach).
+    pub monitor_slowdowns: u64,
     /// The simulated person.
     pub person_id: String,
     /// Their comfortable walking speed, m/s (a simulation parameter the loop does not know).
@@ -233,7 +242,7 @@ pub struct RunMetrics {
     interventions_last: BTreeMap<String, u64>,
     deadman_status_count: u64,
     sim: Option<msgs::SimStatus>,
-    collisions_at_start: Option<(u64, u64)>,
+    collisions_at_start: Option<msgs::SimStatus>,
     /// RDM forecasts waiting for their last step: when it falls due, s, and the velocity it predicts.
     rdm_pending: VecDeque<(f64, (f64, f64))>,
     rdm_errors: Vec<f64>,
@@ -493,7 +502,7 @@ impl RunMetrics {
     pub fn on_sim_status(&mut self, status: &msgs::SimStatus) {
         // The run's collisions count from the last account before it started (or its first).
         if self.started_s.is_none() || self.collisions_at_start.is_none() {
-            self.collisions_at_start = Some((status.robot_collisions, status.person_collisions));
+            self.collisions_at_start = Some(status.clone());
         }
         if !self.reached() {
             self.sim = Some(status.clone());
@@ -505,9 +514,13 @@ impl RunMetrics {
         let (distance_mean_m, distance_std_m) = mean_std(&self.distances);
         let end_s = self.reached_s.or(self.person.map(|p| p.0));
         let sim = self.sim.clone().unwrap_or_default();
-        let (r0, p0) = self.collisions_at_start.unwrap_or_default();
-        let robot_collisions = sim.robot_collisions.saturating_sub(r0);
-        let person_collisions = sim.person_collisions.saturating_sub(p0);
+        let at_start = self.collisions_at_start.clone().unwrap_or_default();
+        let robot_collisions = sim
+            .robot_collisions
+            .saturating_sub(at_start.robot_collisions);
+        let person_collisions = sim
+            .person_collisions
+            .saturating_sub(at_start.person_collisions);
         let straight = summarize(&self.straight_speeds).map(|s| s.p50);
         let latency = summarize(&self.latencies_ms);
         let period = summarize(&self.mpc_period_ms);
@@ -531,6 +544,23 @@ impl RunMetrics {
             collisions: robot_collisions + person_collisions,
             robot_collisions,
             person_collisions,
+            robot_pedestrian_collisions: sim
+                .robot_pedestrian_collisions
+                .saturating_sub(at_start.robot_pedestrian_collisions),
+            person_pedestrian_collisions: sim
+                .person_pedestrian_collisions
+                .saturating_sub(at_start.person_pedestrian_collisions),
+            monitor_stops: [
+                "INTERVENTION_REASON_COLLISION_STOP",
+                "INTERVENTION_REASON_SCAN_STALE",
+            ]
+            .iter()
+            .filter_map(|k| interventions_by_reason.get(*k))
+            .sum(),
+            monitor_slowdowns: interventions_by_reason
+                .get("INTERVENTION_REASON_COLLISION_SLOWDOWN")
+                .copied()
+                .unwrap_or(0),
             person_id: sim.person_id.clone(),
             comfortable_speed_mps: sim.comfortable_speed_mps,
             speed_straight_median_mps: straight,

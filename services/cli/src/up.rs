@@ -106,6 +106,44 @@ pub struct UpArgs {
     /// Stop the run when a service exits instead of restarting it.
     #[arg(long)]
     pub no_restart: bool,
+    /// Pedestrians walking through the simulated world: a TOML file of `[[pedestrian]]` tables
+    /// (`path_m` corners, m; optionally `speed_mps`, `radius_m`, `start_s`, `back_and_forth`,
+    /// `yields`: see `[gateway.sim]` in deploy/bvip.toml), or a number N of random walkers that go back
+    /// and forth on straight free routes and yield to the robot and the person (seeded by --seed).
+    #[arg(long, value_name = "FILE|N")]
+    pub crowd: Option<String>,
+}
+
+/// A crowd file: the pedestrians of `bvip up --crowd FILE`.
+#[derive(Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CrowdFile {
+    pedestrian: Vec<bvip_sim::Pedestrian>,
+}
+
+/// The pedestrians `--crowd` asks for: a file's, or `N` random ones on `grid`; a configuration error
+/// ([`Exit::Config`]) naming the file and the pedestrian otherwise.
+fn crowd(
+    spec: &str,
+    grid: &bvip_grid::Grid,
+    seed: u64,
+) -> anyhow::Result<Vec<bvip_sim::Pedestrian>> {
+    let crowd = match spec.parse::<usize>() {
+        Ok(n) => bvip_sim::crowd::random_crowd(grid, n, seed)
+            .with_context(|| format!("--crowd {n}: cannot place {n} pedestrians on the map"))?,
+        Err(_) => {
+            let text = std::fs::read_to_string(spec)
+                .with_context(|| format!("--crowd {spec}: cannot read the crowd file"))?;
+            let file: CrowdFile = toml::from_str(&text)
+                .with_context(|| format!("--crowd {spec}: not a crowd file"))?;
+            for (i, p) in file.pedestrian.iter().enumerate() {
+                p.validate(i)
+                    .with_context(|| format!("--crowd {spec}: pedestrian {}", i + 1))?;
+            }
+            file.pedestrian
+        }
+    };
+    Ok(crowd)
 }
 
 fn absolute(p: &Path) -> anyhow::Result<PathBuf> {
@@ -116,6 +154,7 @@ fn absolute(p: &Path) -> anyhow::Result<PathBuf> {
 #[derive(Debug)]
 struct Scenario {
     map: PathBuf,
+    grid: bvip_grid::Grid,
     robot: (f64, f64, f64),
     person: (f64, f64),
     goal: (f64, f64),
@@ -185,6 +224,7 @@ fn scenario_checked(args: &UpArgs) -> anyhow::Result<Scenario> {
     }
     Ok(Scenario {
         map,
+        grid,
         robot: (start.0, start.1, yaw),
         person,
         goal,
@@ -322,6 +362,9 @@ fn run_config(
     (sim.robot_x_m, sim.robot_y_m, sim.robot_yaw_rad) = s.robot;
     if let Some(seed) = args.seed {
         sim.seed = seed;
+    }
+    if let Some(spec) = &args.crowd {
+        sim.crowd = crowd(spec, &s.grid, sim.seed).context(Exit::Config)?;
     }
     let person = sim.person.clone();
     let mut mapping = load::<bvip_mapping::Config>(bvip_mapping::SERVICE, node)?.service;
@@ -467,6 +510,7 @@ mod tests {
             models: None,
             port: None,
             seed: None,
+            crowd: None,
             no_restart: false,
         };
         let s = scenario(&args(None)).unwrap();

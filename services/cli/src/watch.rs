@@ -465,8 +465,16 @@ fn print_summary(s: &Summary) {
         s.reached_goal, s.time_s, s.person_path_m, s.final_distance_to_goal_m
     );
     println!(
-        "  collisions          {} (robot {}, person {})",
-        s.collisions, s.robot_collisions, s.person_collisions
+        "  collisions          {} (robot {}, person {}); with pedestrians: robot {}, person {}",
+        s.collisions,
+        s.robot_collisions,
+        s.person_collisions,
+        s.robot_pedestrian_collisions,
+        s.person_pedestrian_collisions
+    );
+    println!(
+        "  collision monitor   {} stops, {} slowdowns (the gateway's own, on its LiDAR)",
+        s.monitor_stops, s.monitor_slowdowns
     );
     println!(
         "  person speed        mean {:.2} m/s, straight median {} = {} of comfortable {:.2} m/s",

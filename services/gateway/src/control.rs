@@ -4,17 +4,18 @@
 
 use bvip_msgs::{self as msgs, GatewayMode, HeaderStamper};
 
-use crate::driver::{DriverError, LeashDriver, QuadrupedDriver};
+use crate::collision::{Action, CollisionMonitor, CollisionSettings};
+use crate::driver::{DriverError, LeashDriver, LidarDriver, QuadrupedDriver};
 use crate::safety::{Limits, SafetyLayer};
 use crate::tension::{TensionGains, TensionLoop};
 
-/// A backend: both drivers, advanced once per tick, optionally with extra sensors and ground truth.
-pub trait Backend: QuadrupedDriver + LeashDriver {
+/// A backend: the drivers, advanced once per tick, optionally with extra sensors and ground truth.
+pub trait Backend: QuadrupedDriver + LeashDriver + LidarDriver {
     /// Its name in the status ("sim", a hardware driver's name).
     fn name(&self) -> &'static str;
     /// Lets the hardware (or the simulation) advance one tick.
     fn advance(&mut self) -> Result<(), DriverError>;
-    /// Extra messages this tick (LiDAR scans, torso detections, simulator truth), stamped with `stamp_ns`.
+    /// Extra messages this tick (torso detections, simulator truth), stamped with `stamp_ns`.
     fn extras(&mut self, _stamp_ns: u64, _out: &mut Vec<Outgoing>) {}
 }
 
@@ -80,6 +81,16 @@ pub enum SafetyEvent {
         /// Time from the start of braking to the first fresh command, s.
         stopped_s: f64,
     },
+    /// The collision monitor began to hold the robot back (or changed how): `action`, with the
+    /// nearest point of the scan `nearest_m` from the footprint.
+    Collision {
+        /// What the monitor does now.
+        action: Action,
+        /// Distance from the footprint's edge to the nearest point, m.
+        nearest_m: f64,
+        /// Time to collision along the command, s (infinite when not within the approach).
+        time_to_collision_s: f64,
+    },
 }
 
 /// Rates of the loop's outputs, as tick divisors.
@@ -107,6 +118,10 @@ impl Default for Rates {
 pub struct ControlLoop<B: Backend> {
     backend: B,
     safety: SafetyLayer,
+    monitor: CollisionMonitor,
+    /// The monitor's current episode: the worst action in it (0 none, 1 slowing, 2 stopping) and when
+    /// it last held the robot back.
+    monitor_episode: Option<(u8, u64)>,
     tension: TensionLoop,
     rates: Rates,
     ticks: u64,
@@ -116,6 +131,7 @@ pub struct ControlLoop<B: Backend> {
     odom_stamper: HeaderStamper,
     leash_stamper: HeaderStamper,
     status_stamper: HeaderStamper,
+    scan_stamper: HeaderStamper,
     rejected: u64,
     /// Control-loop latencies of the velocity commands accepted since the last status, ms.
     control_latency_ms: Vec<f64>,
@@ -133,6 +149,10 @@ pub struct ControlLoop<B: Backend> {
     failing_since_ns: Option<u64>,
 }
 
+/// The collision monitor holding the robot back again within this long continues its episode, s (as a
+/// contact in the simulator: a robot creeping past a wall is one slowdown, not one per tick).
+const MONITOR_EPISODE_GAP_S: f64 = 0.5;
+
 /// The longest time one tick's rate limits and tension loop integrate over, s: a control thread that
 /// stalled longer than this does not earn a bigger step than that.
 const MAX_TICK_DT_S: f64 = 0.05;
@@ -143,12 +163,15 @@ impl<B: Backend> ControlLoop<B> {
         backend: B,
         limits: Limits,
         gains: TensionGains,
+        collision: CollisionSettings,
         rates: Rates,
         robot_id: &str,
     ) -> Self {
         Self {
             backend,
             safety: SafetyLayer::new(limits),
+            monitor: CollisionMonitor::new(collision),
+            monitor_episode: None,
             tension: TensionLoop::new(gains),
             rates,
             ticks: 0,
@@ -158,6 +181,7 @@ impl<B: Backend> ControlLoop<B> {
             odom_stamper: HeaderStamper::new(robot_id, "odom"),
             leash_stamper: HeaderStamper::new(robot_id, "base_link"),
             status_stamper: HeaderStamper::new(robot_id, ""),
+            scan_stamper: HeaderStamper::new(robot_id, "base_link"),
             rejected: 0,
             control_latency_ms: Vec::new(),
             deadman: None,
@@ -212,14 +236,21 @@ impl<B: Backend> ControlLoop<B> {
             (now_ns.saturating_sub(last) as f64 * 1e-9).min(MAX_TICK_DT_S)
         });
         self.last_tick_ns = Some(now_ns);
-        let output = self.safety.tick(now_ns, dt_s);
+        let monitor = &mut self.monitor;
+        let output = self
+            .safety
+            .tick_guarded(now_ns, dt_s, |t| monitor.limit(t, now_ns).twist);
+        self.follow_monitor(output.mode, now_ns);
         self.faults.clear();
         if let Err(e) = self.backend.send_velocity(output.twist) {
             self.faults.push(e.to_string());
         }
         let leash = self.backend.read();
         match &leash {
-            Ok(l) => self.measured_tension_n = l.tension_n,
+            Ok(l) => {
+                self.measured_tension_n = l.tension_n;
+                self.monitor.on_leash(l, now_ns);
+            }
             Err(e) => self.faults.push(e.to_string()),
         }
         let current = if dt_s > 0.0 {
@@ -234,6 +265,18 @@ impl<B: Backend> ControlLoop<B> {
         }
         if let Err(e) = self.backend.advance() {
             self.faults.push(e.to_string());
+        }
+        // The scan's points move with the robot until the next scan replaces them.
+        self.monitor.on_motion(output.twist, dt_s);
+        match self.backend.read_scan() {
+            Ok(Some(scan)) => {
+                self.monitor.on_scan(&scan, now_ns);
+                out.push(Outgoing::Scan(
+                    scan.to_message(self.scan_stamper.stamp_at(now_ns)),
+                ));
+            }
+            Ok(None) => {}
+            Err(e) => self.faults.push(e.to_string()),
         }
         self.ticks += 1;
 
@@ -295,6 +338,7 @@ impl<B: Backend> ControlLoop<B> {
                 applied_tension_n: output.tension_n,
                 measured_tension_n: self.measured_tension_n,
                 control_latency_ms: std::mem::take(&mut self.control_latency_ms),
+                collision: Some(self.monitor.status()),
             }));
         }
     }
@@ -304,6 +348,55 @@ impl<B: Backend> ControlLoop<B> {
     /// The safety events of the ticks since the last call, oldest first.
     pub fn take_events(&mut self) -> std::vec::Drain<'_, SafetyEvent> {
         self.events.drain(..)
+    }
+
+    /// Counts and logs the collision monitor's episodes: one begins when it holds the robot back after
+    /// [`MONITOR_EPISODE_GAP_S`] without doing so, counted by its action; an episode that turns into a
+    /// stop (or a stale scan) is counted again as that. Only while commands are applied.
+    fn follow_monitor(&mut self, mode: GatewayMode, now_ns: u64) {
+        let verdict = *self.monitor.last();
+        let action = if mode == GatewayMode::Active {
+            verdict.action
+        } else {
+            Action::Clear
+        };
+        let severity = |a: Action| -> u8 {
+            match a {
+                Action::Clear | Action::AwaitingScan => 0,
+                Action::Approach | Action::Slowdown => 1,
+                Action::Stop | Action::ScanStale => 2,
+            }
+        };
+        if severity(action) == 0 {
+            return;
+        }
+        let gap_ns = (MONITOR_EPISODE_GAP_S * 1e9) as u64;
+        let counted = match self.monitor_episode {
+            Some((worst, last_ns)) if now_ns.saturating_sub(last_ns) <= gap_ns => {
+                (severity(action) > worst).then_some(action)
+            }
+            _ => Some(action),
+        };
+        let worst = self.monitor_episode.map_or(0, |(w, last_ns)| {
+            if now_ns.saturating_sub(last_ns) <= gap_ns {
+                w
+            } else {
+                0
+            }
+        });
+        self.monitor_episode = Some((worst.max(severity(action)), now_ns));
+        if let Some(action) = counted {
+            self.safety.record(match action {
+                Action::Stop => msgs::InterventionReason::CollisionStop,
+                Action::ScanStale => msgs::InterventionReason::ScanStale,
+                _ => msgs::InterventionReason::CollisionSlowdown,
+            });
+            self.events.push(SafetyEvent::Collision {
+                action,
+                nearest_m: verdict.nearest_m,
+                time_to_collision_s: verdict.time_to_collision_s,
+            });
+        }
     }
 
     /// Follows a deadman stop through braking, rest and resumption (`self.last_mode` is the previous
@@ -359,6 +452,7 @@ mod tests {
             backend,
             limits,
             TensionGains::default(),
+            CollisionSettings::default(),
             Rates::default(),
             "t",
         )
@@ -390,6 +484,12 @@ mod tests {
         }
         fn read_odometry(&mut self) -> Result<crate::driver::Odometry, DriverError> {
             self.sim.read_odometry()
+        }
+    }
+
+    impl crate::driver::LidarDriver for Flaky {
+        fn read_scan(&mut self) -> Result<Option<crate::driver::Scan>, DriverError> {
+            self.sim.read_scan()
         }
     }
 
@@ -432,6 +532,7 @@ mod tests {
             backend,
             limits.clone(),
             TensionGains::default(),
+            CollisionSettings::default(),
             Rates::default(),
             "t",
         );
@@ -521,6 +622,181 @@ mod tests {
         );
     }
 
+    /// The robot, commanded straight ahead at 0.8 m/s from (3, 3) for 16 s, on the built-in hall with
+    /// `pedestrian` in it: its contacts with them, how far it got, and the monitor's actions seen.
+    fn drive_among(
+        pedestrian: bvip_sim::Pedestrian,
+        monitor: CollisionSettings,
+    ) -> (u64, f64, Vec<Action>) {
+        let params = bvip_sim::SimParams {
+            step_s: Rates::default().tick_s,
+            crowd: vec![pedestrian],
+            ..Default::default()
+        };
+        let robot = bvip_sim::Pose {
+            x: 3.0,
+            y: 3.0,
+            yaw: 0.0,
+        };
+        let backend = SimBackend::new(params, bvip_sim::protocol::hmp_hall(), robot, None).unwrap();
+        let mut control = ControlLoop::new(
+            backend,
+            Limits::default(),
+            TensionGains::default(),
+            monitor,
+            Rates::default(),
+            "t",
+        );
+        let mut stamper = HeaderStamper::new("t", "");
+        let mut out = Vec::new();
+        let mut actions = Vec::new();
+        for tick in 0..8000u64 {
+            let now = 1_000 * MS + tick * 2 * MS;
+            if tick % 10 == 0 {
+                let mut c = forward(&mut stamper, now);
+                if let Incoming::Velocity(v) = &mut c {
+                    v.twist.as_mut().unwrap().vx = 0.8;
+                }
+                control.command(&c, now);
+            }
+            control.tick(now, &mut out);
+            out.clear();
+            for e in control.take_events() {
+                if let SafetyEvent::Collision { action, .. } = e {
+                    actions.push(action);
+                }
+            }
+        }
+        let truth = *control.backend().world().truth().unwrap();
+        (
+            truth.collisions.robot_pedestrian,
+            truth.robot_pose.x,
+            actions,
+        )
+    }
+
+    /// A slow walker 2 m ahead on the robot's line, who turns aside after 4 m (in 10 s).
+    fn slow_walker_ahead() -> bvip_sim::Pedestrian {
+        bvip_sim::Pedestrian {
+            path_m: vec![[5.0, 3.0], [9.0, 3.0], [9.0, 6.0]],
+            speed_mps: 0.4,
+            radius_m: 0.25,
+            start_s: 0.0,
+            back_and_forth: false,
+            yields: false,
+        }
+    }
+
+    #[test]
+    fn the_robot_follows_a_slower_pedestrian_ahead_without_touching_then_goes_on() {
+        // Without the monitor the robot runs into their back: the scenario is a real conflict.
+        let off = CollisionSettings {
+            enabled: false,
+            ..Default::default()
+        };
+        let (contacts, _, actions) = drive_among(slow_walker_ahead(), off);
+        assert!(contacts >= 1, "no conflict to resolve");
+        assert!(actions.is_empty());
+        let (contacts, x_m, actions) =
+            drive_among(slow_walker_ahead(), CollisionSettings::default());
+        assert_eq!(contacts, 0, "touched the pedestrian: {actions:?}");
+        assert!(actions.contains(&Action::Approach), "{actions:?}");
+        // Once they turned aside it went on: they reach the turn after 10 s and leave the robot's way
+        // 1.4 s later; 4.6 s more at up to 0.8 m/s.
+        assert!(x_m > 10.5, "stopped at x = {x_m:.2} m");
+    }
+
+    /// The simulation with a LiDAR that falls silent from tick `silent_from`.
+    struct Blind {
+        sim: SimBackend,
+        tick: u64,
+        silent_from: u64,
+    }
+
+    impl crate::driver::QuadrupedDriver for Blind {
+        fn send_velocity(&mut self, twist: crate::driver::Twist) -> Result<(), DriverError> {
+            self.sim.send_velocity(twist)
+        }
+        fn read_odometry(&mut self) -> Result<crate::driver::Odometry, DriverError> {
+            self.sim.read_odometry()
+        }
+    }
+
+    impl crate::driver::LeashDriver for Blind {
+        fn set_current(&mut self, current_a: f64, max_length_m: f64) -> Result<(), DriverError> {
+            self.sim.set_current(current_a, max_length_m)
+        }
+        fn read(&mut self) -> Result<crate::driver::LeashReading, DriverError> {
+            self.sim.read()
+        }
+    }
+
+    impl crate::driver::LidarDriver for Blind {
+        fn read_scan(&mut self) -> Result<Option<crate::driver::Scan>, DriverError> {
+            let scan = self.sim.read_scan()?;
+            Ok(scan.filter(|_| self.tick < self.silent_from))
+        }
+    }
+
+    impl Backend for Blind {
+        fn name(&self) -> &'static str {
+            "blind"
+        }
+        fn advance(&mut self) -> Result<(), DriverError> {
+            self.tick += 1;
+            self.sim.advance()
+        }
+    }
+
+    #[test]
+    fn a_silent_lidar_stops_the_robot() {
+        let backend = Blind {
+            sim: sim_loop().backend,
+            tick: 0,
+            silent_from: 1000,
+        };
+        let mut control = ControlLoop::new(
+            backend,
+            Limits::default(),
+            TensionGains::default(),
+            CollisionSettings::default(),
+            Rates::default(),
+            "t",
+        );
+        let mut stamper = HeaderStamper::new("t", "");
+        let mut out = Vec::new();
+        let mut stale_at = None;
+        let mut rest_at = None;
+        for tick in 0..2000u64 {
+            let now = 1_000 * MS + tick * 2 * MS;
+            if tick % 10 == 0 {
+                control.command(&forward(&mut stamper, now), now);
+            }
+            control.tick(now, &mut out);
+            for o in out.drain(..) {
+                if let Outgoing::Status(s) = o {
+                    let c = s.collision.unwrap();
+                    if c.action == msgs::CollisionAction::ScanStale as i32 {
+                        stale_at.get_or_insert(tick);
+                        if s.applied_twist.unwrap().vx == 0.0 {
+                            rest_at.get_or_insert(tick);
+                        }
+                    }
+                }
+            }
+            if tick == 999 {
+                assert_eq!(control.last_twist.vx, 0.5, "cruising while it sees");
+            }
+        }
+        // The last scan came at tick 950 or so (10 Hz); 0.3 s later the monitor stops the robot,
+        // braking at 2 m/s² from 0.5 m/s: at rest 0.25 s on (statuses every 50 ticks).
+        let stale = stale_at.expect("the stale scan reported");
+        assert!((1050..=1200).contains(&stale), "stale at tick {stale}");
+        let rest = rest_at.expect("at rest");
+        assert!(rest - stale <= 175, "at rest {} ticks after", rest - stale);
+        assert_eq!(control.safety.count(msgs::InterventionReason::ScanStale), 1);
+    }
+
     #[test]
     fn rate_limits_follow_the_time_that_passed() {
         // Ticks every 4 ms instead of 2: the 1 m/s² acceleration limit acts over real time.
@@ -540,9 +816,10 @@ mod tests {
                 }
             }
         }
-        // The first tick steps one tick period, the 49 after it 4 ms each: 0.198 m/s, not 0.1.
+        // The first tick holds still (the collision monitor has no scan yet), the 49 after it step 4 ms
+        // each: 0.196 m/s, not 0.098.
         let vx = *applied.last().unwrap();
-        assert!((vx - 0.198).abs() < 1e-9, "{vx} m/s after {applied:?}");
+        assert!((vx - 0.196).abs() < 1e-9, "{vx} m/s after {applied:?}");
     }
 
     #[test]

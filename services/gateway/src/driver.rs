@@ -3,7 +3,7 @@
 //! needs of the hardware comes through them (the slack judgement included); the simulation backend is
 //! one implementation (`crate::sim`).
 
-pub use bvip_types::{LeashReading, Pose, Twist};
+pub use bvip_types::{LeashReading, Pose, Scan, Twist};
 
 /// A driver failed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -49,4 +49,10 @@ pub trait LeashDriver {
     fn set_current(&mut self, current_a: f64, max_length_m: f64) -> Result<(), DriverError>;
     /// Reads the force sensor, length encoder, direction IMU and current.
     fn read(&mut self) -> Result<LeashReading, DriverError>;
+}
+
+/// The robot's 2D LiDAR.
+pub trait LidarDriver {
+    /// The newest scan since the last call (body frame), or None when none has come since.
+    fn read_scan(&mut self) -> Result<Option<Scan>, DriverError>;
 }

@@ -3,11 +3,13 @@
 //! The gateway is the only service on the robot and the last line of safety.
 //! - [`safety`]: the safety layer between commands and drivers (deadman, e-stop latch, clamps, rejection
 //!   of non-finite, out-of-range, stale and reordered commands, intervention counts).
+//! - [`collision`]: the collision monitor on the robot's own LiDAR (stop, slowdown and approach zones).
 //! - [`tension`]: the leash motor's PI tension loop with feed-forward and anti-windup.
 //! - [`driver`]: the quadruped and leash drivers as traits: all the control loop knows of hardware.
 //! - [`control`]: the control loop, one tick from commands to drivers to outgoing messages.
 //! - `sim` (feature `sim`): the simulation backend behind the driver traits.
 
+pub mod collision;
 pub mod control;
 pub mod driver;
 pub mod safety;
@@ -28,6 +30,8 @@ pub struct Config {
     pub limits: safety::Limits,
     /// The leash motor's tension loop.
     pub tension: tension::TensionGains,
+    /// The collision monitor on the LiDAR.
+    pub collision: collision::CollisionSettings,
     /// The simulation backend (the only backend so far).
     pub sim: SimSettings,
 }
@@ -37,7 +41,8 @@ impl Config {
     /// stops the process with its name instead of reaching the first command.
     pub fn validate(&self) -> Result<(), bvip_types::InvalidSetting> {
         self.limits.validate("gateway.limits")?;
-        self.tension.validate("gateway.tension")
+        self.tension.validate("gateway.tension")?;
+        self.collision.validate("gateway.collision")
     }
 }
 
@@ -58,6 +63,10 @@ pub struct SimSettings {
     pub robot_yaw_rad: f64,
     /// Seed of the simulation.
     pub seed: u64,
+    /// Pedestrians walking through the simulated world (`[[gateway.sim.crowd]]`, each with `path_m`
+    /// corners and optionally `speed_mps`, `radius_m`, `start_s`, `back_and_forth`); none by default.
+    #[cfg(feature = "sim")]
+    pub crowd: Vec<bvip_sim::Pedestrian>,
 }
 
 impl Default for SimSettings {
@@ -69,6 +78,8 @@ impl Default for SimSettings {
             robot_y_m: 8.0,
             robot_yaw_rad: 0.0,
             seed: 1,
+            #[cfg(feature = "sim")]
+            crowd: Vec::new(),
         }
     }
 }

@@ -64,6 +64,7 @@ async fn main() -> anyhow::Result<()> {
         backend,
         settings.limits.clone(),
         settings.tension,
+        settings.collision.clone(),
         rates,
         node.bus().keys().robot_id(),
     );
@@ -178,6 +179,16 @@ fn log_safety_event(event: &SafetyEvent) {
         SafetyEvent::FaultStop { failing_for_s } => tracing::error!(
             failing_for_ms = failing_for_s * 1e3,
             "fault stop: a driver or sensor kept failing; braking, latched until an e-stop reset"
+        ),
+        SafetyEvent::Collision {
+            action,
+            nearest_m,
+            time_to_collision_s,
+        } => tracing::warn!(
+            ?action,
+            nearest_m,
+            time_to_collision_s,
+            "collision monitor: holding the robot back"
         ),
     }
 }

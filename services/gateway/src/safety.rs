@@ -263,7 +263,7 @@ pub struct SafetyLayer {
 }
 
 /// One more than the highest intervention reason.
-const REASONS: usize = InterventionReason::Fault as usize + 1;
+const REASONS: usize = InterventionReason::ScanStale as usize + 1;
 
 fn count_index(reason: InterventionReason) -> usize {
     (reason as i32).clamp(0, REASONS as i32 - 1) as usize
@@ -395,6 +395,11 @@ impl SafetyLayer {
         Ok(())
     }
 
+    /// Counts an intervention made outside the layer (the collision monitor's).
+    pub fn record(&mut self, reason: InterventionReason) {
+        self.intervene(reason);
+    }
+
     /// Latches a fault stop: a driver or sensor has failed for too long. The robot brakes at the
     /// e-stop's deceleration and the leash holds, until an e-stop reset.
     pub fn on_fault(&mut self) {
@@ -432,6 +437,18 @@ impl SafetyLayer {
 
     /// The output for this control tick, `dt_s` after the previous one.
     pub fn tick(&mut self, now_ns: u64, dt_s: f64) -> Output {
+        self.tick_guarded(now_ns, dt_s, |t| t)
+    }
+
+    /// The output for this control tick, the fresh command first passed through `guard` (the collision
+    /// monitor): what the guard takes away is braked at the e-stop's deceleration, not ramped down at
+    /// the acceleration limit.
+    pub fn tick_guarded(
+        &mut self,
+        now_ns: u64,
+        dt_s: f64,
+        guard: impl FnOnce(Twist) -> Twist,
+    ) -> Output {
         let l = self.limits.clone();
         let dt = if dt_s.is_finite() && dt_s > 0.0 {
             dt_s
@@ -478,12 +495,29 @@ impl SafetyLayer {
                 wz: step(prev.twist.wz, 0.0, l.brake_decel_wz_radps2),
             },
             None => {
-                let t = Twist {
-                    vx: step(prev.twist.vx, target.vx, l.max_accel_x_mps2),
-                    vy: step(prev.twist.vy, target.vy, l.max_accel_y_mps2),
-                    wz: step(prev.twist.wz, target.wz, l.max_accel_wz_radps2),
+                let guarded = guard(target);
+                // Slowing for the guard may be quicker than the acceleration limit; speeding up never.
+                let limit = |from: f64, to: f64, accel: f64| {
+                    if guarded != target && to.abs() < from.abs() {
+                        accel.max(l.estop_decel_mps2)
+                    } else {
+                        accel
+                    }
                 };
-                if t != target {
+                let t = Twist {
+                    vx: step(
+                        prev.twist.vx,
+                        guarded.vx,
+                        limit(prev.twist.vx, guarded.vx, l.max_accel_x_mps2),
+                    ),
+                    vy: step(
+                        prev.twist.vy,
+                        guarded.vy,
+                        limit(prev.twist.vy, guarded.vy, l.max_accel_y_mps2),
+                    ),
+                    wz: step(prev.twist.wz, guarded.wz, l.max_accel_wz_radps2),
+                };
+                if t != guarded {
                     self.hit("acceleration", InterventionReason::AccelerationClamped);
                 }
                 t

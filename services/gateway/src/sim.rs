@@ -10,7 +10,9 @@ use bvip_sim::{Pose, SimParams, World};
 
 use crate::SimSettings;
 use crate::control::{Backend, Outgoing, Rates};
-use crate::driver::{DriverError, LeashDriver, LeashReading, Odometry, QuadrupedDriver, Twist};
+use crate::driver::{
+    DriverError, LeashDriver, LeashReading, LidarDriver, Odometry, QuadrupedDriver, Scan, Twist,
+};
 
 /// Why the simulation backend cannot start.
 #[derive(Debug, thiserror::Error)]
@@ -64,6 +66,7 @@ impl SimSettings {
             step_s: Rates::default().tick_s,
             seed: self.seed,
             person,
+            crowd: self.crowd.clone(),
             ..Default::default()
         };
         params.sensors.lidar_hz = 10.0;
@@ -85,7 +88,7 @@ pub struct SimBackend {
     current_a: f64,
     max_length_m: f64,
     frame: Option<bvip_sim::sensors::SensorFrame>,
-    pending_scan: Option<bvip_sim::sensors::Scan>,
+    pending_scan: Option<Scan>,
 }
 
 impl SimBackend {
@@ -121,11 +124,6 @@ impl SimBackend {
         truth
     }
 
-    /// The newest LiDAR scan not taken yet.
-    pub fn take_scan(&mut self) -> Option<bvip_sim::sensors::Scan> {
-        self.pending_scan.take()
-    }
-
     /// The latest sensor frame (LiDAR scan included when one was due).
     pub fn frame(&self) -> Option<&bvip_sim::sensors::SensorFrame> {
         self.frame.as_ref()
@@ -152,6 +150,12 @@ impl QuadrupedDriver for SimBackend {
             pose: f.robot_pose,
             twist: f.robot_twist,
         })
+    }
+}
+
+impl LidarDriver for SimBackend {
+    fn read_scan(&mut self) -> Result<Option<Scan>, DriverError> {
+        Ok(self.pending_scan.take())
     }
 }
 
@@ -241,28 +245,14 @@ impl Backend for SimBackend {
             robot_collisions: truth.collisions.robot,
             person_collisions: truth.collisions.person,
             sim_time_s: truth.t_s,
+            robot_pedestrian_collisions: truth.collisions.robot_pedestrian,
+            person_pedestrian_collisions: truth.collisions.person_pedestrian,
         }));
         if let Some((x, y)) = self.frame().and_then(|f| f.tag_body_m) {
             out.push(Outgoing::Torso(msgs::TorsoDetection {
                 header: Some(header("base_link")),
                 position: Some(msgs::Vec2 { x, y }),
                 sigma_m: self.world().params().sensors.tag_sigma_m,
-            }));
-        }
-        if let Some(scan) = self.take_scan() {
-            let s = &self.world().params().sensors;
-            out.push(Outgoing::Scan(msgs::LaserScan {
-                header: Some(header("base_link")),
-                angle_min_rad: scan.angle_min_rad,
-                angle_max_rad: scan.angle_min_rad
-                    + scan.angle_increment_rad * (scan.ranges_m.len().saturating_sub(1)) as f64,
-                angle_increment_rad: scan.angle_increment_rad,
-                time_increment_s: 0.0,
-                scan_time_s: 1.0 / s.lidar_hz.max(1e-9),
-                range_min_m: s.lidar_min_range_m,
-                range_max_m: s.lidar_max_range_m,
-                ranges_m: scan.ranges_m,
-                intensities: Vec::new(),
             }));
         }
     }

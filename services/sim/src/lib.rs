@@ -5,9 +5,11 @@
 //! - [`params`]: every parameter with its default and the reason for it; [`SimParams::validate`].
 //! - [`World`]: one robot, leash and person on a map, stepped with a velocity command and a leash target.
 //! - [`population`]: the seeded "volunteers" and the held-out people.
+//! - [`crowd`]: pedestrians on fixed routes, seen by the LiDAR, their contacts counted.
 //! - [`sensors`]: what the robot measures (odometry, force sensor, length encoder, direction IMU, torso
 //!   tag, 2D LiDAR by ray casting).
 
+pub mod crowd;
 pub mod dataset;
 pub mod leash;
 pub mod noise;
@@ -20,6 +22,7 @@ pub mod sensors;
 pub mod world;
 
 pub use bvip_types::{Pose, Twist};
+pub use crowd::Pedestrian;
 pub use params::{LeashParams, PersonParams, RobotParams, SensorParams, SimParams};
 pub use world::{Collisions, LeashTarget, Truth, World};
 

@@ -280,6 +280,8 @@ pub struct SimParams {
     pub person: PersonParams,
     /// The sensors.
     pub sensors: SensorParams,
+    /// Other people walking through the world (none by default).
+    pub crowd: Vec<crate::crowd::Pedestrian>,
 }
 
 impl Default for SimParams {
@@ -291,6 +293,7 @@ impl Default for SimParams {
             leash: LeashParams::default(),
             person: PersonParams::default(),
             sensors: SensorParams::default(),
+            crowd: Vec::new(),
         }
     }
 }
@@ -389,6 +392,9 @@ impl SimParams {
             ("sensors.lidar_sigma_m", s.lidar_sigma_m, 0.0, 1.0),
         ] {
             check(name, v, lo, hi)?;
+        }
+        for (i, p) in self.crowd.iter().enumerate() {
+            p.validate(i)?;
         }
         Ok(())
     }

@@ -2,7 +2,7 @@
 //! and direction IMU, the person's torso tag (when seen), and a 2D LiDAR by ray casting against the map.
 
 use bvip_grid::{Grid, distance, line};
-pub use bvip_types::LeashReading;
+pub use bvip_types::{LeashReading, Scan};
 
 use crate::noise::Noise;
 use crate::params::{SensorParams, SimParams};
@@ -15,17 +15,6 @@ pub const SLACK_BELOW_N: f64 = 0.5;
 pub const TAG_HALF_FOV_RAD: f64 = 1.309;
 /// The torso tag is detected up to this distance, m.
 pub const TAG_MAX_RANGE_M: f64 = 3.0;
-
-/// One 2D LiDAR scan in the robot's body frame, beams counter-clockwise from `angle_min_rad`.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Scan {
-    /// Angle of the first beam, rad.
-    pub angle_min_rad: f64,
-    /// Angle between beams, rad.
-    pub angle_increment_rad: f64,
-    /// Ranges, m; `f32::INFINITY` when nothing is hit within range.
-    pub ranges_m: Vec<f32>,
-}
 
 /// Everything the sensors give in one step.
 #[derive(Debug, Clone, PartialEq)]
@@ -64,8 +53,15 @@ impl Sensors {
         }
     }
 
-    /// Reads every sensor against `truth`.
-    pub fn read(&mut self, params: &SimParams, grid: &Grid, truth: &Truth) -> SensorFrame {
+    /// Reads every sensor against `truth`; the LiDAR also sees `bodies` (x, y, radius, m, map frame:
+    /// the guided person and the crowd).
+    pub fn read(
+        &mut self,
+        params: &SimParams,
+        grid: &Grid,
+        truth: &Truth,
+        bodies: &[(f64, f64, f64)],
+    ) -> SensorFrame {
         let s = &params.sensors;
         let n = &mut self.noise;
         let pose = truth.robot_pose;
@@ -121,15 +117,7 @@ impl Sensors {
         let scan = match &self.clearance_m {
             Some(clearance) if truth.t_s + 1e-9 >= self.next_scan_s => {
                 self.next_scan_s = truth.t_s + 1.0 / s.lidar_hz;
-                Some(scan(
-                    s,
-                    grid,
-                    clearance,
-                    &pose,
-                    truth.person_position_m,
-                    params.person.radius_m,
-                    n,
-                ))
+                Some(scan(s, grid, clearance, &pose, bodies, n))
             }
             _ => None,
         };
@@ -144,14 +132,13 @@ impl Sensors {
     }
 }
 
-/// Casts the LiDAR's beams from the robot's centre against the map and the person's body.
+/// Casts the LiDAR's beams from the robot's centre against the map and people's bodies (x, y, radius).
 fn scan(
     s: &SensorParams,
     grid: &Grid,
     clearance_m: &[f32],
     pose: &Pose,
-    person: (f64, f64),
-    person_radius_m: f64,
+    bodies: &[(f64, f64, f64)],
     n: &mut Noise,
 ) -> Scan {
     let res = grid.resolution_m();
@@ -167,17 +154,18 @@ fn scan(
         let world_angle = pose.yaw + body_angle;
         let (dy, dx) = (world_angle - grid_yaw).sin_cos();
         let wall = cast(grid, clearance_m, origin, (dx, dy), max_cells).map(|t| t * res);
-        // The person's body: ray-circle intersection in the map frame.
-        let body = if person.0.is_finite() {
-            let (wy, wx) = world_angle.sin_cos();
-            let (ox, oy) = (pose.x - person.0, pose.y - person.1);
-            let b = ox * wx + oy * wy;
-            let c = ox * ox + oy * oy - person_radius_m * person_radius_m;
-            let disc = b * b - c;
-            (disc >= 0.0).then(|| -b - disc.sqrt()).filter(|&t| t > 0.0)
-        } else {
-            None
-        };
+        // People's bodies: ray-circle intersections in the map frame.
+        let (wy, wx) = world_angle.sin_cos();
+        let body = bodies
+            .iter()
+            .filter_map(|&(px, py, radius)| {
+                let (ox, oy) = (pose.x - px, pose.y - py);
+                let b = ox * wx + oy * wy;
+                let c = ox * ox + oy * oy - radius * radius;
+                let disc = b * b - c;
+                (disc >= 0.0).then(|| -b - disc.sqrt()).filter(|&t| t > 0.0)
+            })
+            .reduce(f64::min);
         let hit = match (wall, body) {
             (Some(a), Some(b)) => Some(a.min(b)),
             (a, b) => a.or(b),
@@ -193,6 +181,9 @@ fn scan(
     Scan {
         angle_min_rad: angle_min,
         angle_increment_rad: increment,
+        range_min_m: s.lidar_min_range_m,
+        range_max_m: s.lidar_max_range_m,
+        scan_time_s: 1.0 / s.lidar_hz,
         ranges_m: ranges,
     }
 }

@@ -32,6 +32,10 @@ pub struct Collisions {
     pub robot: u64,
     /// Times the person walked into an obstacle.
     pub person: u64,
+    /// Times the robot touched a pedestrian of the crowd.
+    pub robot_pedestrian: u64,
+    /// Times the guided person touched a pedestrian of the crowd.
+    pub person_pedestrian: u64,
 }
 
 /// The simulator's ground truth after a step.
@@ -83,6 +87,13 @@ pub struct World {
     external_force_n: Option<(f64, f64)>,
     robot_contact: ContactCounter,
     person_contact: ContactCounter,
+    robot_pedestrian_contact: ContactCounter,
+    person_pedestrian_contact: ContactCounter,
+    /// How far each pedestrian of the crowd has walked along their route, m.
+    crowd_walked_m: Vec<f64>,
+    /// The crowd's clock, s: it starts when the robot first moves (the walk's start), so a scripted
+    /// scene plays the same however long the guide took to set off.
+    crowd_t_s: Option<f64>,
     collisions: Collisions,
     last: Option<Truth>,
 }
@@ -121,6 +132,7 @@ impl World {
         };
         let sensors = Sensors::new(&params.sensors, &grid, params.seed ^ 0x5e45_0e5e);
         let leash = Leash::new(&params.leash, params.leash.max_length_m);
+        let crowd_walked_m = vec![0.0; params.crowd.len()];
         Ok(Self {
             dynamics_noise: Noise::new(params.seed),
             sensors,
@@ -134,6 +146,10 @@ impl World {
             external_force_n: None,
             robot_contact: ContactCounter::default(),
             person_contact: ContactCounter::default(),
+            robot_pedestrian_contact: ContactCounter::default(),
+            person_pedestrian_contact: ContactCounter::default(),
+            crowd_walked_m,
+            crowd_t_s: None,
             collisions: Collisions::default(),
             last: None,
         })
@@ -152,6 +168,56 @@ impl World {
     /// Simulated time, s.
     pub fn time_s(&self) -> f64 {
         self.t_s
+    }
+
+    /// Where the crowd's pedestrians are now: (x, y, radius), m, map frame; those not in the scene
+    /// left out.
+    pub fn pedestrians_m(&self) -> Vec<(f64, f64, f64)> {
+        self.params
+            .crowd
+            .iter()
+            .zip(&self.crowd_walked_m)
+            .filter(|(p, _)| self.crowd_t_s.is_some_and(|t| t >= p.start_s))
+            .filter_map(|(p, &walked)| {
+                p.position_after(walked)
+                    .map(|((x, y), _)| (x, y, p.radius_m))
+            })
+            .collect()
+    }
+
+    /// Walks the crowd one step of `dt_s`: each pedestrian on, unless they yield and the robot or the
+    /// guided person is in their way.
+    fn walk_crowd(&mut self, dt_s: f64) {
+        if self.crowd_t_s.is_none() && self.robot.twist.vx.hypot(self.robot.twist.vy) > 0.05 {
+            self.crowd_t_s = Some(0.0);
+        }
+        let Some(t_s) = self.crowd_t_s.as_mut() else {
+            return;
+        };
+        *t_s += dt_s;
+        let t_s = *t_s;
+        let robot = (
+            (self.robot_pose.x, self.robot_pose.y),
+            self.params.robot.radius_m,
+        );
+        let person = self
+            .person
+            .as_ref()
+            .map(|h| (h.position_m, self.params.person.radius_m));
+        for (p, walked) in self.params.crowd.iter().zip(&mut self.crowd_walked_m) {
+            if t_s < p.start_s {
+                continue;
+            }
+            let blocked = p.yields
+                && p.position_after(*walked).is_some_and(|(at, heading)| {
+                    std::iter::once(robot)
+                        .chain(person)
+                        .any(|(body, r)| p.blocked_by(at, heading, body, r))
+                });
+            if !blocked {
+                *walked += p.speed_mps * dt_s;
+            }
+        }
     }
 
     /// The person, if the world has one.
@@ -284,6 +350,36 @@ impl World {
         }
 
         self.t_s += dt;
+        // The crowd walks its routes whatever the robot does; a body overlapping a pedestrian's is a
+        // contact, counted as the obstacles' are.
+        if !self.params.crowd.is_empty() {
+            self.walk_crowd(dt);
+            let p = &self.params;
+            let crowd = self.pedestrians_m();
+            let touches = |(x, y): (f64, f64), r: f64| {
+                crowd
+                    .iter()
+                    .any(|&(px, py, pr)| (px - x).hypot(py - y) < pr + r)
+            };
+            let contact = |touching: bool| {
+                if touching {
+                    Contact::Stopped
+                } else {
+                    Contact::Free
+                }
+            };
+            let robot = touches((self.robot_pose.x, self.robot_pose.y), p.robot.radius_m);
+            if self.robot_pedestrian_contact.step(contact(robot), dt) {
+                self.collisions.robot_pedestrian += 1;
+            }
+            let person = self
+                .person
+                .as_ref()
+                .is_some_and(|h| touches(h.position_m, p.person.radius_m));
+            if self.person_pedestrian_contact.step(contact(person), dt) {
+                self.collisions.person_pedestrian += 1;
+            }
+        }
         let truth = Truth {
             t_s: self.t_s,
             robot_pose: self.robot_pose,
@@ -334,7 +430,12 @@ impl World {
     /// What the robot's sensors read now (noisy); the LiDAR scan is present when one is due.
     pub fn sense(&mut self) -> Option<SensorFrame> {
         let truth = self.last?;
-        Some(self.sensors.read(&self.params, &self.grid, &truth))
+        let mut bodies = self.pedestrians_m();
+        if truth.person_position_m.0.is_finite() {
+            let (x, y) = truth.person_position_m;
+            bodies.push((x, y, self.params.person.radius_m));
+        }
+        Some(self.sensors.read(&self.params, &self.grid, &truth, &bodies))
     }
 }
 

@@ -1,5 +1,5 @@
 //! The vocabulary the cores share, one type per concept: a planar [`Point2`] and [`Vector2`]
-//! (nalgebra's), a planar [`Pose`], a body [`Twist`] and a [`LeashReading`]. The simulator's sensors produce them, the gateway's drivers report them, the
+//! (nalgebra's), a planar [`Pose`], a body [`Twist`], a [`LeashReading`] and a LiDAR [`Scan`]. The simulator's sensors produce them, the gateway's drivers report them, the
 //! mapping service's person filter consumes them; the contract's messages (`bvip.v1`) are their form on
 //! the bus, converted here and nowhere else. [`InvalidSetting`] is the one error of a setting no core
 //! can use.
@@ -167,6 +167,55 @@ impl From<&msgs::LeashState> for LeashReading {
             slack: m.slack,
             length_rate_mps: m.length_rate_mps,
             yaw_rate_radps: m.direction_yaw_rate_radps,
+        }
+    }
+}
+
+/// One 2D LiDAR scan in the robot's body frame, beams counter-clockwise from `angle_min_rad`. One type
+/// from the sensor (or its driver) to the gateway's collision monitor; on the bus it is
+/// `bvip.v1.LaserScan`.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Scan {
+    /// Angle of the first beam, rad.
+    pub angle_min_rad: f64,
+    /// Angle between beams, rad.
+    pub angle_increment_rad: f64,
+    /// Shortest valid range, m.
+    pub range_min_m: f64,
+    /// Longest valid range, m.
+    pub range_max_m: f64,
+    /// Time between scans, s.
+    pub scan_time_s: f64,
+    /// Ranges, m; `f32::INFINITY` (or anything outside the valid range) when nothing was hit.
+    pub ranges_m: Vec<f32>,
+}
+
+impl Scan {
+    /// The body-frame points (m) of the valid ranges.
+    pub fn points_m(&self) -> impl Iterator<Item = (f64, f64)> + '_ {
+        self.ranges_m.iter().enumerate().filter_map(|(k, &r)| {
+            let r = f64::from(r);
+            (r.is_finite() && r >= self.range_min_m && r <= self.range_max_m).then(|| {
+                let (s, c) = (self.angle_min_rad + k as f64 * self.angle_increment_rad).sin_cos();
+                (r * c, r * s)
+            })
+        })
+    }
+
+    /// The scan as a `LaserScan` under `header`.
+    pub fn to_message(&self, header: msgs::Header) -> msgs::LaserScan {
+        msgs::LaserScan {
+            header: Some(header),
+            angle_min_rad: self.angle_min_rad,
+            angle_max_rad: self.angle_min_rad
+                + self.angle_increment_rad * self.ranges_m.len().saturating_sub(1) as f64,
+            angle_increment_rad: self.angle_increment_rad,
+            time_increment_s: 0.0,
+            scan_time_s: self.scan_time_s,
+            range_min_m: self.range_min_m,
+            range_max_m: self.range_max_m,
+            ranges_m: self.ranges_m.clone(),
+            intensities: Vec::new(),
         }
     }
 }

@@ -260,6 +260,10 @@ pub struct Row {
     pub tension_rate_p99_nps: f64,
     /// Safety-layer interventions (rejections, stops; clamps not counted).
     pub interventions: u64,
+    /// Times the gateway's collision monitor stopped the robot, on its own LiDAR.
+    pub monitor_stops: u64,
+    /// Times it began to slow the robot.
+    pub monitor_slowdowns: u64,
     /// MPC fallback periods.
     pub fallbacks: u64,
     /// MPC stop periods.
@@ -341,6 +345,8 @@ pub fn run_one(planned: &Planned, models_dir: &Path) -> Walked {
                 tension_p99_n: s.tension_p99_n,
                 tension_rate_p99_nps: s.tension_rate_p99_nps,
                 interventions: s.interventions,
+                monitor_stops: s.monitor_stops,
+                monitor_slowdowns: s.monitor_slowdowns,
                 fallbacks: s.fallbacks,
                 mpc_stops: s.mpc_stops,
                 mpc_period_p50_ms: s.mpc_solve_p50_ms,
@@ -770,6 +776,8 @@ pub(crate) fn test_row(condition: Condition, pace: f64, std: f64) -> Row {
         tension_p99_n: 8.0,
         tension_rate_p99_nps: 30.0,
         interventions: 0,
+        monitor_stops: 0,
+        monitor_slowdowns: 0,
         fallbacks: 0,
         mpc_stops: 0,
         mpc_period_p50_ms: Some(3.0),
@@ -820,6 +828,7 @@ mod tests {
             mpc: Some(walk::MpcPeriod::Solved),
             guide: Some(walk::GuidePhase::Wait),
             contacts: (0, 1),
+            monitor: Some((walk::Monitor::Approach, 0.5)),
         };
         let turn = walked(Condition::Adaptive, routes::turn().unwrap(), vec![sample]);
         let straight = walked(

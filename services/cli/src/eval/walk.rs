@@ -111,6 +111,44 @@ pub struct TraceSample {
     pub guide: Option<GuidePhase>,
     /// Contacts with obstacles since the start, of the robot and of the person.
     pub contacts: (u64, u64),
+    /// What the gateway's collision monitor did to the last command (`clear`, `approach`,
+    /// `slowdown`, `stop`, `scan-stale`, `awaiting-scan`) and the factor it scaled the translation by
+    /// (none before the gateway's first status).
+    pub monitor: Option<(Monitor, f64)>,
+}
+
+/// What the gateway's collision monitor did to a command, as `status/gateway` says
+/// (`bvip.v1.CollisionAction`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Monitor {
+    /// Nothing in the way.
+    Clear,
+    /// Scaled down for the time to collision.
+    Approach,
+    /// Capped at the slowdown speed.
+    Slowdown,
+    /// Translation stopped.
+    Stop,
+    /// Stopped: no fresh scan.
+    ScanStale,
+    /// Held: no scan yet.
+    AwaitingScan,
+}
+
+impl Monitor {
+    /// The monitor's action in a gateway status, if it reports one.
+    fn of(c: &msgs::CollisionStatus) -> Option<Self> {
+        Some(match c.action() {
+            msgs::CollisionAction::Clear => Monitor::Clear,
+            msgs::CollisionAction::Approach => Monitor::Approach,
+            msgs::CollisionAction::Slowdown => Monitor::Slowdown,
+            msgs::CollisionAction::Stop => Monitor::Stop,
+            msgs::CollisionAction::ScanStale => Monitor::ScanStale,
+            msgs::CollisionAction::AwaitingScan => Monitor::AwaitingScan,
+            msgs::CollisionAction::Unspecified => return None,
+        })
+    }
 }
 
 /// What an MPC period did, as `status/mpc` says (`bvip.v1.MpcOutcome`).
@@ -253,6 +291,7 @@ pub fn run(spec: &WalkSpec) -> Result<WalkResult, WalkError> {
         robot_yaw_rad: spec.robot.yaw,
         seed: spec.seed,
         map: None,
+        crowd: Vec::new(),
     };
     let backend = sim.backend_with(spec.person.clone(), spec.map.clone())?;
     let gateway_config = bvip_gateway::Config::default();
@@ -260,6 +299,7 @@ pub fn run(spec: &WalkSpec) -> Result<WalkResult, WalkError> {
         backend,
         gateway_config.limits,
         gateway_config.tension,
+        gateway_config.collision,
         rates,
         ROBOT_ID,
     );
@@ -379,6 +419,7 @@ pub fn run(spec: &WalkSpec) -> Result<WalkResult, WalkError> {
     let mut horizon_end_m: Option<(f64, f64)> = None;
     let mut mpc_period: Option<MpcPeriod> = None;
     let mut guide_phase: Option<GuidePhase> = None;
+    let mut monitor: Option<(Monitor, f64)> = None;
     let mut contacts = (0, 0);
     let steps = (spec.max_time_s / rates.tick_s).ceil() as u64;
     let mut k = 0;
@@ -474,7 +515,12 @@ pub fn run(spec: &WalkSpec) -> Result<WalkResult, WalkError> {
                     // As the mapping service: a detection it cannot use is skipped.
                     let _ = locator.on_torso(&torso);
                 }
-                Outgoing::Status(status) => metrics.on_gateway_status(&status),
+                Outgoing::Status(status) => {
+                    if let Some(c) = &status.collision {
+                        monitor = Monitor::of(c).map(|m| (m, c.speed_scale));
+                    }
+                    metrics.on_gateway_status(&status);
+                }
                 Outgoing::TruthRobot(state) => {
                     metrics.on_robot(&state);
                     truth_robot = Some(state);
@@ -489,7 +535,7 @@ pub fn run(spec: &WalkSpec) -> Result<WalkResult, WalkError> {
                     contacts = (status.robot_collisions, status.person_collisions);
                     metrics.on_sim_status(&status);
                 }
-                // No service reads the scan yet.
+                // The gateway's collision monitor reads it in its control loop; no laptop service does.
                 Outgoing::Scan(_) => {}
             }
         }
@@ -602,6 +648,7 @@ pub fn run(spec: &WalkSpec) -> Result<WalkResult, WalkError> {
             sample.mpc = mpc_period;
             sample.guide = guide_phase;
             sample.contacts = contacts;
+            sample.monitor = monitor;
             trace.push(sample);
         }
         k += 1;
@@ -651,6 +698,7 @@ fn trace_sample(
         mpc: None,
         guide: None,
         contacts: (0, 0),
+        monitor: None,
     })
 }
 
