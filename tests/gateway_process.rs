@@ -1,9 +1,13 @@
 //! The gateway as a process with its simulation backend: a command publisher in another process is
-//! killed mid-run, and the gateway's own status shows the controlled stop (simulated robot).
+//! killed mid-run, and the gateway's own status shows the controlled stop; SIGTERM brakes the robot to
+//! rest before the gateway exits, and an e-stop latched before a restart holds after it (simulated
+//! robot).
 
+use std::io::Read;
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use bvip_system_tests::{Proc, bin, router};
+use bvip_system_tests::{Proc, bin, config_file, echo, publish, router, scratch};
 
 #[test]
 fn the_robot_stops_safely_when_its_commander_dies() {
@@ -263,4 +267,132 @@ fn a_limit_the_gateway_cannot_enforce_stops_it_at_start_by_name() {
         assert!(!status.success(), "{var}={value}: {status}");
         assert!(stderr.contains(key), "{var}={value}: {stderr}");
     }
+}
+
+/// The gateway with `config`, its log (stderr, at info) kept to read after it exits.
+fn gateway_logged(endpoint: &str, config: &bvip_gateway::Config) -> std::process::Child {
+    let path = config_file(bvip_gateway::SERVICE, config);
+    Command::new(bin("bvip-gateway"))
+        .args(["--connect", endpoint, "--config", path.to_str().unwrap()])
+        .env("RUST_LOG", "info")
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("the gateway starts")
+}
+
+/// Sends SIGTERM to `child` and returns its log once it has exited (at most 10 s).
+fn terminate_logged(mut child: std::process::Child) -> String {
+    let pid = rustix::process::Pid::from_raw(child.id() as i32).unwrap();
+    rustix::process::kill_process(pid, rustix::process::Signal::TERM).unwrap();
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while child.try_wait().unwrap().is_none() {
+        assert!(
+            Instant::now() < deadline,
+            "the gateway did not exit on SIGTERM"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let mut log = String::new();
+    child
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut log)
+        .unwrap();
+    log
+}
+
+/// The next gateway status in mode `mode` on `status`, within `timeout`.
+fn status_in(status: &Proc, mode: &str, timeout: Duration) -> Option<serde_json::Value> {
+    let deadline = Instant::now() + timeout;
+    while Instant::now() < deadline {
+        let line = status.line(Duration::from_secs(5))?;
+        let s: serde_json::Value = serde_json::from_str(&line).expect("JSON status");
+        if s["mode"] == mode {
+            return Some(s);
+        }
+    }
+    None
+}
+
+#[test]
+fn sigterm_brakes_the_robot_to_rest_and_an_estop_survives_a_restart() {
+    let (_router, endpoint) = router();
+    let dir = scratch("gateway-latch");
+    let latch = dir.join("estop-latched");
+    let config = bvip_gateway::Config {
+        estop_latch_file: Some(latch.clone()),
+        ..Default::default()
+    };
+    let status = echo(&endpoint, "status/gateway", 100_000, 120);
+    let _commander = publish(
+        &endpoint,
+        "cmd/velocity",
+        r#"{"twist": {"vx": 0.4}}"#,
+        100_000,
+        50,
+    );
+
+    // Cruising, then SIGTERM: the gateway brakes to rest before it goes, and says so.
+    let gateway = gateway_logged(&endpoint, &config);
+    let cruising = (|| loop {
+        let s = status_in(&status, "GATEWAY_MODE_ACTIVE", Duration::from_secs(40))?;
+        if s["applied_twist"]["vx"].as_f64() == Some(0.4) {
+            return Some(s);
+        }
+    })();
+    assert!(cruising.is_some(), "the gateway never cruised");
+    let log = terminate_logged(gateway);
+    let line = log
+        .lines()
+        .find(|l| l.contains("braked to rest"))
+        .unwrap_or_else(|| panic!("no braking on exit in the log:\n{log}"));
+    eprintln!("on SIGTERM: {line}");
+    assert!(line.contains("at_rest=true"), "{line}");
+
+    // An e-stop, then a restart: the latch holds while commands keep coming, until a reset.
+    let gateway = gateway_logged(&endpoint, &config);
+    assert!(
+        status_in(&status, "GATEWAY_MODE_ACTIVE", Duration::from_secs(40)).is_some(),
+        "the restarted gateway never followed the commands"
+    );
+    let _estop = publish(
+        &endpoint,
+        "cmd/estop",
+        r#"{"engage": true, "reason": "test"}"#,
+        3,
+        10,
+    );
+    assert!(
+        status_in(&status, "GATEWAY_MODE_ESTOP", Duration::from_secs(20)).is_some(),
+        "no e-stop"
+    );
+    let deadline = Instant::now() + Duration::from_secs(5);
+    while !latch.exists() {
+        assert!(
+            Instant::now() < deadline,
+            "the latch file was never written"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    terminate_logged(gateway);
+    let gateway = gateway_logged(&endpoint, &config);
+    let held = status_in(&status, "GATEWAY_MODE_ESTOP", Duration::from_secs(40));
+    assert!(held.is_some(), "the restarted gateway forgot the e-stop");
+    // Commands keep coming for two seconds more: it stays stopped.
+    let until = Instant::now() + Duration::from_secs(2);
+    while Instant::now() < until {
+        let line = status.line(Duration::from_secs(5)).expect("status");
+        let s: serde_json::Value = serde_json::from_str(&line).unwrap();
+        assert_eq!(s["mode"], "GATEWAY_MODE_ESTOP", "{s}");
+    }
+    let _reset = publish(&endpoint, "cmd/estop", r#"{"reset": true}"#, 3, 10);
+    assert!(
+        status_in(&status, "GATEWAY_MODE_ACTIVE", Duration::from_secs(20)).is_some(),
+        "the reset did not release it"
+    );
+    assert!(!latch.exists(), "the reset left the latch file");
+    terminate_logged(gateway);
 }

@@ -43,6 +43,8 @@ pub struct Summary {
     pub monitor_stops: u64,
     /// Times it began to slow the robot (slowdown zone or approach).
     pub monitor_slowdowns: u64,
+    /// Protective stops of the gateway's leash guard (over-force, a person who let go).
+    pub leash_stops: u64,
     /// The simulated person.
     pub person_id: String,
     /// Their comfortable walking speed, m/s (a simulation parameter the loop does not know).
@@ -561,6 +563,13 @@ impl RunMetrics {
                 .get("INTERVENTION_REASON_COLLISION_SLOWDOWN")
                 .copied()
                 .unwrap_or(0),
+            leash_stops: [
+                "INTERVENTION_REASON_OVER_FORCE",
+                "INTERVENTION_REASON_LEASH_LET_GO",
+            ]
+            .iter()
+            .filter_map(|k| interventions_by_reason.get(*k))
+            .sum(),
             person_id: sim.person_id.clone(),
             comfortable_speed_mps: sim.comfortable_speed_mps,
             speed_straight_median_mps: straight,

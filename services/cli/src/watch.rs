@@ -473,8 +473,9 @@ fn print_summary(s: &Summary) {
         s.person_pedestrian_collisions
     );
     println!(
-        "  collision monitor   {} stops, {} slowdowns (the gateway's own, on its LiDAR)",
-        s.monitor_stops, s.monitor_slowdowns
+        "  robot's own guard   collision monitor {} stops, {} slowdowns (on its LiDAR); leash {} \
+         protective stops",
+        s.monitor_stops, s.monitor_slowdowns, s.leash_stops
     );
     println!(
         "  person speed        mean {:.2} m/s, straight median {} = {} of comfortable {:.2} m/s",

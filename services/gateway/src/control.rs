@@ -4,10 +4,11 @@
 
 use bvip_msgs::{self as msgs, GatewayMode, HeaderStamper};
 
-use crate::collision::{Action, CollisionMonitor, CollisionSettings};
+use crate::collision::{Action, CollisionMonitor};
 use crate::driver::{DriverError, LeashDriver, LidarDriver, QuadrupedDriver};
-use crate::safety::{Limits, SafetyLayer};
-use crate::tension::{TensionGains, TensionLoop};
+use crate::leash_guard::{LeashAlarm, LeashGuard};
+use crate::safety::SafetyLayer;
+use crate::tension::TensionLoop;
 
 /// A backend: the drivers, advanced once per tick, optionally with extra sensors and ground truth.
 pub trait Backend: QuadrupedDriver + LeashDriver + LidarDriver {
@@ -81,6 +82,11 @@ pub enum SafetyEvent {
         /// Time from the start of braking to the first fresh command, s.
         stopped_s: f64,
     },
+    /// The leash guard latched a protective stop: `alarm` says why.
+    ProtectiveStop {
+        /// What the leash measured.
+        alarm: LeashAlarm,
+    },
     /// The collision monitor began to hold the robot back (or changed how): `action`, with the
     /// nearest point of the scan `nearest_m` from the footprint.
     Collision {
@@ -122,7 +128,10 @@ pub struct ControlLoop<B: Backend> {
     /// The monitor's current episode: the worst action in it (0 none, 1 slowing, 2 stopping) and when
     /// it last held the robot back.
     monitor_episode: Option<(u8, u64)>,
+    leash_guard: LeashGuard,
     tension: TensionLoop,
+    /// The motor current of the hold tension by feed-forward alone, A: what the drop guard leaves.
+    hold_current_a: f64,
     rates: Rates,
     ticks: u64,
     last_mode: GatewayMode,
@@ -158,21 +167,17 @@ const MONITOR_EPISODE_GAP_S: f64 = 0.5;
 const MAX_TICK_DT_S: f64 = 0.05;
 
 impl<B: Backend> ControlLoop<B> {
-    /// A loop over `backend` for `robot_id`.
-    pub fn new(
-        backend: B,
-        limits: Limits,
-        gains: TensionGains,
-        collision: CollisionSettings,
-        rates: Rates,
-        robot_id: &str,
-    ) -> Self {
+    /// A loop over `backend` for `robot_id`, with the gateway's `config` (its limits, tension gains,
+    /// collision monitor and leash guard).
+    pub fn new(backend: B, config: &crate::Config, rates: Rates, robot_id: &str) -> Self {
         Self {
             backend,
-            safety: SafetyLayer::new(limits),
-            monitor: CollisionMonitor::new(collision),
+            safety: SafetyLayer::new(config.limits.clone()),
+            monitor: CollisionMonitor::new(config.collision.clone()),
             monitor_episode: None,
-            tension: TensionLoop::new(gains),
+            leash_guard: LeashGuard::new(config.leash_guard.clone()),
+            tension: TensionLoop::new(config.tension),
+            hold_current_a: config.tension.feedforward_a_per_n * config.limits.hold_tension_n,
             rates,
             ticks: 0,
             last_mode: GatewayMode::Unspecified,
@@ -250,6 +255,16 @@ impl<B: Backend> ControlLoop<B> {
             Ok(l) => {
                 self.measured_tension_n = l.tension_n;
                 self.monitor.on_leash(l, now_ns);
+                let guiding = output.mode == GatewayMode::Active;
+                if let Some(alarm) = self.leash_guard.check(l, output.tension_n, guiding, now_ns)
+                    && !self.safety.protective_latched()
+                {
+                    self.safety.on_protective_stop(match alarm {
+                        LeashAlarm::OverForce { .. } => msgs::InterventionReason::OverForce,
+                        LeashAlarm::LetGo { .. } => msgs::InterventionReason::LeashLetGo,
+                    });
+                    self.events.push(SafetyEvent::ProtectiveStop { alarm });
+                }
             }
             Err(e) => self.faults.push(e.to_string()),
         }
@@ -345,6 +360,23 @@ impl<B: Backend> ControlLoop<B> {
 }
 
 impl<B: Backend> ControlLoop<B> {
+    /// Begins the stop of a gateway that exits: from the next tick the robot brakes to rest at the
+    /// e-stop's deceleration and the leash holds, whatever commands come. Tick on until
+    /// [`ControlLoop::at_rest`].
+    pub fn begin_shutdown(&mut self) {
+        self.safety.on_shutdown();
+    }
+
+    /// True while an e-stop is latched.
+    pub fn estop_latched(&self) -> bool {
+        self.safety.estop_latched()
+    }
+
+    /// True when the drivers were last given no motion.
+    pub fn at_rest(&self) -> bool {
+        self.last_twist.is_zero()
+    }
+
     /// The safety events of the ticks since the last call, oldest first.
     pub fn take_events(&mut self) -> std::vec::Drain<'_, SafetyEvent> {
         self.events.drain(..)
@@ -429,14 +461,30 @@ impl<B: Backend> ControlLoop<B> {
     }
 }
 
+/// The drop guard of the drivers: however the loop ends — an exit that skipped the braking, or a panic
+/// unwinding through the control thread — the last commands the hardware gets are no motion and the
+/// leash's hold tension.
+impl<B: Backend> Drop for ControlLoop<B> {
+    fn drop(&mut self) {
+        let _ = self.backend.send_velocity(crate::driver::Twist::default());
+        let hold_a = self.hold_current_a;
+        let _ = self
+            .backend
+            .set_current(hold_a, self.safety.limits().max_length_m);
+    }
+}
+
 #[cfg(all(test, feature = "sim"))]
 mod tests {
     use super::*;
+    use crate::collision::CollisionSettings;
+    use crate::safety::Limits;
     use crate::sim::SimBackend;
 
     const MS: u64 = 1_000_000;
 
-    fn sim_loop() -> ControlLoop<SimBackend> {
+    /// The simulated robot alone at (3, 3) on the built-in hall, heading +x.
+    fn sim_backend() -> SimBackend {
         let params = bvip_sim::SimParams {
             step_s: Rates::default().tick_s,
             ..Default::default()
@@ -446,13 +494,13 @@ mod tests {
             y: 3.0,
             yaw: 0.0,
         };
-        let backend = SimBackend::new(params, bvip_sim::protocol::hmp_hall(), robot, None).unwrap();
-        let limits = Limits::default();
+        SimBackend::new(params, bvip_sim::protocol::hmp_hall(), robot, None).unwrap()
+    }
+
+    fn sim_loop() -> ControlLoop<SimBackend> {
         ControlLoop::new(
-            backend,
-            limits,
-            TensionGains::default(),
-            CollisionSettings::default(),
+            sim_backend(),
+            &crate::Config::default(),
             Rates::default(),
             "t",
         )
@@ -520,7 +568,7 @@ mod tests {
 
     #[test]
     fn a_lasting_sensor_fault_latches_a_braking_stop_until_reset() {
-        let sim = sim_loop().backend;
+        let sim = sim_backend();
         // The leash sensor misses 10 ticks at 1 s (20 ms: not a fault), then fails for good at 2 s.
         let backend = Flaky {
             sim,
@@ -528,14 +576,8 @@ mod tests {
             failing: |t| (500..510).contains(&t) || t >= 1000,
         };
         let limits = Limits::default();
-        let mut control = ControlLoop::new(
-            backend,
-            limits.clone(),
-            TensionGains::default(),
-            CollisionSettings::default(),
-            Rates::default(),
-            "t",
-        );
+        let mut control =
+            ControlLoop::new(backend, &crate::Config::default(), Rates::default(), "t");
         let mut stamper = HeaderStamper::new("t", "");
         let mut out = Vec::new();
         let mut modes = Vec::new();
@@ -639,14 +681,11 @@ mod tests {
             yaw: 0.0,
         };
         let backend = SimBackend::new(params, bvip_sim::protocol::hmp_hall(), robot, None).unwrap();
-        let mut control = ControlLoop::new(
-            backend,
-            Limits::default(),
-            TensionGains::default(),
-            monitor,
-            Rates::default(),
-            "t",
-        );
+        let config = crate::Config {
+            collision: monitor,
+            ..Default::default()
+        };
+        let mut control = ControlLoop::new(backend, &config, Rates::default(), "t");
         let mut stamper = HeaderStamper::new("t", "");
         let mut out = Vec::new();
         let mut actions = Vec::new();
@@ -706,6 +745,215 @@ mod tests {
         assert!(x_m > 10.5, "stopped at x = {x_m:.2} m");
     }
 
+    #[test]
+    fn a_person_who_lets_go_is_not_walked_away_from() {
+        // The guide leads the middle volunteer straight down the hall at 0.8 m/s with a 6 N pull; at
+        // 6 s the person lets go.
+        let params = bvip_sim::SimParams {
+            step_s: Rates::default().tick_s,
+            person: bvip_sim::population::volunteers()
+                .into_iter()
+                .find(|p| p.id == "v05")
+                .unwrap(),
+            ..Default::default()
+        };
+        let robot = bvip_sim::Pose {
+            x: 3.0,
+            y: 8.0,
+            yaw: 0.0,
+        };
+        let person = bvip_sim::person_start(robot, &params.leash);
+        let backend =
+            SimBackend::new(params, bvip_sim::protocol::hmp_hall(), robot, Some(person)).unwrap();
+        let mut control =
+            ControlLoop::new(backend, &crate::Config::default(), Rates::default(), "t");
+        let mut stamper = HeaderStamper::new("t", "");
+        let mut leash_stamper = HeaderStamper::new("t", "");
+        let mut out = Vec::new();
+        let (mut stopped_at, mut rest_at, mut alarm) = (None, None, None);
+        let (mut rest_pose, mut stop_pose) = (None, None);
+        for tick in 0..6000u64 {
+            let now = 1_000 * MS + tick * 2 * MS;
+            if tick == 3000 {
+                control.backend.world_mut().let_go();
+            }
+            if tick % 10 == 0 {
+                let mut c = forward(&mut stamper, now);
+                if let Incoming::Velocity(v) = &mut c {
+                    v.twist.as_mut().unwrap().vx = 0.8;
+                }
+                control.command(&c, now);
+                let leash = msgs::LeashCommand {
+                    header: Some(leash_stamper.stamp_at(now)),
+                    target_tension_n: 6.0,
+                    ..Default::default()
+                };
+                control.command(&Incoming::Leash(leash), now);
+            }
+            control.tick(now, &mut out);
+            out.clear();
+            for e in control.take_events() {
+                if let SafetyEvent::ProtectiveStop { alarm: a } = e {
+                    alarm = Some(a);
+                    stopped_at.get_or_insert(tick);
+                }
+            }
+            let truth = *control.backend().world().truth().unwrap();
+            if stopped_at.is_some()
+                && rest_at.is_none()
+                && truth.robot_twist.vx.hypot(truth.robot_twist.vy) < 0.02
+            {
+                rest_at = Some(tick);
+                rest_pose = Some(truth.robot_pose);
+            }
+            if stopped_at == Some(tick) {
+                stop_pose = Some(truth.robot_pose);
+            }
+            if tick == 2999 {
+                assert!(alarm.is_none(), "a false alarm while guiding: {alarm:?}");
+                assert_eq!(control.last_mode, GatewayMode::Active);
+            }
+        }
+        // The 1.5 s of slack line under the pull, counted from the let-go; the simulated robot at rest
+        // within 1.5 s more and 0.5 m on (its own 1 m/s², its 0.15 s lag and its gait's sway, slower
+        // than the e-stop's 2 m/s² asked: 0.44 m from 0.8 m/s); latched, the leash at its hold.
+        let stopped = stopped_at.expect("a protective stop");
+        assert!(matches!(alarm, Some(LeashAlarm::LetGo { .. })), "{alarm:?}");
+        assert!(
+            (3000..=3000 + 750 + 100).contains(&stopped),
+            "stopped {} ms after the let-go",
+            (stopped - 3000) * 2
+        );
+        let rest = rest_at.expect("at rest");
+        let (p0, p1) = (stop_pose.unwrap(), rest_pose.unwrap());
+        eprintln!(
+            "let go: protective stop {} ms after, at rest {} ms later, {:.2} m on",
+            (stopped - 3000) * 2,
+            (rest - stopped) * 2,
+            (p1.x - p0.x).hypot(p1.y - p0.y)
+        );
+        assert!(
+            rest - stopped <= 750,
+            "at rest {} ms later",
+            (rest - stopped) * 2
+        );
+        assert!((p1.x - p0.x).hypot(p1.y - p0.y) < 0.5, "{p0:?} -> {p1:?}");
+        assert_eq!(control.last_mode, GatewayMode::ProtectiveStop, "latched");
+        let end = control.backend().world().truth().unwrap().robot_pose;
+        assert!(
+            (end.x - p1.x).hypot(end.y - p1.y) < 0.05,
+            "it walked on after the stop"
+        );
+        assert_eq!(
+            control.safety.count(msgs::InterventionReason::LeashLetGo),
+            1
+        );
+        let hold = control
+            .safety
+            .tick(1_000 * MS + 6000 * 2 * MS, 0.002)
+            .tension_n;
+        assert!(
+            (hold - Limits::default().hold_tension_n).abs() < 1e-9,
+            "{hold}"
+        );
+    }
+
+    #[test]
+    fn an_exiting_gateway_brakes_to_rest_and_its_drop_guard_leaves_no_motion() {
+        let mut control = sim_loop();
+        let mut stamper = HeaderStamper::new("t", "");
+        let mut out = Vec::new();
+        for tick in 0..1000u64 {
+            let now = 1_000 * MS + tick * 2 * MS;
+            if tick % 10 == 0 {
+                control.command(&forward(&mut stamper, now), now);
+            }
+            control.tick(now, &mut out);
+        }
+        assert_eq!(control.last_twist.vx, 0.5, "cruising");
+        control.begin_shutdown();
+        let mut ticks = 0u64;
+        while !control.at_rest() {
+            let now = 1_000 * MS + (1000 + ticks) * 2 * MS;
+            // Commands keep coming: they move nothing any more.
+            if ticks.is_multiple_of(10) {
+                control.command(&forward(&mut stamper, now), now);
+            }
+            control.tick(now, &mut out);
+            ticks += 1;
+            assert!(ticks < 1000, "never at rest");
+        }
+        // 0.5 m/s at the e-stop's 2 m/s²: 0.25 s.
+        assert!(ticks <= 126, "at rest after {ticks} ticks");
+        assert_eq!(control.last_mode, GatewayMode::Shutdown);
+
+        // However the loop ends, the drivers are left with no motion and the hold current.
+        struct Recorder {
+            sim: SimBackend,
+            last: std::rc::Rc<std::cell::Cell<(f64, f64)>>,
+        }
+        impl crate::driver::QuadrupedDriver for Recorder {
+            fn send_velocity(&mut self, twist: crate::driver::Twist) -> Result<(), DriverError> {
+                self.last.set((twist.vx, self.last.get().1));
+                self.sim.send_velocity(twist)
+            }
+            fn read_odometry(&mut self) -> Result<crate::driver::Odometry, DriverError> {
+                self.sim.read_odometry()
+            }
+        }
+        impl crate::driver::LeashDriver for Recorder {
+            fn set_current(
+                &mut self,
+                current_a: f64,
+                max_length_m: f64,
+            ) -> Result<(), DriverError> {
+                self.last.set((self.last.get().0, current_a));
+                self.sim.set_current(current_a, max_length_m)
+            }
+            fn read(&mut self) -> Result<crate::driver::LeashReading, DriverError> {
+                self.sim.read()
+            }
+        }
+        impl crate::driver::LidarDriver for Recorder {
+            fn read_scan(&mut self) -> Result<Option<crate::driver::Scan>, DriverError> {
+                self.sim.read_scan()
+            }
+        }
+        impl Backend for Recorder {
+            fn name(&self) -> &'static str {
+                "recorder"
+            }
+            fn advance(&mut self) -> Result<(), DriverError> {
+                self.sim.advance()
+            }
+        }
+        let last = std::rc::Rc::new(std::cell::Cell::new((0.0, 0.0)));
+        let backend = Recorder {
+            sim: sim_backend(),
+            last: last.clone(),
+        };
+        let config = crate::Config::default();
+        let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            let mut control = ControlLoop::new(backend, &config, Rates::default(), "t");
+            let mut stamper = HeaderStamper::new("t", "");
+            let mut out = Vec::new();
+            for tick in 0..500u64 {
+                let now = 1_000 * MS + tick * 2 * MS;
+                if tick % 10 == 0 {
+                    control.command(&forward(&mut stamper, now), now);
+                }
+                control.tick(now, &mut out);
+            }
+            assert!(last.get().0 > 0.3, "moving before the panic");
+            panic!("a bug in the control thread");
+        }));
+        assert!(result.is_err());
+        let (vx, current_a) = last.get();
+        assert_eq!(vx, 0.0, "the drop guard's last command");
+        let hold_a = config.tension.feedforward_a_per_n * config.limits.hold_tension_n;
+        assert!((current_a - hold_a).abs() < 1e-12, "{current_a} A");
+    }
+
     /// The simulation with a LiDAR that falls silent from tick `silent_from`.
     struct Blind {
         sim: SimBackend,
@@ -751,18 +999,12 @@ mod tests {
     #[test]
     fn a_silent_lidar_stops_the_robot() {
         let backend = Blind {
-            sim: sim_loop().backend,
+            sim: sim_backend(),
             tick: 0,
             silent_from: 1000,
         };
-        let mut control = ControlLoop::new(
-            backend,
-            Limits::default(),
-            TensionGains::default(),
-            CollisionSettings::default(),
-            Rates::default(),
-            "t",
-        );
+        let mut control =
+            ControlLoop::new(backend, &crate::Config::default(), Rates::default(), "t");
         let mut stamper = HeaderStamper::new("t", "");
         let mut out = Vec::new();
         let mut stale_at = None;

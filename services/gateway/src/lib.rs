@@ -4,6 +4,7 @@
 //! - [`safety`]: the safety layer between commands and drivers (deadman, e-stop latch, clamps, rejection
 //!   of non-finite, out-of-range, stale and reordered commands, intervention counts).
 //! - [`collision`]: the collision monitor on the robot's own LiDAR (stop, slowdown and approach zones).
+//! - [`leash_guard`]: the protective stop on the measured leash (over-force, a person who let go).
 //! - [`tension`]: the leash motor's PI tension loop with feed-forward and anti-windup.
 //! - [`driver`]: the quadruped and leash drivers as traits: all the control loop knows of hardware.
 //! - [`control`]: the control loop, one tick from commands to drivers to outgoing messages.
@@ -12,6 +13,7 @@
 pub mod collision;
 pub mod control;
 pub mod driver;
+pub mod leash_guard;
 pub mod safety;
 #[cfg(feature = "sim")]
 pub mod sim;
@@ -32,6 +34,12 @@ pub struct Config {
     pub tension: tension::TensionGains,
     /// The collision monitor on the LiDAR.
     pub collision: collision::CollisionSettings,
+    /// The protective stop on the measured leash.
+    pub leash_guard: leash_guard::LeashGuardSettings,
+    /// A file that keeps a latched e-stop across restarts: written and fsynced when the e-stop engages,
+    /// removed when it is reset; a gateway that starts and finds it starts e-stopped. None: the latch
+    /// lives in memory only (and a restart forgets it).
+    pub estop_latch_file: Option<std::path::PathBuf>,
     /// The simulation backend (the only backend so far).
     pub sim: SimSettings,
 }
@@ -42,7 +50,9 @@ impl Config {
     pub fn validate(&self) -> Result<(), bvip_types::InvalidSetting> {
         self.limits.validate("gateway.limits")?;
         self.tension.validate("gateway.tension")?;
-        self.collision.validate("gateway.collision")
+        self.collision.validate("gateway.collision")?;
+        self.leash_guard
+            .validate("gateway.leash_guard", self.limits.max_tension_n)
     }
 }
 

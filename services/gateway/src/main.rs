@@ -60,14 +60,21 @@ async fn main() -> anyhow::Result<()> {
         .backend()
         .context("gateway: cannot start the simulation backend")?;
     let rates = Rates::default();
-    let control = ControlLoop::new(
-        backend,
-        settings.limits.clone(),
-        settings.tension,
-        settings.collision.clone(),
-        rates,
-        node.bus().keys().robot_id(),
-    );
+    let mut control = ControlLoop::new(backend, &settings, rates, node.bus().keys().robot_id());
+    let latch = settings.estop_latch_file.clone();
+    if let Some(path) = &latch
+        && path.exists()
+    {
+        tracing::warn!(file = %path.display(), "an e-stop latched before the restart holds: reset it to move");
+        control.command(
+            &Incoming::EStop(msgs::EStop {
+                engage: true,
+                reason: format!("latched before a restart ({})", path.display()),
+                ..Default::default()
+            }),
+            monotonic_ns(),
+        );
+    }
     let mut rt = Runtime::new(node);
     let outputs = Outputs {
         odom: rt.output(topics::ROBOT_ODOM).await?,
@@ -109,13 +116,17 @@ async fn main() -> anyhow::Result<()> {
         let stop = stop.clone();
         std::thread::Builder::new()
             .name("gateway-control".into())
-            .spawn(move || run_loop(control, rates, cmd_rx, out_tx, stop))
+            .spawn(move || run_loop(control, rates, cmd_rx, out_tx, stop, latch))
             .context("gateway: cannot start the control thread")?
     };
     tracing::info!(backend = "sim", person = %settings.sim.person, "control loop running at 500 Hz");
     let result = rt.run(outputs).await;
     stop.store(true, Ordering::Relaxed);
-    let _ = worker.join();
+    // The control thread brakes the robot to rest before it ends; a panic there has already stopped
+    // the drivers through the loop's drop guard.
+    if worker.join().is_err() {
+        tracing::error!("the control thread panicked; its drop guard stopped the drivers");
+    }
     result
 }
 
@@ -126,6 +137,7 @@ fn run_loop(
     commands: std::sync::mpsc::Receiver<(Incoming, u64)>,
     out: tokio::sync::mpsc::UnboundedSender<Outgoing>,
     stop: Arc<AtomicBool>,
+    latch: Option<std::path::PathBuf>,
 ) {
     let period = Duration::from_secs_f64(rates.tick_s);
     let mut next = Instant::now();
@@ -140,7 +152,13 @@ fn run_loop(
             next = now;
         }
         while let Ok((incoming, at)) = commands.try_recv() {
+            let was = control.estop_latched();
             control.command(&incoming, at);
+            if let Some(path) = &latch
+                && control.estop_latched() != was
+            {
+                persist_latch(path, control.estop_latched());
+            }
         }
         control.tick(monotonic_ns(), &mut messages);
         // Logged here, not by the publishing task: a bus blocked by a lost link must not delay them.
@@ -149,10 +167,56 @@ fn run_loop(
         }
         for m in messages.drain(..) {
             if out.send(m).is_err() {
+                // The publishing side is gone: the process is ending. Brake first.
+                brake_to_rest(&mut control, period);
                 return;
             }
         }
     }
+    brake_to_rest(&mut control, period);
+}
+
+/// Keeps the e-stop latch in `path` across restarts: the file exists exactly while it is latched,
+/// written through to the disk (file and folder fsynced) before the loop goes on.
+fn persist_latch(path: &std::path::Path, latched: bool) {
+    let result = (|| -> std::io::Result<()> {
+        if latched {
+            let mut f = std::fs::File::create(path)?;
+            std::io::Write::write_all(&mut f, b"e-stop latched; reset it with an e-stop reset\n")?;
+            f.sync_all()?;
+        } else if path.exists() {
+            std::fs::remove_file(path)?;
+        }
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::File::open(dir)?.sync_all()?;
+        }
+        Ok(())
+    })();
+    if let Err(e) = result {
+        tracing::error!(file = %path.display(), error = %e, latched, "cannot keep the e-stop latch on disk");
+    }
+}
+
+/// The longest a gateway that exits keeps braking, s: from the top speed at the e-stop's deceleration
+/// with room to spare.
+const SHUTDOWN_BRAKING_S: f64 = 3.0;
+
+/// Brakes the robot to rest before the gateway exits, ticking at the loop's period (the bus may be
+/// gone: nothing is published); the drop guard then leaves no motion and the hold tension.
+fn brake_to_rest(control: &mut ControlLoop<SimBackend>, period: Duration) {
+    control.begin_shutdown();
+    let started = Instant::now();
+    let mut messages = Vec::new();
+    while !control.at_rest() && started.elapsed().as_secs_f64() < SHUTDOWN_BRAKING_S {
+        control.tick(monotonic_ns(), &mut messages);
+        messages.clear();
+        std::thread::sleep(period);
+    }
+    tracing::info!(
+        braking_ms = started.elapsed().as_secs_f64() * 1e3,
+        at_rest = control.at_rest(),
+        "exiting: the robot braked to rest, the leash at its hold"
+    );
 }
 
 /// One log line per stage of a deadman stop (what the operator and the partition test read) and per
@@ -179,6 +243,11 @@ fn log_safety_event(event: &SafetyEvent) {
         SafetyEvent::FaultStop { failing_for_s } => tracing::error!(
             failing_for_ms = failing_for_s * 1e3,
             "fault stop: a driver or sensor kept failing; braking, latched until an e-stop reset"
+        ),
+        SafetyEvent::ProtectiveStop { alarm } => tracing::error!(
+            ?alarm,
+            "protective stop: the leash measured what no guide may do; braking, leash at its hold, \
+             latched until an e-stop reset"
         ),
         SafetyEvent::Collision {
             action,

@@ -257,13 +257,15 @@ pub struct SafetyLayer {
     output: Output,
     estop_latched: bool,
     fault_latched: bool,
+    protective_latched: bool,
+    shutting_down: bool,
     ever_commanded: bool,
     counts: [u64; REASONS],
     limits_hit: Vec<&'static str>,
 }
 
 /// One more than the highest intervention reason.
-const REASONS: usize = InterventionReason::ScanStale as usize + 1;
+const REASONS: usize = InterventionReason::LeashLetGo as usize + 1;
 
 fn count_index(reason: InterventionReason) -> usize {
     (reason as i32).clamp(0, REASONS as i32 - 1) as usize
@@ -288,6 +290,8 @@ impl SafetyLayer {
             output,
             estop_latched: false,
             fault_latched: false,
+            protective_latched: false,
+            shutting_down: false,
             ever_commanded: false,
             counts: [0; REASONS],
             limits_hit: Vec::new(),
@@ -409,6 +413,26 @@ impl SafetyLayer {
         self.fault_latched = true;
     }
 
+    /// Latches a protective stop for `reason` (the leash guard's: over-force, a let-go): the robot
+    /// brakes at the e-stop's deceleration and the leash holds, until an e-stop reset.
+    pub fn on_protective_stop(&mut self, reason: InterventionReason) {
+        if !self.protective_latched {
+            self.intervene(reason);
+        }
+        self.protective_latched = true;
+    }
+
+    /// The gateway is exiting: from now on the robot brakes to rest at the e-stop's deceleration and
+    /// the leash holds, whatever comes; nothing releases it.
+    pub fn on_shutdown(&mut self) {
+        self.shutting_down = true;
+    }
+
+    /// True while a protective stop is latched.
+    pub fn protective_latched(&self) -> bool {
+        self.protective_latched
+    }
+
     /// The limits it enforces.
     pub fn limits(&self) -> &Limits {
         &self.limits
@@ -419,7 +443,7 @@ impl SafetyLayer {
         self.fault_latched
     }
 
-    /// Engages (latched) or resets the e-stop; a reset also clears a latched fault stop.
+    /// Engages (latched) or resets the e-stop; a reset also clears a latched fault or protective stop.
     pub fn on_estop(&mut self, estop: &msgs::EStop) {
         if estop.engage {
             if !self.estop_latched {
@@ -429,6 +453,7 @@ impl SafetyLayer {
         } else if estop.reset {
             self.estop_latched = false;
             self.fault_latched = false;
+            self.protective_latched = false;
             // After a reset the robot waits for a fresh command; old ones are not resumed.
             self.velocity.accepted_at_ns = None;
             self.leash.accepted_at_ns = None;
@@ -457,7 +482,13 @@ impl SafetyLayer {
         };
         let prev = self.output;
         let fresh = self.velocity.fresh(now_ns);
-        let (mode, target, decel) = if self.estop_latched {
+        let (mode, target, decel) = if self.shutting_down {
+            (
+                GatewayMode::Shutdown,
+                Twist::default(),
+                Some(l.estop_decel_mps2),
+            )
+        } else if self.estop_latched {
             (
                 GatewayMode::Estop,
                 Twist::default(),
@@ -466,6 +497,12 @@ impl SafetyLayer {
         } else if self.fault_latched {
             (
                 GatewayMode::Fault,
+                Twist::default(),
+                Some(l.estop_decel_mps2),
+            )
+        } else if self.protective_latched {
+            (
+                GatewayMode::ProtectiveStop,
                 Twist::default(),
                 Some(l.estop_decel_mps2),
             )

@@ -133,6 +133,11 @@ impl SimBackend {
     pub fn world(&self) -> &World {
         &self.world
     }
+
+    /// The simulated world, to act on it (the person lets go, say).
+    pub fn world_mut(&mut self) -> &mut World {
+        &mut self.world
+    }
 }
 
 impl QuadrupedDriver for SimBackend {

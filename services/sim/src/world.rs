@@ -91,6 +91,8 @@ pub struct World {
     person_pedestrian_contact: ContactCounter,
     /// How far each pedestrian of the crowd has walked along their route, m.
     crowd_walked_m: Vec<f64>,
+    /// The person has let go of the leash: its end is free, and they no longer feel its pull.
+    let_go: bool,
     /// The crowd's clock, s: it starts when the robot first moves (the walk's start), so a scripted
     /// scene plays the same however long the guide took to set off.
     crowd_t_s: Option<f64>,
@@ -150,6 +152,7 @@ impl World {
             person_pedestrian_contact: ContactCounter::default(),
             crowd_walked_m,
             crowd_t_s: None,
+            let_go: false,
             collisions: Collisions::default(),
             last: None,
         })
@@ -225,6 +228,12 @@ impl World {
         self.person.as_ref()
     }
 
+    /// The person lets go of the leash (or falls and drops it): from now on its end is free, the motor
+    /// reels it in, and the person feels no pull.
+    pub fn let_go(&mut self) {
+        self.let_go = true;
+    }
+
     /// Applies a force (map frame, N) to the robot instead of the leash, as the paper's force device
     /// does when the RDM data are collected; `None` gives the robot back to the leash.
     pub fn set_external_force(&mut self, force_n: Option<(f64, f64)>) {
@@ -272,30 +281,30 @@ impl World {
         };
 
         // The leash: geometry, then the motor and the line.
-        let (mut direction, force_on_robot, force_on_person) =
-            match (&self.person, self.external_force_n) {
-                (_, Some(f)) => {
-                    let mag = f.0.hypot(f.1);
-                    self.leash.tension_n = mag;
-                    self.leash.slack = mag <= 0.0;
-                    let dir = if mag > 0.0 {
-                        (f.0 / mag, f.1 / mag, 0.0)
-                    } else {
-                        (0.0, 0.0, 0.0)
-                    };
-                    (dir, f, (0.0, 0.0))
-                }
-                (Some(person), None) => {
-                    let (e, distance) = self.line_to(person);
-                    self.leash.step(&p.leash, dt, drive, length_m, distance);
-                    let t = self.leash.tension_n;
-                    (e, (t * e.0, t * e.1), (-t * e.0, -t * e.1))
-                }
-                (None, None) => {
-                    self.leash.step(&p.leash, dt, drive, length_m, 0.0);
-                    ((0.0, 0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
-                }
-            };
+        let held = self.person.as_ref().filter(|_| !self.let_go);
+        let (mut direction, force_on_robot, force_on_person) = match (held, self.external_force_n) {
+            (_, Some(f)) => {
+                let mag = f.0.hypot(f.1);
+                self.leash.tension_n = mag;
+                self.leash.slack = mag <= 0.0;
+                let dir = if mag > 0.0 {
+                    (f.0 / mag, f.1 / mag, 0.0)
+                } else {
+                    (0.0, 0.0, 0.0)
+                };
+                (dir, f, (0.0, 0.0))
+            }
+            (Some(person), None) => {
+                let (e, distance) = self.line_to(person);
+                self.leash.step(&p.leash, dt, drive, length_m, distance);
+                let t = self.leash.tension_n;
+                (e, (t * e.0, t * e.1), (-t * e.0, -t * e.1))
+            }
+            (None, None) => {
+                self.leash.step(&p.leash, dt, drive, length_m, 0.0);
+                ((0.0, 0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
+            }
+        };
         if !direction.0.is_finite() {
             direction = (0.0, 0.0, 0.0);
         }
@@ -341,7 +350,7 @@ impl World {
         // was at the start of the step (explicit Euler); read there, the leash would be one step older than
         // the robot's pose it is combined with. Paying out here is what the next step would do first, so
         // the motion is the same either way.
-        if let (Some(person), None) = (&self.person, self.external_force_n) {
+        if let (Some(person), None, false) = (&self.person, self.external_force_n, self.let_go) {
             let (e, distance) = self.line_to(person);
             self.leash.pay_out(&p.leash, length_m, distance);
             if e.0.is_finite() && e.1.is_finite() && e.2.is_finite() {

@@ -264,6 +264,8 @@ pub struct Row {
     pub monitor_stops: u64,
     /// Times it began to slow the robot.
     pub monitor_slowdowns: u64,
+    /// Protective stops of the gateway's leash guard.
+    pub leash_stops: u64,
     /// MPC fallback periods.
     pub fallbacks: u64,
     /// MPC stop periods.
@@ -347,6 +349,7 @@ pub fn run_one(planned: &Planned, models_dir: &Path) -> Walked {
                 interventions: s.interventions,
                 monitor_stops: s.monitor_stops,
                 monitor_slowdowns: s.monitor_slowdowns,
+                leash_stops: s.leash_stops,
                 fallbacks: s.fallbacks,
                 mpc_stops: s.mpc_stops,
                 mpc_period_p50_ms: s.mpc_solve_p50_ms,
@@ -778,6 +781,7 @@ pub(crate) fn test_row(condition: Condition, pace: f64, std: f64) -> Row {
         interventions: 0,
         monitor_stops: 0,
         monitor_slowdowns: 0,
+        leash_stops: 0,
         fallbacks: 0,
         mpc_stops: 0,
         mpc_period_p50_ms: Some(3.0),

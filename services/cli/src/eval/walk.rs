@@ -295,14 +295,7 @@ pub fn run(spec: &WalkSpec) -> Result<WalkResult, WalkError> {
     };
     let backend = sim.backend_with(spec.person.clone(), spec.map.clone())?;
     let gateway_config = bvip_gateway::Config::default();
-    let mut gateway = ControlLoop::new(
-        backend,
-        gateway_config.limits,
-        gateway_config.tension,
-        gateway_config.collision,
-        rates,
-        ROBOT_ID,
-    );
+    let mut gateway = ControlLoop::new(backend, &gateway_config, rates, ROBOT_ID);
 
     let mapping_config = bvip_mapping::Config::default();
     let layers = Arc::new(MapLayers::new(
