@@ -1,7 +1,7 @@
 //! The gateway as a process with its simulation backend: a command publisher in another process is
 //! killed mid-run, and the gateway's own status shows the controlled stop; SIGTERM brakes the robot to
-//! rest before the gateway exits, and an e-stop latched before a restart holds after it (simulated
-//! robot).
+//! rest before the gateway exits, and an e-stop latched before the gateway was killed (SIGKILL) holds
+//! after its restart (simulated robot).
 
 use std::io::Read;
 use std::process::{Command, Stdio};
@@ -318,7 +318,7 @@ fn status_in(status: &Proc, mode: &str, timeout: Duration) -> Option<serde_json:
 }
 
 #[test]
-fn sigterm_brakes_the_robot_to_rest_and_an_estop_survives_a_restart() {
+fn sigterm_brakes_the_robot_to_rest_and_an_estop_survives_a_killed_gateway() {
     let (_router, endpoint) = router();
     let dir = scratch("gateway-latch");
     let latch = dir.join("estop-latched");
@@ -352,7 +352,8 @@ fn sigterm_brakes_the_robot_to_rest_and_an_estop_survives_a_restart() {
     eprintln!("on SIGTERM: {line}");
     assert!(line.contains("at_rest=true"), "{line}");
 
-    // An e-stop, then a restart: the latch holds while commands keep coming, until a reset.
+    // An e-stop, then a crash and a restart: the latch holds while commands keep coming, until a
+    // reset.
     let gateway = gateway_logged(&endpoint, &config);
     assert!(
         status_in(&status, "GATEWAY_MODE_ACTIVE", Duration::from_secs(40)).is_some(),
@@ -377,7 +378,10 @@ fn sigterm_brakes_the_robot_to_rest_and_an_estop_survives_a_restart() {
         );
         std::thread::sleep(Duration::from_millis(20));
     }
-    terminate_logged(gateway);
+    // Killed outright (a crash: no braking, no clean exit), then restarted.
+    let mut gateway = gateway;
+    gateway.kill().unwrap();
+    gateway.wait().unwrap();
     let gateway = gateway_logged(&endpoint, &config);
     let held = status_in(&status, "GATEWAY_MODE_ESTOP", Duration::from_secs(40));
     assert!(held.is_some(), "the restarted gateway forgot the e-stop");
