@@ -76,21 +76,16 @@ impl CollisionSettings {
     /// Refuses zones the monitor cannot use, naming the key under `table` (`gateway.collision`).
     pub fn validate(&self, table: &str) -> Result<(), InvalidSetting> {
         let key = |name: &str| format!("{table}.{name}");
-        for (name, v) in [
-            ("footprint_radius_m", self.footprint_radius_m),
-            ("slowdown_speed_mps", self.slowdown_speed_mps),
-            ("time_before_collision_s", self.time_before_collision_s),
-            ("simulation_step_s", self.simulation_step_s),
-            ("scan_timeout_s", self.scan_timeout_s),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(InvalidSetting::new(
-                    key(name),
-                    v,
-                    "must be a positive finite number",
-                ));
-            }
-        }
+        InvalidSetting::require_positive(
+            table,
+            &[
+                ("footprint_radius_m", self.footprint_radius_m),
+                ("slowdown_speed_mps", self.slowdown_speed_mps),
+                ("time_before_collision_s", self.time_before_collision_s),
+                ("simulation_step_s", self.simulation_step_s),
+                ("scan_timeout_s", self.scan_timeout_s),
+            ],
+        )?;
         for (name, v) in [
             ("guided_person_radius_m", self.guided_person_radius_m),
             ("leash_attach_x_m", self.leash_attach_x_m.abs()),

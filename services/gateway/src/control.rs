@@ -519,15 +519,33 @@ mod tests {
         })
     }
 
-    /// The simulation with a leash sensor that fails on the ticks `failing` says.
-    struct Flaky {
+    /// The simulation behind drivers a test rigs: a leash sensor that fails on the ticks `failing`
+    /// says, a LiDAR silent from tick `silent_from`, and the last velocity (vx) and motor current the
+    /// drivers were given, in `last`.
+    struct Rigged {
         sim: SimBackend,
         tick: u64,
         failing: fn(u64) -> bool,
+        silent_from: u64,
+        last: std::rc::Rc<std::cell::Cell<(f64, f64)>>,
     }
 
-    impl crate::driver::QuadrupedDriver for Flaky {
+    impl Rigged {
+        /// The simulation, nothing rigged.
+        fn new() -> Self {
+            Self {
+                sim: sim_backend(),
+                tick: 0,
+                failing: |_| false,
+                silent_from: u64::MAX,
+                last: Default::default(),
+            }
+        }
+    }
+
+    impl crate::driver::QuadrupedDriver for Rigged {
         fn send_velocity(&mut self, twist: crate::driver::Twist) -> Result<(), DriverError> {
+            self.last.set((twist.vx, self.last.get().1));
             self.sim.send_velocity(twist)
         }
         fn read_odometry(&mut self) -> Result<crate::driver::Odometry, DriverError> {
@@ -535,14 +553,16 @@ mod tests {
         }
     }
 
-    impl crate::driver::LidarDriver for Flaky {
+    impl crate::driver::LidarDriver for Rigged {
         fn read_scan(&mut self) -> Result<Option<crate::driver::Scan>, DriverError> {
-            self.sim.read_scan()
+            let scan = self.sim.read_scan()?;
+            Ok(scan.filter(|_| self.tick < self.silent_from))
         }
     }
 
-    impl crate::driver::LeashDriver for Flaky {
+    impl crate::driver::LeashDriver for Rigged {
         fn set_current(&mut self, current_a: f64, max_length_m: f64) -> Result<(), DriverError> {
+            self.last.set((self.last.get().0, current_a));
             self.sim.set_current(current_a, max_length_m)
         }
         fn read(&mut self) -> Result<crate::driver::LeashReading, DriverError> {
@@ -556,9 +576,9 @@ mod tests {
         }
     }
 
-    impl Backend for Flaky {
+    impl Backend for Rigged {
         fn name(&self) -> &'static str {
-            "flaky"
+            "rigged"
         }
         fn advance(&mut self) -> Result<(), DriverError> {
             self.tick += 1;
@@ -568,12 +588,10 @@ mod tests {
 
     #[test]
     fn a_lasting_sensor_fault_latches_a_braking_stop_until_reset() {
-        let sim = sim_backend();
         // The leash sensor misses 10 ticks at 1 s (20 ms: not a fault), then fails for good at 2 s.
-        let backend = Flaky {
-            sim,
-            tick: 0,
+        let backend = Rigged {
             failing: |t| (500..510).contains(&t) || t >= 1000,
+            ..Rigged::new()
         };
         let limits = Limits::default();
         let mut control =
@@ -583,7 +601,7 @@ mod tests {
         let mut modes = Vec::new();
         type Seen = Vec<(u64, i32, f64, f64)>;
         let mut run =
-            |control: &mut ControlLoop<Flaky>, ticks: std::ops::Range<u64>, modes: &mut Seen| {
+            |control: &mut ControlLoop<Rigged>, ticks: std::ops::Range<u64>, modes: &mut Seen| {
                 for tick in ticks {
                     let now = 1_000 * MS + tick * 2 * MS;
                     if tick % 10 == 0 {
@@ -888,50 +906,8 @@ mod tests {
         assert_eq!(control.last_mode, GatewayMode::Shutdown);
 
         // However the loop ends, the drivers are left with no motion and the hold current.
-        struct Recorder {
-            sim: SimBackend,
-            last: std::rc::Rc<std::cell::Cell<(f64, f64)>>,
-        }
-        impl crate::driver::QuadrupedDriver for Recorder {
-            fn send_velocity(&mut self, twist: crate::driver::Twist) -> Result<(), DriverError> {
-                self.last.set((twist.vx, self.last.get().1));
-                self.sim.send_velocity(twist)
-            }
-            fn read_odometry(&mut self) -> Result<crate::driver::Odometry, DriverError> {
-                self.sim.read_odometry()
-            }
-        }
-        impl crate::driver::LeashDriver for Recorder {
-            fn set_current(
-                &mut self,
-                current_a: f64,
-                max_length_m: f64,
-            ) -> Result<(), DriverError> {
-                self.last.set((self.last.get().0, current_a));
-                self.sim.set_current(current_a, max_length_m)
-            }
-            fn read(&mut self) -> Result<crate::driver::LeashReading, DriverError> {
-                self.sim.read()
-            }
-        }
-        impl crate::driver::LidarDriver for Recorder {
-            fn read_scan(&mut self) -> Result<Option<crate::driver::Scan>, DriverError> {
-                self.sim.read_scan()
-            }
-        }
-        impl Backend for Recorder {
-            fn name(&self) -> &'static str {
-                "recorder"
-            }
-            fn advance(&mut self) -> Result<(), DriverError> {
-                self.sim.advance()
-            }
-        }
-        let last = std::rc::Rc::new(std::cell::Cell::new((0.0, 0.0)));
-        let backend = Recorder {
-            sim: sim_backend(),
-            last: last.clone(),
-        };
+        let backend = Rigged::new();
+        let last = backend.last.clone();
         let config = crate::Config::default();
         let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
             let mut control = ControlLoop::new(backend, &config, Rates::default(), "t");
@@ -954,54 +930,11 @@ mod tests {
         assert!((current_a - hold_a).abs() < 1e-12, "{current_a} A");
     }
 
-    /// The simulation with a LiDAR that falls silent from tick `silent_from`.
-    struct Blind {
-        sim: SimBackend,
-        tick: u64,
-        silent_from: u64,
-    }
-
-    impl crate::driver::QuadrupedDriver for Blind {
-        fn send_velocity(&mut self, twist: crate::driver::Twist) -> Result<(), DriverError> {
-            self.sim.send_velocity(twist)
-        }
-        fn read_odometry(&mut self) -> Result<crate::driver::Odometry, DriverError> {
-            self.sim.read_odometry()
-        }
-    }
-
-    impl crate::driver::LeashDriver for Blind {
-        fn set_current(&mut self, current_a: f64, max_length_m: f64) -> Result<(), DriverError> {
-            self.sim.set_current(current_a, max_length_m)
-        }
-        fn read(&mut self) -> Result<crate::driver::LeashReading, DriverError> {
-            self.sim.read()
-        }
-    }
-
-    impl crate::driver::LidarDriver for Blind {
-        fn read_scan(&mut self) -> Result<Option<crate::driver::Scan>, DriverError> {
-            let scan = self.sim.read_scan()?;
-            Ok(scan.filter(|_| self.tick < self.silent_from))
-        }
-    }
-
-    impl Backend for Blind {
-        fn name(&self) -> &'static str {
-            "blind"
-        }
-        fn advance(&mut self) -> Result<(), DriverError> {
-            self.tick += 1;
-            self.sim.advance()
-        }
-    }
-
     #[test]
     fn a_silent_lidar_stops_the_robot() {
-        let backend = Blind {
-            sim: sim_backend(),
-            tick: 0,
+        let backend = Rigged {
             silent_from: 1000,
+            ..Rigged::new()
         };
         let mut control =
             ControlLoop::new(backend, &crate::Config::default(), Rates::default(), "t");

@@ -58,21 +58,16 @@ impl LeashGuardSettings {
     /// (`gateway.leash_guard`); `max_tension_n` is the safety layer's F_max.
     pub fn validate(&self, table: &str, max_tension_n: f64) -> Result<(), InvalidSetting> {
         let key = |name: &str| format!("{table}.{name}");
-        for (name, v) in [
-            ("over_force_s", self.over_force_s),
-            ("let_go_pull_n", self.let_go_pull_n),
-            ("let_go_tension_n", self.let_go_tension_n),
-            ("let_go_s", self.let_go_s),
-            ("let_go_min_length_m", self.let_go_min_length_m),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(InvalidSetting::new(
-                    key(name),
-                    v,
-                    "must be a positive finite number",
-                ));
-            }
-        }
+        InvalidSetting::require_positive(
+            table,
+            &[
+                ("over_force_s", self.over_force_s),
+                ("let_go_pull_n", self.let_go_pull_n),
+                ("let_go_tension_n", self.let_go_tension_n),
+                ("let_go_s", self.let_go_s),
+                ("let_go_min_length_m", self.let_go_min_length_m),
+            ],
+        )?;
         if !(self.over_force_n.is_finite() && self.over_force_n > max_tension_n) {
             return Err(InvalidSetting::new(
                 key("over_force_n"),

@@ -108,15 +108,7 @@ impl Limits {
             ("max_extra_delay_s", self.max_extra_delay_s),
             ("fault_timeout_s", self.fault_timeout_s),
         ];
-        for (name, v) in positive {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(InvalidSetting::new(
-                    key(name),
-                    v,
-                    "must be a positive finite number",
-                ));
-            }
-        }
+        InvalidSetting::require_positive(table, &positive)?;
         if !(self.reject_factor.is_finite() && self.reject_factor >= 1.0) {
             return Err(InvalidSetting::new(
                 key("reject_factor"),

@@ -233,6 +233,19 @@ pub struct InvalidSetting {
 }
 
 impl InvalidSetting {
+    /// Refuses the first of `values` (name, value) under `table` that is not a positive finite
+    /// number.
+    pub fn require_positive(table: &str, values: &[(&str, f64)]) -> Result<(), InvalidSetting> {
+        match values.iter().find(|(_, v)| !(v.is_finite() && *v > 0.0)) {
+            Some((name, v)) => Err(Self::new(
+                format!("{table}.{name}"),
+                v,
+                "must be a positive finite number",
+            )),
+            None => Ok(()),
+        }
+    }
+
     /// `key` = `value`, refused: it `expected`.
     pub fn new(
         key: impl Into<String>,
