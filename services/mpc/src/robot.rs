@@ -134,15 +134,7 @@ pub fn unwrap_from(yaw_now: f64, headings: &[f64]) -> Vec<f64> {
         .collect()
 }
 
-/// The angle in (−π, π].
-pub fn wrap(a: f64) -> f64 {
-    let w = (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
-    if w <= -std::f64::consts::PI {
-        w + std::f64::consts::TAU
-    } else {
-        w
-    }
-}
+pub use bvip_types::wrap_angle as wrap;
 
 /// The rows index axes: poses as (x, y, ψ) and commands as (vx, vy, wz).
 struct Linearised {

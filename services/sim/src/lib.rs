@@ -61,15 +61,7 @@ pub fn person_start(robot: Pose, leash: &LeashParams) -> (f64, f64) {
     robot.transform(leash.attach_x_m - PERSON_START_BEHIND_ATTACHMENT_M, 0.0)
 }
 
-/// `angle` wrapped into (-π, π].
-pub fn wrap_angle(angle: f64) -> f64 {
-    let a = (angle + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
-    if a <= -std::f64::consts::PI {
-        a + std::f64::consts::TAU
-    } else {
-        a
-    }
-}
+pub use bvip_types::wrap_angle;
 
 /// `next`, moved from `current` by at most `max_step`.
 pub fn rate_limit(current: f64, next: f64, max_step: f64) -> f64 {

@@ -13,6 +13,13 @@ pub type Point2 = nalgebra::Point2<f64>;
 /// holds it).
 pub type Vector2 = nalgebra::Vector2<f64>;
 
+/// `angle`, rad, wrapped into (-π, π].
+pub fn wrap_angle(angle: f64) -> f64 {
+    use std::f64::consts::{PI, TAU};
+    let a = (angle + PI).rem_euclid(TAU) - PI;
+    if a <= -PI { a + TAU } else { a }
+}
+
 /// A planar pose: position, m, and heading, rad (map frame unless said otherwise).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Pose {
