@@ -40,3 +40,7 @@ services:
   gateway:
     extends: { file: deploy/robot/docker-compose.yml, service: gateway }
     <<: *after-router
+
+# The gateway's state (its e-stop latch), declared with it in deploy/robot/.
+volumes:
+  gateway-state:

@@ -56,6 +56,8 @@ fn the_robot_stops_safely_when_its_commander_dies() {
             "50",
             "--count",
             "100000",
+            "--commander",
+            "open-loop",
             "--connect",
             &endpoint,
         ],
@@ -70,6 +72,8 @@ fn the_robot_stops_safely_when_its_commander_dies() {
             "50",
             "--count",
             "100000",
+            "--commander",
+            "open-loop",
             "--connect",
             &endpoint,
         ],
@@ -304,6 +308,22 @@ fn terminate_logged(mut child: std::process::Child) -> String {
     log
 }
 
+/// How often the gateway status `s` counts intervention `reason`.
+fn count(s: &serde_json::Value, reason: &str) -> u64 {
+    s["interventions"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .find(|c| c["reason"] == reason)
+        .and_then(|c| {
+            c["count"]
+                .as_str()
+                .and_then(|n| n.parse().ok())
+                .or(c["count"].as_u64())
+        })
+        .unwrap_or(0)
+}
+
 /// The next gateway status in mode `mode` on `status`, within `timeout`.
 fn status_in(status: &Proc, mode: &str, timeout: Duration) -> Option<serde_json::Value> {
     let deadline = Instant::now() + timeout;
@@ -359,12 +379,23 @@ fn sigterm_brakes_the_robot_to_rest_and_an_estop_survives_a_killed_gateway() {
         status_in(&status, "GATEWAY_MODE_ACTIVE", Duration::from_secs(40)).is_some(),
         "the restarted gateway never followed the commands"
     );
-    let _estop = publish(
-        &endpoint,
-        "cmd/estop",
-        r#"{"engage": true, "reason": "test"}"#,
-        3,
-        10,
+    // `bvip estop` holds the stop for a second and returns once the gateway reported it.
+    let engaged = Command::new(bin("bvip"))
+        .args([
+            "estop",
+            "--for",
+            "1",
+            "--reason",
+            "test",
+            "--connect",
+            &endpoint,
+        ])
+        .output()
+        .expect("bvip estop runs");
+    assert!(
+        engaged.status.success(),
+        "bvip estop: {}",
+        String::from_utf8_lossy(&engaged.stderr)
     );
     assert!(
         status_in(&status, "GATEWAY_MODE_ESTOP", Duration::from_secs(20)).is_some(),
@@ -392,11 +423,107 @@ fn sigterm_brakes_the_robot_to_rest_and_an_estop_survives_a_killed_gateway() {
         let s: serde_json::Value = serde_json::from_str(&line).unwrap();
         assert_eq!(s["mode"], "GATEWAY_MODE_ESTOP", "{s}");
     }
-    let _reset = publish(&endpoint, "cmd/estop", r#"{"reset": true}"#, 3, 10);
+    // A reset that saw no status of now releases nothing; `bvip estop --reset` quotes one and does.
+    let _blind = publish(&endpoint, "cmd/estop", r#"{"reset": true}"#, 3, 10);
+    let deadline = Instant::now() + Duration::from_secs(15);
+    loop {
+        let line = status.line(Duration::from_secs(5)).expect("status");
+        let s: serde_json::Value = serde_json::from_str(&line).unwrap();
+        assert_eq!(
+            s["mode"], "GATEWAY_MODE_ESTOP",
+            "a blind reset released: {s}"
+        );
+        if count(&s, "INTERVENTION_REASON_RESET_REFUSED") == 3 {
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the blind resets were not refused: {s}"
+        );
+    }
+    let reset = Command::new(bin("bvip"))
+        .args(["estop", "--reset", "--connect", &endpoint])
+        .output()
+        .expect("bvip estop --reset runs");
+    assert!(
+        reset.status.success(),
+        "bvip estop --reset: {}",
+        String::from_utf8_lossy(&reset.stderr)
+    );
     assert!(
         status_in(&status, "GATEWAY_MODE_ACTIVE", Duration::from_secs(20)).is_some(),
         "the reset did not release it"
     );
     assert!(!latch.exists(), "the reset left the latch file");
     terminate_logged(gateway);
+}
+
+#[test]
+fn a_second_commander_is_refused_until_the_first_falls_silent() {
+    let (_router, endpoint) = router();
+    let status = echo(&endpoint, "status/gateway", 100_000, 120);
+    let _gateway = Proc::start("bvip-gateway", &["--connect", &endpoint]);
+    let commander = |name: &str, vx: f64| {
+        Proc::start(
+            "bvip",
+            &[
+                "pub",
+                "cmd/velocity",
+                &format!(r#"{{"twist": {{"vx": {vx}}}}}"#),
+                "--rate",
+                "50",
+                "--count",
+                "100000",
+                "--commander",
+                name,
+                "--connect",
+                &endpoint,
+            ],
+        )
+    };
+    let mut first = commander("first", 0.3);
+    let parse = |line: String| serde_json::from_str::<serde_json::Value>(&line).expect("JSON");
+    let deadline = Instant::now() + Duration::from_secs(40);
+    loop {
+        let s = parse(status.line(Duration::from_secs(30)).expect("status"));
+        if s["commander_id"] == "first" && s["applied_twist"]["vx"].as_f64() == Some(0.3) {
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the first commander never drove: {s}"
+        );
+    }
+    // A second commander backing up: refused and counted; the robot follows the first only.
+    let _second = commander("second", -0.3);
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        let s = parse(status.line(Duration::from_secs(5)).expect("status"));
+        assert_eq!(s["commander_id"], "first", "{s}");
+        assert!(
+            s["applied_twist"]["vx"].as_f64().unwrap_or(0.0) >= 0.0,
+            "the second commander's command reached the robot: {s}"
+        );
+        if count(&s, "INTERVENTION_REASON_OTHER_COMMANDER_REJECTED") >= 50 {
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the second commander was not refused: {s}"
+        );
+    }
+    // The first falls silent: the deadman stops the robot, and once the lock has timed out the
+    // second commander drives.
+    first.kill();
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        let s = parse(status.line(Duration::from_secs(5)).expect("status"));
+        if s["commander_id"] == "second" && s["applied_twist"]["vx"].as_f64().unwrap_or(0.0) < 0.0 {
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the second commander never took over: {s}"
+        );
+    }
 }

@@ -23,6 +23,8 @@ stage=deploy/docker/rootfs
 rm -rf "$stage"
 install -d "$stage/usr/local/bin" "$stage/opt/bvip/onnx" "$stage/opt/bvip/deploy" "$stage/etc"
 install -d -m 1777 "$stage/tmp"
+# The gateway's state (its e-stop latch), a volume in deploy/robot/: writable by the image's user.
+install -d -m 1777 "$stage/var/lib/bvip"
 for b in "${bins[@]}"; do
   install -m 0755 "$release/$b" "$stage/usr/local/bin/$b"
 done

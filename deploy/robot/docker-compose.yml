@@ -20,6 +20,8 @@ services:
     restart: unless-stopped
     volumes:
       - ..:/opt/bvip/deploy:ro
+      # The e-stop latch outlives the container: a gateway restarted after a crash starts e-stopped.
+      - gateway-state:/var/lib/bvip
     # The default scenario: the project's hall, volunteer v05, the robot's start from sim.env.
     env_file: sim.env
     environment:
@@ -30,6 +32,7 @@ services:
       BVIP_BUS__CONNECT: '["tcp/${BVIP_LAPTOP:-router}:7447"]'
       BVIP_GATEWAY__SIM__MAP: /opt/bvip/deploy/maps/hall.yaml
       BVIP_GATEWAY__SIM__PERSON: ${BVIP_PERSON:-v05}
+      BVIP_GATEWAY__ESTOP_LATCH_FILE: /var/lib/bvip/estop-latched
     # Both halves on one dev machine as two projects: BVIP_LAPTOP=host.docker.internal reaches the laptop
     # half's router through the port it publishes on the host.
     extra_hosts:
@@ -41,3 +44,6 @@ services:
       retries: 12
       start_period: 5s
       test: ["CMD", "bvip", "alive", "gateway"]
+
+volumes:
+  gateway-state:

@@ -16,6 +16,8 @@ PATH="$PATH:${CARGO_TARGET_DIR:-$(dirname "$deploy")/target}/release"
 export BVIP_CONFIG="${BVIP_CONFIG:-$deploy/bvip.toml}"
 export BVIP_GATEWAY__SIM__MAP="${BVIP_GATEWAY__SIM__MAP:-$deploy/maps/hall.yaml}"
 export BVIP_GATEWAY__SIM__PERSON="${BVIP_PERSON:-v05}"
+# The e-stop latch outlives the process: a gateway restarted after a crash starts e-stopped.
+export BVIP_GATEWAY__ESTOP_LATCH_FILE="${BVIP_GATEWAY__ESTOP_LATCH_FILE:-${XDG_STATE_HOME:-$HOME/.local/state}/bvip/estop-latched}"
 set -a
 # shellcheck source=/dev/null
 . "$here/sim.env"

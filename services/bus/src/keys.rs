@@ -21,6 +21,9 @@ pub enum TopicQos {
     Control,
     /// Large or rare (maps, paths): ordinary priority, the publisher waits rather than drop under congestion.
     Bulk,
+    /// The e-stop: Zenoh's real-time priority, ahead of every other sample, and never dropped under
+    /// congestion (the publisher waits instead).
+    Safety,
 }
 
 /// Which host's identity may publish a topic (or answer a service) when the router enforces access
@@ -72,6 +75,14 @@ impl<M> Topic<M> {
     pub const fn from_robot(self) -> Self {
         Self {
             side: Side::Robot,
+            ..self
+        }
+    }
+
+    /// The same topic in the safety class.
+    pub const fn safety(self) -> Self {
+        Self {
+            qos: TopicQos::Safety,
             ..self
         }
     }
@@ -137,6 +148,7 @@ macro_rules! catalog {
                 $( CatalogEntry {
                     name: topics::$tconst.name,
                     kind: EntryKind::Topic { per_instance: topics::$tconst.per_instance },
+                    qos: topics::$tconst.qos,
                     side: topics::$tconst.side,
                     message: <$tty as prost::Name>::full_name(),
                     reply: None,
@@ -144,6 +156,7 @@ macro_rules! catalog {
                 $( CatalogEntry {
                     name: $sname,
                     kind: EntryKind::Service,
+                    qos: TopicQos::Control,
                     side: Side::Laptop,
                     message: <$req as prost::Name>::full_name(),
                     reply: Some(<$rep as prost::Name>::full_name()),
@@ -184,7 +197,7 @@ catalog! {
         /// Leash tension and length commands to the gateway.
         LEASH_COMMAND: msgs::LeashCommand = Topic::new("cmd/leash");
         /// Emergency stop and its reset.
-        ESTOP: msgs::EStop = Topic::new("cmd/estop");
+        ESTOP: msgs::EStop = Topic::new("cmd/estop").safety();
         /// The gateway's status, at 10 Hz.
         GATEWAY_STATUS: msgs::GatewayStatus = Topic::new("status/gateway").from_robot();
         /// What the MPC did in each control period.
@@ -229,6 +242,8 @@ pub struct CatalogEntry {
     pub name: &'static str,
     /// Topic or service.
     pub kind: EntryKind,
+    /// How its samples are sent (a service's: the control class).
+    pub qos: TopicQos,
     /// Who may publish it (answer it, for a service).
     pub side: Side,
     /// Full name of the message (the request, for a service).

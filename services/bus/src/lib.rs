@@ -157,11 +157,14 @@ impl Bus {
             .await
     }
 
-    async fn publisher_on<M: BusMessage>(
+    /// A Zenoh publisher on `key` with `encoding`, sent as `qos` says (for tools that publish
+    /// messages they know only by name, as `bvip pub`).
+    pub async fn raw_publisher(
         &self,
         key: String,
+        encoding: Encoding,
         qos: TopicQos,
-    ) -> Result<Publisher<M>, BusError> {
+    ) -> Result<zenoh::pubsub::Publisher<'static>, BusError> {
         let (priority, congestion, express) = match qos {
             TopicQos::Control => (
                 Priority::InteractiveHigh,
@@ -169,16 +172,26 @@ impl Bus {
                 self.express,
             ),
             TopicQos::Bulk => (Priority::Data, CongestionControl::Block, false),
+            TopicQos::Safety => (Priority::RealTime, CongestionControl::Block, true),
         };
-        let inner = self
-            .session
+        self.session
             .declare_publisher(key.clone())
-            .encoding(encoding_for::<M>())
+            .encoding(encoding)
             .priority(priority)
             .congestion_control(congestion)
             .express(express)
             .await
-            .map_err(zenoh_err("declare a publisher on", &key))?;
+            .map_err(zenoh_err("declare a publisher on", &key))
+    }
+
+    async fn publisher_on<M: BusMessage>(
+        &self,
+        key: String,
+        qos: TopicQos,
+    ) -> Result<Publisher<M>, BusError> {
+        let inner = self
+            .raw_publisher(key.clone(), encoding_for::<M>(), qos)
+            .await?;
         Ok(Publisher {
             inner,
             key,

@@ -16,6 +16,7 @@
 mod call;
 mod config;
 mod echo;
+mod estop;
 mod evaluate;
 mod fleet;
 mod guide;
@@ -55,6 +56,8 @@ enum Command {
     Echo(echo::EchoArgs),
     /// Publish a message given as JSON.
     Pub(publish::PubArgs),
+    /// Engage the e-stop and hold it (republished while this runs), or release it with `--reset`.
+    Estop(estop::EstopArgs),
     /// Query a service (e.g. srv/map) with a JSON request and print the reply as JSON.
     Call(call::CallArgs),
     /// Plan a path on a map file (`--map --from --to`, JSON out), or run MovingAI benchmarks (`scen`).
@@ -118,6 +121,7 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Topics(args) => topics::run(args, &config.bus).await,
         Command::Echo(args) => echo::run(args, &config.bus).await,
         Command::Pub(args) => publish::run(args, &config.bus).await,
+        Command::Estop(args) => estop::run(args, &config.bus).await,
         Command::Call(args) => call::run(args, &config.bus).await,
         Command::Up(args) => up::run(args, &cli.node, &config.bus).await,
         Command::Guide(args) => guide::run(args, &config.bus).await,

@@ -27,6 +27,10 @@ pub struct PubArgs {
     /// Seconds to wait for a subscriber before the first message (0: publish at once).
     #[arg(long, default_value_t = 2.0, value_name = "SECONDS")]
     pub wait: f64,
+    /// The sender named in the filled-in header: on a command, the commander the gateway follows (one
+    /// at a time). Default: `bvip-pub/<this session's Zenoh id>`, a commander of its own.
+    #[arg(long, value_name = "ID")]
+    pub commander: Option<String>,
 }
 
 /// Publishes and exits.
@@ -45,16 +49,30 @@ pub async fn run(args: PubArgs, config: &BusConfig) -> anyhow::Result<()> {
             .message_type("", bus.keys().relative(&key))
             .with_context(|| format!("no known message type for `{key}`: pass --type"))?,
     };
-    let mut stamper = HeaderStamper::new(bus.keys().robot_id(), "");
+    let sender = args
+        .commander
+        .clone()
+        .unwrap_or_else(|| format!("bvip-pub/{}", bus.session().zid()));
+    let mut stamper = HeaderStamper::new(bus.keys().robot_id(), "").with_sender(sender);
     // Check the JSON once before touching the bus, so a typo fails fast.
     codec.from_json(&message_type, &args.json, None)?;
 
+    // Sent as the system sends the topic: the e-stop at the real-time priority, never dropped.
+    let qos = bus
+        .keys()
+        .relative(&key)
+        .and_then(|relative| {
+            bvip_bus::CatalogEntry::find(&bvip_bus::catalog(), relative).map(|e| e.qos)
+        })
+        .unwrap_or(bvip_bus::TopicQos::Control);
     let publisher = bus
-        .session()
-        .declare_publisher(key.clone())
-        .encoding(Encoding::APPLICATION_PROTOBUF.with_schema(message_type.clone()))
+        .raw_publisher(
+            key.clone(),
+            Encoding::APPLICATION_PROTOBUF.with_schema(message_type.clone()),
+            qos,
+        )
         .await
-        .map_err(|e| anyhow::anyhow!("cannot publish on `{key}`: {e}"))?;
+        .with_context(|| format!("cannot publish on `{key}`"))?;
     wait_for_subscriber(&publisher, Duration::from_secs_f64(args.wait.max(0.0))).await;
 
     let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / args.rate));

@@ -45,6 +45,9 @@ pub struct Summary {
     pub monitor_slowdowns: u64,
     /// Protective stops of the gateway's leash guard (over-force, a person who let go).
     pub leash_stops: u64,
+    /// Fault stops of the gateway: a lasting driver or sensor fault, an odometry jump, a stop the
+    /// robot did not make.
+    pub fault_stops: u64,
     /// The simulated person.
     pub person_id: String,
     /// Their comfortable walking speed, m/s (a simulation parameter the loop does not know).
@@ -180,9 +183,7 @@ pub fn straight_stretches(path: &[msgs::PathSample], min_length_m: f64) -> Vec<S
     out
 }
 
-fn wrap(a: f64) -> f64 {
-    (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
-}
+use bvip_types::wrap_angle as wrap;
 
 fn xy(v: Option<msgs::Vec2>) -> Option<(f64, f64)> {
     v.filter(|v| v.x.is_finite() && v.y.is_finite())
@@ -566,6 +567,14 @@ impl RunMetrics {
             leash_stops: [
                 "INTERVENTION_REASON_OVER_FORCE",
                 "INTERVENTION_REASON_LEASH_LET_GO",
+            ]
+            .iter()
+            .filter_map(|k| interventions_by_reason.get(*k))
+            .sum(),
+            fault_stops: [
+                "INTERVENTION_REASON_FAULT",
+                "INTERVENTION_REASON_ODOMETRY_JUMP",
+                "INTERVENTION_REASON_BRAKING_FAILED",
             ]
             .iter()
             .filter_map(|k| interventions_by_reason.get(*k))

@@ -474,8 +474,8 @@ fn print_summary(s: &Summary) {
     );
     println!(
         "  robot's own guard   collision monitor {} stops, {} slowdowns (on its LiDAR); leash {} \
-         protective stops",
-        s.monitor_stops, s.monitor_slowdowns, s.leash_stops
+         protective stops; {} fault stops",
+        s.monitor_stops, s.monitor_slowdowns, s.leash_stops, s.fault_stops
     );
     println!(
         "  person speed        mean {:.2} m/s, straight median {} = {} of comfortable {:.2} m/s",

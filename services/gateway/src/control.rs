@@ -7,6 +7,7 @@ use bvip_msgs::{self as msgs, GatewayMode, HeaderStamper};
 use crate::collision::{Action, CollisionMonitor};
 use crate::driver::{DriverError, LeashDriver, LidarDriver, QuadrupedDriver};
 use crate::leash_guard::{LeashAlarm, LeashGuard};
+use crate::odometry_watch::{OdometryAlarm, OdometryWatch};
 use crate::safety::SafetyLayer;
 use crate::tension::TensionLoop;
 
@@ -82,6 +83,11 @@ pub enum SafetyEvent {
         /// Time from the start of braking to the first fresh command, s.
         stopped_s: f64,
     },
+    /// The odometry watch latched a fault stop: a jump, or a stop that did not brake.
+    OdometryFault {
+        /// What the watch found.
+        alarm: OdometryAlarm,
+    },
     /// The leash guard latched a protective stop: `alarm` says why.
     ProtectiveStop {
         /// What the leash measured.
@@ -129,6 +135,9 @@ pub struct ControlLoop<B: Backend> {
     /// it last held the robot back.
     monitor_episode: Option<(u8, u64)>,
     leash_guard: LeashGuard,
+    odometry_watch: OdometryWatch,
+    /// What latched the current fault stop, reported in the status's faults until a reset clears it.
+    fault_cause: Option<String>,
     tension: TensionLoop,
     /// The motor current of the hold tension by feed-forward alone, A: what the drop guard leaves.
     hold_current_a: f64,
@@ -176,6 +185,13 @@ impl<B: Backend> ControlLoop<B> {
             monitor: CollisionMonitor::new(config.collision.clone()),
             monitor_episode: None,
             leash_guard: LeashGuard::new(config.leash_guard.clone()),
+            odometry_watch: OdometryWatch::new(
+                config.odometry_watch.clone(),
+                config.limits.reject_factor
+                    * config.limits.max_vx_mps.hypot(config.limits.max_vy_mps),
+                config.limits.reject_factor * config.limits.max_wz_radps,
+            ),
+            fault_cause: None,
             tension: TensionLoop::new(config.tension),
             hold_current_a: config.tension.feedforward_a_per_n * config.limits.hold_tension_n,
             rates,
@@ -213,10 +229,7 @@ impl<B: Backend> ControlLoop<B> {
                 accepted
             }
             Incoming::Leash(c) => self.safety.on_leash(c, now_ns),
-            Incoming::EStop(e) => {
-                self.safety.on_estop(e);
-                Ok(())
-            }
+            Incoming::EStop(e) => self.safety.on_estop(e, now_ns),
         };
         if result.is_err() {
             self.rejected += 1;
@@ -314,9 +327,42 @@ impl<B: Backend> ControlLoop<B> {
             let failing_for_s = now_ns.saturating_sub(since) as f64 * 1e-9;
             if failing_for_s >= self.safety.limits().fault_timeout_s && !self.safety.fault_latched()
             {
-                self.safety.on_fault();
+                self.safety.on_fault(msgs::InterventionReason::Fault);
+                self.fault_cause = Some(format!(
+                    "fault stop: failing for {:.0} ms: {}",
+                    failing_for_s * 1e3,
+                    self.faults.join("; ")
+                ));
                 self.events.push(SafetyEvent::FaultStop { failing_for_s });
             }
+        }
+        if let Some(o) = &odometry {
+            let stopping = matches!(
+                output.mode,
+                GatewayMode::DeadmanStop
+                    | GatewayMode::Estop
+                    | GatewayMode::Fault
+                    | GatewayMode::ProtectiveStop
+                    | GatewayMode::Shutdown
+            );
+            if let Some(alarm) = self.odometry_watch.check(o, stopping, output.twist, now_ns) {
+                let reason = match alarm {
+                    OdometryAlarm::NonFinite | OdometryAlarm::Jump { .. } => {
+                        msgs::InterventionReason::OdometryJump
+                    }
+                    OdometryAlarm::BrakingTooSlow { .. } | OdometryAlarm::Creep { .. } => {
+                        msgs::InterventionReason::BrakingFailed
+                    }
+                };
+                if !self.safety.fault_latched() {
+                    self.fault_cause = Some(alarm.describe());
+                }
+                self.safety.on_fault(reason);
+                self.events.push(SafetyEvent::OdometryFault { alarm });
+            }
+        }
+        if !self.safety.fault_latched() {
+            self.fault_cause = None;
         }
 
         if sensing {
@@ -347,13 +393,19 @@ impl<B: Backend> ControlLoop<B> {
                 last_leash_command_age_s: leash_age,
                 interventions: self.safety.interventions(),
                 limits_hit: self.safety.take_limits_hit(),
-                faults: self.faults.clone(),
+                faults: self
+                    .fault_cause
+                    .iter()
+                    .chain(&self.faults)
+                    .cloned()
+                    .collect(),
                 backend: self.backend.name().to_owned(),
                 applied_twist: Some(output.twist.into()),
                 applied_tension_n: output.tension_n,
                 measured_tension_n: self.measured_tension_n,
                 control_latency_ms: std::mem::take(&mut self.control_latency_ms),
                 collision: Some(self.monitor.status()),
+                commander_id: self.safety.commander(now_ns).unwrap_or_default().to_owned(),
             }));
         }
     }
@@ -506,6 +558,16 @@ mod tests {
         )
     }
 
+    /// An e-stop reset at `now_ns` that saw a status of 50 ms before.
+    fn reset(now_ns: u64) -> Incoming {
+        Incoming::EStop(msgs::EStop {
+            header: Some(HeaderStamper::new("t", "").stamp_at(now_ns)),
+            reset: true,
+            seen_status_stamp_ns: now_ns - 50 * MS,
+            ..Default::default()
+        })
+    }
+
     /// A velocity command of 0.5 m/s straight ahead, stamped at `now_ns`.
     fn forward(stamper: &mut HeaderStamper, now_ns: u64) -> Incoming {
         Incoming::Velocity(msgs::VelocityCommand {
@@ -520,13 +582,18 @@ mod tests {
     }
 
     /// The simulation behind drivers a test rigs: a leash sensor that fails on the ticks `failing`
-    /// says, a LiDAR silent from tick `silent_from`, and the last velocity (vx) and motor current the
-    /// drivers were given, in `last`.
+    /// says, a LiDAR silent from tick `silent_from`, odometry shifted `odometry_shift_m` ahead from
+    /// tick `shift_from`, a locomotion controller that ignores stops from tick `deaf_from` (it keeps
+    /// the last motion it was given), and the last velocity (vx) and motor current the drivers were
+    /// given, in `last`.
     struct Rigged {
         sim: SimBackend,
         tick: u64,
         failing: fn(u64) -> bool,
         silent_from: u64,
+        shift_from: u64,
+        odometry_shift_m: f64,
+        deaf_from: u64,
         last: std::rc::Rc<std::cell::Cell<(f64, f64)>>,
     }
 
@@ -538,6 +605,9 @@ mod tests {
                 tick: 0,
                 failing: |_| false,
                 silent_from: u64::MAX,
+                shift_from: u64::MAX,
+                odometry_shift_m: 0.0,
+                deaf_from: u64::MAX,
                 last: Default::default(),
             }
         }
@@ -545,11 +615,19 @@ mod tests {
 
     impl crate::driver::QuadrupedDriver for Rigged {
         fn send_velocity(&mut self, twist: crate::driver::Twist) -> Result<(), DriverError> {
+            let ignored = self.tick >= self.deaf_from && twist.vx.abs() < self.last.get().0.abs();
+            if ignored {
+                return Ok(());
+            }
             self.last.set((twist.vx, self.last.get().1));
             self.sim.send_velocity(twist)
         }
         fn read_odometry(&mut self) -> Result<crate::driver::Odometry, DriverError> {
-            self.sim.read_odometry()
+            let mut o = self.sim.read_odometry()?;
+            if self.tick >= self.shift_from {
+                o.pose.x += self.odometry_shift_m;
+            }
+            Ok(o)
         }
     }
 
@@ -668,10 +746,7 @@ mod tests {
             "{modes:?}"
         );
         control.command(
-            &Incoming::EStop(msgs::EStop {
-                reset: true,
-                ..Default::default()
-            }),
+            &reset(1_000 * MS + 1600 * 2 * MS),
             1_000 * MS + 1600 * 2 * MS,
         );
         run(&mut control, 1600..1700, &mut modes);
@@ -680,6 +755,116 @@ mod tests {
             GatewayMode::Active as i32,
             "{modes:?}"
         );
+    }
+
+    /// Drives `backend` at 0.5 m/s for ticks `0..command_until`, then runs it to tick `until`: each
+    /// tick's mode and the faults of the last status.
+    fn drive_rigged(
+        backend: Rigged,
+        command_until: u64,
+        until: u64,
+    ) -> (ControlLoop<Rigged>, Vec<GatewayMode>, Vec<String>) {
+        let mut control =
+            ControlLoop::new(backend, &crate::Config::default(), Rates::default(), "t");
+        let mut stamper = HeaderStamper::new("t", "");
+        let mut out = Vec::new();
+        let mut modes = Vec::new();
+        let mut faults = Vec::new();
+        for tick in 0..until {
+            let now = 1_000 * MS + tick * 2 * MS;
+            if tick < command_until && tick % 10 == 0 {
+                control.command(&forward(&mut stamper, now), now);
+            }
+            control.tick(now, &mut out);
+            for o in out.drain(..) {
+                if let Outgoing::Status(s) = o {
+                    faults = s.faults;
+                }
+            }
+            modes.push(control.last_mode);
+        }
+        (control, modes, faults)
+    }
+
+    #[test]
+    fn an_odometry_jump_latches_a_fault_stop() {
+        // Cruising at 0.5 m/s, the odometry jumps 0.4 m ahead at 2 s.
+        let backend = Rigged {
+            shift_from: 1000,
+            odometry_shift_m: 0.4,
+            ..Rigged::new()
+        };
+        let (control, modes, faults) = drive_rigged(backend, 2000, 2000);
+        let fault = modes.iter().position(|m| *m == GatewayMode::Fault);
+        // Sampled every 10 ticks: caught at the first sample after the jump.
+        assert!(
+            fault.is_some_and(|t| (1000..=1011).contains(&t)),
+            "fault at tick {fault:?}"
+        );
+        assert!(
+            modes[fault.unwrap()..]
+                .iter()
+                .all(|m| *m == GatewayMode::Fault)
+        );
+        assert_eq!(
+            control.safety.count(msgs::InterventionReason::OdometryJump),
+            1
+        );
+        assert!(
+            faults.iter().any(|f| f.contains("odometry: jumped 0.4")),
+            "{faults:?}"
+        );
+        // The same run with an honest odometry: no fault.
+        let (control, modes, _) = drive_rigged(Rigged::new(), 2000, 2000);
+        assert!(!modes.contains(&GatewayMode::Fault));
+        assert_eq!(
+            control.safety.count(msgs::InterventionReason::OdometryJump),
+            0
+        );
+    }
+
+    #[test]
+    fn a_stop_the_robot_does_not_make_latches_a_fault_stop() {
+        // Commands stop at 2 s; a locomotion controller that ignores the stop walks on at 0.5 m/s.
+        let deaf = Rigged {
+            deaf_from: 1000,
+            ..Rigged::new()
+        };
+        let (control, modes, faults) = drive_rigged(deaf, 1000, 2500);
+        let deadman = modes.iter().position(|m| *m == GatewayMode::DeadmanStop);
+        let fault = modes.iter().position(|m| *m == GatewayMode::Fault);
+        let (Some(deadman), Some(fault)) = (deadman, fault) else {
+            panic!("deadman at {deadman:?}, fault at {fault:?}")
+        };
+        // The ramp starts from the 0.5 m/s commanded; the robot walks on at 0.4-0.5 m/s (the person's
+        // pull on the leash slows it a little), above ramp + 0.1 m/s from 0.6-0.8 s into the stop;
+        // then 0.1 s of violation, sampled every 20 ms.
+        let after_s = (fault - deadman) as f64 * 0.002;
+        assert!(
+            (0.6..=1.0).contains(&after_s),
+            "fault {after_s} s into the stop"
+        );
+        assert_eq!(
+            control
+                .safety
+                .count(msgs::InterventionReason::BrakingFailed),
+            1
+        );
+        assert!(
+            faults.iter().any(|f| f.starts_with("braking:")),
+            "{faults:?}"
+        );
+        // A robot that brakes passes the same stop: at rest, no fault.
+        let (control, modes, _) = drive_rigged(Rigged::new(), 1000, 2500);
+        assert!(modes.contains(&GatewayMode::DeadmanStop));
+        assert!(!modes.contains(&GatewayMode::Fault));
+        assert_eq!(
+            control
+                .safety
+                .count(msgs::InterventionReason::BrakingFailed),
+            0
+        );
+        assert!(control.at_rest());
     }
 
     /// The robot, commanded straight ahead at 0.8 m/s from (3, 3) for 16 s, on the built-in hall with

@@ -5,6 +5,7 @@
 //!   of non-finite, out-of-range, stale and reordered commands, intervention counts).
 //! - [`collision`]: the collision monitor on the robot's own LiDAR (stop, slowdown and approach zones).
 //! - [`leash_guard`]: the protective stop on the measured leash (over-force, a person who let go).
+//! - [`odometry_watch`]: odometry jumps and the monitored stop (braking ramp, standstill).
 //! - [`tension`]: the leash motor's PI tension loop with feed-forward and anti-windup.
 //! - [`driver`]: the quadruped and leash drivers as traits: all the control loop knows of hardware.
 //! - [`control`]: the control loop, one tick from commands to drivers to outgoing messages.
@@ -14,6 +15,7 @@ pub mod collision;
 pub mod control;
 pub mod driver;
 pub mod leash_guard;
+pub mod odometry_watch;
 pub mod safety;
 #[cfg(feature = "sim")]
 pub mod sim;
@@ -36,6 +38,8 @@ pub struct Config {
     pub collision: collision::CollisionSettings,
     /// The protective stop on the measured leash.
     pub leash_guard: leash_guard::LeashGuardSettings,
+    /// Odometry jumps and the monitored stop.
+    pub odometry_watch: odometry_watch::OdometryWatchSettings,
     /// A file that keeps a latched e-stop across restarts: written and fsynced when the e-stop engages,
     /// removed when it is reset; a gateway that starts and finds it starts e-stopped. None: the latch
     /// lives in memory only (and a restart forgets it).
@@ -51,6 +55,7 @@ impl Config {
         self.limits.validate("gateway.limits")?;
         self.tension.validate("gateway.tension")?;
         self.collision.validate("gateway.collision")?;
+        self.odometry_watch.validate("gateway.odometry_watch")?;
         self.leash_guard
             .validate("gateway.leash_guard", self.limits.max_tension_n)
     }

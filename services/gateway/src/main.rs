@@ -62,6 +62,18 @@ async fn main() -> anyhow::Result<()> {
     let rates = Rates::default();
     let mut control = ControlLoop::new(backend, &settings, rates, node.bus().keys().robot_id());
     let latch = settings.estop_latch_file.clone();
+    if let Some(dir) = latch
+        .as_deref()
+        .and_then(std::path::Path::parent)
+        .filter(|d| !d.as_os_str().is_empty())
+    {
+        std::fs::create_dir_all(dir).with_context(|| {
+            format!(
+                "gateway.estop_latch_file: cannot make its folder {}",
+                dir.display()
+            )
+        })?;
+    }
     if let Some(path) = &latch
         && path.exists()
     {
@@ -243,6 +255,11 @@ fn log_safety_event(event: &SafetyEvent) {
         SafetyEvent::FaultStop { failing_for_s } => tracing::error!(
             failing_for_ms = failing_for_s * 1e3,
             "fault stop: a driver or sensor kept failing; braking, latched until an e-stop reset"
+        ),
+        SafetyEvent::OdometryFault { alarm } => tracing::error!(
+            fault = %alarm.describe(),
+            "fault stop: the odometry says what the robot cannot do, or a stop did not brake; \
+             latched until an e-stop reset"
         ),
         SafetyEvent::ProtectiveStop { alarm } => tracing::error!(
             ?alarm,

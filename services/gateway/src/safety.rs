@@ -58,6 +58,13 @@ pub struct Limits {
     /// Fastest relative drift of the commanding host's clock the staleness baseline follows, ppm (200:
     /// twice the worst two crystals of ±50 ppm give).
     pub max_clock_drift_ppm: f64,
+    /// The command lock: a commander's commands hold it, and another commander's are refused until it
+    /// has sent none for this long, s (0.5: past the deadman timeout, so the robot has begun to stop
+    /// before another may take over).
+    pub commander_timeout_s: f64,
+    /// An e-stop reset must quote a gateway status at most this old, s (1.0: the status comes at 10 Hz;
+    /// a reset delayed or replayed longer than this releases nothing).
+    pub max_reset_age_s: f64,
 }
 
 impl Default for Limits {
@@ -82,6 +89,8 @@ impl Default for Limits {
             max_extra_delay_s: 0.2,
             fault_timeout_s: 0.05,
             max_clock_drift_ppm: 200.0,
+            commander_timeout_s: 0.5,
+            max_reset_age_s: 1.0,
         }
     }
 }
@@ -107,6 +116,7 @@ impl Limits {
             ("command_timeout_s", self.command_timeout_s),
             ("max_extra_delay_s", self.max_extra_delay_s),
             ("fault_timeout_s", self.fault_timeout_s),
+            ("max_reset_age_s", self.max_reset_age_s),
         ];
         InvalidSetting::require_positive(table, &positive)?;
         if !(self.reject_factor.is_finite() && self.reject_factor >= 1.0) {
@@ -133,6 +143,19 @@ impl Limits {
                 key("max_length_m"),
                 self.max_length_m,
                 format!("must be above min_length_m ({} m)", self.min_length_m),
+            ));
+        }
+        if !(self.commander_timeout_s.is_finite()
+            && self.commander_timeout_s >= self.command_timeout_s)
+        {
+            return Err(InvalidSetting::new(
+                key("commander_timeout_s"),
+                self.commander_timeout_s,
+                format!(
+                    "must be at least command_timeout_s ({} s): another commander may take over only \
+                     once the deadman has begun to stop the robot",
+                    self.command_timeout_s
+                ),
             ));
         }
         if !(self.max_clock_drift_ppm.is_finite()
@@ -250,6 +273,9 @@ pub struct SafetyLayer {
     estop_latched: bool,
     fault_latched: bool,
     protective_latched: bool,
+    /// The commander holding the command lock (its `sender_id`) and when it last had a command
+    /// accepted.
+    commander: Option<(String, u64)>,
     shutting_down: bool,
     ever_commanded: bool,
     counts: [u64; REASONS],
@@ -257,7 +283,7 @@ pub struct SafetyLayer {
 }
 
 /// One more than the highest intervention reason.
-const REASONS: usize = InterventionReason::LeashLetGo as usize + 1;
+const REASONS: usize = InterventionReason::ResetRefused as usize + 1;
 
 fn count_index(reason: InterventionReason) -> usize {
     (reason as i32).clamp(0, REASONS as i32 - 1) as usize
@@ -283,6 +309,7 @@ impl SafetyLayer {
             estop_latched: false,
             fault_latched: false,
             protective_latched: false,
+            commander: None,
             shutting_down: false,
             ever_commanded: false,
             counts: [0; REASONS],
@@ -327,12 +354,14 @@ impl SafetyLayer {
             return Err(self.intervene(InterventionReason::OutOfRangeRejected));
         }
         let limits = self.limits.clone();
+        self.claim(header, now_ns)?;
         if let Err(reason) = self
             .velocity
             .admit(header, now_ns, cmd.valid_for_s, &limits)
         {
             return Err(self.intervene(reason));
         }
+        self.hold(header, now_ns);
         let clamped = Twist {
             vx: t.vx.clamp(-limits.max_vx_mps, limits.max_vx_mps),
             vy: t.vy.clamp(-limits.max_vy_mps, limits.max_vy_mps),
@@ -376,9 +405,11 @@ impl SafetyLayer {
         {
             return Err(self.intervene(InterventionReason::OutOfRangeRejected));
         }
+        self.claim(header, now_ns)?;
         if let Err(reason) = self.leash.admit(header, now_ns, cmd.valid_for_s, &l) {
             return Err(self.intervene(reason));
         }
+        self.hold(header, now_ns);
         if cmd.target_tension_n > l.max_tension_n {
             self.hit("tension", InterventionReason::TensionClamped);
         }
@@ -391,16 +422,56 @@ impl SafetyLayer {
         Ok(())
     }
 
+    /// The single-commander rule, as ROS's twist_mux keeps one input at a time: a command of another
+    /// commander than the lock's holder is refused while the holder's last accepted command is younger
+    /// than the commander timeout. A new holder starts both command streams afresh (its clock and
+    /// sequence numbers are its own).
+    fn claim(&mut self, header: &msgs::Header, now_ns: u64) -> Result<(), InterventionReason> {
+        let timeout_ns = (self.limits.commander_timeout_s * 1e9) as u64;
+        match &self.commander {
+            Some((holder, _)) if *holder == header.sender_id => Ok(()),
+            Some((_, at_ns)) if now_ns.saturating_sub(*at_ns) <= timeout_ns => {
+                Err(self.intervene(InterventionReason::OtherCommanderRejected))
+            }
+            _ => {
+                if self.commander.is_some() {
+                    self.velocity = Stream::default();
+                    self.leash = Stream::default();
+                }
+                Ok(())
+            }
+        }
+    }
+
+    /// Renews the command lock for the sender of an accepted command.
+    fn hold(&mut self, header: &msgs::Header, now_ns: u64) {
+        match &mut self.commander {
+            Some((holder, at_ns)) if *holder == header.sender_id => *at_ns = now_ns,
+            _ => self.commander = Some((header.sender_id.clone(), now_ns)),
+        }
+    }
+
+    /// The commander holding the command lock at `now_ns`, if any.
+    pub fn commander(&self, now_ns: u64) -> Option<&str> {
+        let timeout_ns = (self.limits.commander_timeout_s * 1e9) as u64;
+        self.commander
+            .as_ref()
+            .filter(|(_, at_ns)| now_ns.saturating_sub(*at_ns) <= timeout_ns)
+            .map(|(id, _)| id.as_str())
+    }
+
     /// Counts an intervention made outside the layer (the collision monitor's).
     pub fn record(&mut self, reason: InterventionReason) {
         self.intervene(reason);
     }
 
-    /// Latches a fault stop: a driver or sensor has failed for too long. The robot brakes at the
-    /// e-stop's deceleration and the leash holds, until an e-stop reset.
-    pub fn on_fault(&mut self) {
-        if !self.fault_latched {
-            self.intervene(InterventionReason::Fault);
+    /// Latches a fault stop for `reason`: a driver or sensor has failed for too long, the odometry
+    /// jumped, or the robot did not brake as it must. The robot brakes at the e-stop's deceleration
+    /// and the leash holds, until an e-stop reset.
+    pub fn on_fault(&mut self, reason: InterventionReason) {
+        // A lasting driver fault counts once per latch; each jump or failed stop counts.
+        if !self.fault_latched || reason != InterventionReason::Fault {
+            self.intervene(reason);
         }
         self.fault_latched = true;
     }
@@ -435,14 +506,26 @@ impl SafetyLayer {
         self.fault_latched
     }
 
-    /// Engages (latched) or resets the e-stop; a reset also clears a latched fault or protective stop.
-    pub fn on_estop(&mut self, estop: &msgs::EStop) {
+    /// Engages (latched) or resets the e-stop, received at `now_ns`; a reset also clears a latched
+    /// fault or protective stop. An engage is always taken. A reset is refused (and counted) without a
+    /// header, or when the gateway status it quotes is missing, from the future or older than
+    /// [`Limits::max_reset_age_s`]: the resetter must have seen the robot as it is now.
+    pub fn on_estop(&mut self, estop: &msgs::EStop, now_ns: u64) -> Result<(), InterventionReason> {
         if estop.engage {
             if !self.estop_latched {
                 self.intervene(InterventionReason::Estop);
             }
             self.estop_latched = true;
         } else if estop.reset {
+            let seen_ns = estop.seen_status_stamp_ns;
+            let age_s = now_ns.saturating_sub(seen_ns) as f64 * 1e-9;
+            if estop.header.is_none()
+                || seen_ns == 0
+                || seen_ns > now_ns
+                || age_s > self.limits.max_reset_age_s
+            {
+                return Err(self.intervene(InterventionReason::ResetRefused));
+            }
             self.estop_latched = false;
             self.fault_latched = false;
             self.protective_latched = false;
@@ -450,6 +533,7 @@ impl SafetyLayer {
             self.velocity.accepted_at_ns = None;
             self.leash.accepted_at_ns = None;
         }
+        Ok(())
     }
 
     /// The output for this control tick, `dt_s` after the previous one.
@@ -638,6 +722,16 @@ mod tests {
         }
     }
 
+    /// A reset that quotes a gateway status stamped `seen_ns`.
+    fn reset(seen_ns: u64) -> msgs::EStop {
+        msgs::EStop {
+            header: header(1, 0),
+            reset: true,
+            seen_status_stamp_ns: seen_ns,
+            ..Default::default()
+        }
+    }
+
     fn leash(seq: u64, stamp_ns: u64, tension: f64) -> msgs::LeashCommand {
         msgs::LeashCommand {
             header: header(seq, stamp_ns),
@@ -722,10 +816,14 @@ mod tests {
         let mut s = SafetyLayer::new(Limits::default());
         let mut seq = 0;
         run(&mut s, 0, 1500, |_| true, &mut seq);
-        s.on_estop(&msgs::EStop {
-            engage: true,
-            ..Default::default()
-        });
+        s.on_estop(
+            &msgs::EStop {
+                engage: true,
+                ..Default::default()
+            },
+            1500 * MS,
+        )
+        .unwrap();
         // Commands keep coming: ignored while latched; the robot stops at the e-stop deceleration.
         let trace = run(&mut s, 1500, 2000, |_| true, &mut seq);
         assert!(trace.iter().all(|(_, o)| o.mode == GatewayMode::Estop));
@@ -735,22 +833,98 @@ mod tests {
             "1 m/s at 2 m/s² stops in 0.5 s, took {} ms",
             stopped - 1500
         );
-        // Engage false without reset does nothing; reset releases.
-        s.on_estop(&msgs::EStop {
-            engage: false,
-            reset: false,
-            ..Default::default()
-        });
+        // Engage false without reset does nothing; a reset that saw a status of now releases.
+        s.on_estop(&msgs::EStop::default(), 3500 * MS).unwrap();
         assert!(s.estop_latched());
-        s.on_estop(&msgs::EStop {
-            engage: false,
-            reset: true,
-            ..Default::default()
-        });
+        s.on_estop(&reset(3400 * MS), 3500 * MS).unwrap();
         assert!(!s.estop_latched());
         let trace = run(&mut s, 3500, 500, |_| true, &mut seq);
         assert_eq!(trace.last().unwrap().1.mode, GatewayMode::Active);
         assert_eq!(s.count(InterventionReason::Estop), 1);
+    }
+
+    #[test]
+    fn a_reset_that_has_not_seen_the_robot_now_releases_nothing() {
+        let mut s = SafetyLayer::new(Limits::default());
+        let now = 100_000 * MS;
+        let engage = msgs::EStop {
+            engage: true,
+            ..Default::default()
+        };
+        s.on_estop(&engage, now).unwrap();
+        let refused = [
+            // No header at all.
+            msgs::EStop {
+                header: None,
+                ..reset(now - 100 * MS)
+            },
+            // No status quoted, one from the future, one 1.2 s old (replayed or delayed).
+            reset(0),
+            reset(now + MS),
+            reset(now - 1200 * MS),
+        ];
+        for (i, r) in refused.iter().enumerate() {
+            assert_eq!(
+                s.on_estop(r, now),
+                Err(InterventionReason::ResetRefused),
+                "case {i}"
+            );
+            assert!(s.estop_latched(), "case {i} released the e-stop");
+        }
+        assert_eq!(s.count(InterventionReason::ResetRefused), 4);
+        s.on_estop(&reset(now - 900 * MS), now).unwrap();
+        assert!(!s.estop_latched());
+    }
+
+    fn from(sender: &str, mut cmd: msgs::VelocityCommand) -> msgs::VelocityCommand {
+        cmd.header.as_mut().unwrap().sender_id = sender.into();
+        cmd
+    }
+
+    #[test]
+    fn one_commander_at_a_time_and_another_only_after_the_lock_times_out() {
+        let mut s = SafetyLayer::new(Limits::default());
+        let t = |ms: u64| 10_000 * MS + ms * MS;
+        s.on_velocity(&from("mpc/a", vel(1, t(0), 0.5)), t(0))
+            .unwrap();
+        // A second commander with rising stamps on its own clock: refused while the first commands.
+        for k in 1..20 {
+            s.on_velocity(&from("mpc/a", vel(1 + k, t(20 * k), 0.5)), t(20 * k))
+                .unwrap();
+            assert_eq!(
+                s.on_velocity(&from("mpc/b", vel(k, t(20 * k) + 7 * MS, -0.5)), t(20 * k)),
+                Err(InterventionReason::OtherCommanderRejected)
+            );
+            let mut l = leash(k, t(20 * k), 8.0);
+            l.header.as_mut().unwrap().sender_id = "mpc/b".into();
+            assert_eq!(
+                s.on_leash(&l, t(20 * k)),
+                Err(InterventionReason::OtherCommanderRejected)
+            );
+        }
+        assert_eq!(s.count(InterventionReason::OtherCommanderRejected), 38);
+        assert_eq!(s.commander(t(380)), Some("mpc/a"));
+        s.tick(t(380), TICK_S);
+        assert_eq!(
+            s.commanded.vx, 0.5,
+            "the second commander's command was applied"
+        );
+        // The first falls silent: within the lock's 0.5 s still refused, after it taken over — with
+        // stamps far behind the first's (another host's clock), a stream of its own.
+        let last = t(380);
+        assert_eq!(
+            s.on_velocity(&from("mpc/b", vel(30, 5 * MS, -0.5)), last + 400 * MS),
+            Err(InterventionReason::OtherCommanderRejected)
+        );
+        s.on_velocity(&from("mpc/b", vel(31, 6 * MS, -0.5)), last + 600 * MS)
+            .unwrap();
+        assert_eq!(s.commander(last + 600 * MS), Some("mpc/b"));
+        assert_eq!(s.commanded.vx, -0.5);
+        assert_eq!(
+            s.commander(last + 1200 * MS),
+            None,
+            "the lock outlived its timeout"
+        );
     }
 
     #[test]
@@ -887,7 +1061,7 @@ mod tests {
     fn limits_that_cannot_be_enforced_are_refused_by_name() {
         assert_eq!(Limits::default().validate("gateway.limits"), Ok(()));
         type Spoil = fn(&mut Limits);
-        let cases: [(&str, Spoil); 7] = [
+        let cases: [(&str, Spoil); 9] = [
             ("max_vx_mps", |l| l.max_vx_mps = -1.0),
             ("brake_decel_mps2", |l| l.brake_decel_mps2 = f64::NAN),
             ("command_timeout_s", |l| l.command_timeout_s = f64::INFINITY),
@@ -895,6 +1069,8 @@ mod tests {
             ("hold_tension_n", |l| l.hold_tension_n = 30.0),
             ("reject_factor", |l| l.reject_factor = 0.5),
             ("max_clock_drift_ppm", |l| l.max_clock_drift_ppm = -1.0),
+            ("commander_timeout_s", |l| l.commander_timeout_s = 0.1),
+            ("max_reset_age_s", |l| l.max_reset_age_s = 0.0),
         ];
         for (name, spoil) in cases {
             let mut l = Limits::default();

@@ -44,6 +44,8 @@ async fn main() -> anyhow::Result<()> {
     settings.validate()?;
     let core = MpcCore::new(settings).context("loading the models")?;
     let robot_id = node.bus().keys().robot_id().to_owned();
+    // The commander the gateway follows while this process commands: unique to the process.
+    let commander = format!("mpc/{}", node.bus().session().zid());
     let mut rt = Runtime::new(node);
     let velocity_out = rt.output(topics::VELOCITY_COMMAND).await?;
     let leash_out = rt.output(topics::LEASH_COMMAND).await?;
@@ -106,8 +108,9 @@ async fn main() -> anyhow::Result<()> {
     let mpc = Mpc {
         core,
         last_outcome: MpcOutcome::Unspecified,
-        velocity_stamper: HeaderStamper::new(robot_id.clone(), "base_link"),
-        leash_stamper: HeaderStamper::new(robot_id.clone(), "leash"),
+        velocity_stamper: HeaderStamper::new(robot_id.clone(), "base_link")
+            .with_sender(commander.clone()),
+        leash_stamper: HeaderStamper::new(robot_id.clone(), "leash").with_sender(commander),
         status_stamper: HeaderStamper::new(robot_id, ""),
     };
     rt.run(mpc).await

@@ -17,6 +17,7 @@ pub fn source_stamp_ns(header: &Header) -> u64 {
 pub struct HeaderStamper {
     robot_id: String,
     frame_id: String,
+    sender_id: String,
     next_seq: u64,
 }
 
@@ -26,8 +27,15 @@ impl HeaderStamper {
         Self {
             robot_id: robot_id.into(),
             frame_id: frame_id.into(),
+            sender_id: String::new(),
             next_seq: 1,
         }
+    }
+
+    /// The same stamper, naming `sender_id` as the publisher in every header (a command's commander).
+    pub fn with_sender(mut self, sender_id: impl Into<String>) -> Self {
+        self.sender_id = sender_id.into();
+        self
     }
 
     /// The next header, stamped now.
@@ -45,6 +53,7 @@ impl HeaderStamper {
             seq,
             frame_id: self.frame_id.clone(),
             source_stamp_ns: 0,
+            sender_id: self.sender_id.clone(),
         }
     }
 }

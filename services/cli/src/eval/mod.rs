@@ -266,6 +266,8 @@ pub struct Row {
     pub monitor_slowdowns: u64,
     /// Protective stops of the gateway's leash guard.
     pub leash_stops: u64,
+    /// Fault stops of the gateway (driver or sensor faults, odometry jumps, failed stops).
+    pub fault_stops: u64,
     /// MPC fallback periods.
     pub fallbacks: u64,
     /// MPC stop periods.
@@ -350,6 +352,7 @@ pub fn run_one(planned: &Planned, models_dir: &Path) -> Walked {
                 monitor_stops: s.monitor_stops,
                 monitor_slowdowns: s.monitor_slowdowns,
                 leash_stops: s.leash_stops,
+                fault_stops: s.fault_stops,
                 fallbacks: s.fallbacks,
                 mpc_stops: s.mpc_stops,
                 mpc_period_p50_ms: s.mpc_solve_p50_ms,
@@ -782,6 +785,7 @@ pub(crate) fn test_row(condition: Condition, pace: f64, std: f64) -> Row {
         monitor_stops: 0,
         monitor_slowdowns: 0,
         leash_stops: 0,
+        fault_stops: 0,
         fallbacks: 0,
         mpc_stops: 0,
         mpc_period_p50_ms: Some(3.0),
