@@ -123,8 +123,10 @@ impl CollisionSettings {
     }
 }
 
-/// What the monitor did to a command.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// What the monitor did to a command (in files: `clear`, `approach`, `slowdown`, `stop`,
+/// `awaiting-scan`, `scan-stale`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum Action {
     /// Nothing in the way, or the monitor is off.
     Clear,
@@ -142,6 +144,19 @@ pub enum Action {
 }
 
 impl Action {
+    /// The action a gateway status reports, if it reports one.
+    pub fn from_message(action: msgs::CollisionAction) -> Option<Self> {
+        Some(match action {
+            msgs::CollisionAction::Clear => Action::Clear,
+            msgs::CollisionAction::Approach => Action::Approach,
+            msgs::CollisionAction::Slowdown => Action::Slowdown,
+            msgs::CollisionAction::Stop => Action::Stop,
+            msgs::CollisionAction::ScanStale => Action::ScanStale,
+            msgs::CollisionAction::AwaitingScan => Action::AwaitingScan,
+            msgs::CollisionAction::Unspecified => return None,
+        })
+    }
+
     /// The action as the contract's enum.
     pub fn to_message(self) -> msgs::CollisionAction {
         match self {
@@ -179,6 +194,11 @@ pub struct CollisionMonitor {
     settings: CollisionSettings,
     /// Points of the newest scan in the body frame of the robot as it is now, m.
     points_m: Vec<(f64, f64)>,
+    /// The points judged on this tick: `points_m` less the guided person's (kept to reuse its memory:
+    /// the tick allocates nothing).
+    obstacles_m: Vec<(f64, f64)>,
+    /// The farthest a point may be and still bound a command, m.
+    reach_m: f64,
     scan_at_ns: Option<u64>,
     /// The guided person in the body frame, m, from the newest taut leash reading (carried along the
     /// robot's motion since), and when it was read.
@@ -189,11 +209,20 @@ pub struct CollisionMonitor {
 }
 
 impl CollisionMonitor {
-    /// A monitor with `settings` and no scan yet.
-    pub fn new(settings: CollisionSettings) -> Self {
+    /// A monitor with `settings` and no scan yet, for a robot whose commands reach it at most
+    /// `max_speed_mps` fast (the safety layer's clamp).
+    pub fn new(settings: CollisionSettings, max_speed_mps: f64) -> Self {
+        // The footprint reaches a point within the time before collision only if it lies within the
+        // distance covered in that time; twice that, because the robot also closes in between scans.
+        let reach_m = settings.footprint_radius_m
+            + settings
+                .slowdown_margin_m
+                .max(2.0 * max_speed_mps * settings.time_before_collision_s);
         Self {
             settings,
             points_m: Vec::new(),
+            obstacles_m: Vec::new(),
+            reach_m,
             scan_at_ns: None,
             person_m: None,
             started_ns: None,
@@ -216,14 +245,10 @@ impl CollisionMonitor {
     /// Takes a scan taken at `now_ns` in the robot's body frame. Points beyond any reach of the
     /// approach are dropped: they cannot bound a command.
     pub fn on_scan(&mut self, scan: &Scan, now_ns: u64) {
-        let s = &self.settings;
-        let reach = s.footprint_radius_m
-            + s.slowdown_margin_m
-                .max(2.0 * msgs::defaults::ROBOT_MAX_TWIST[0] * s.time_before_collision_s);
-        self.points_m = scan
-            .points_m()
-            .filter(|p| p.0.hypot(p.1) <= reach)
-            .collect();
+        let reach = self.reach_m;
+        self.points_m.clear();
+        self.points_m
+            .extend(scan.points_m().filter(|p| p.0.hypot(p.1) <= reach));
         self.scan_at_ns = Some(now_ns);
     }
 
@@ -244,13 +269,6 @@ impl CollisionMonitor {
         if at.0.is_finite() && at.1.is_finite() {
             self.person_m = Some((at, now_ns));
         }
-    }
-
-    /// Whether `p` (body frame) is a point of the guided person's.
-    fn is_person(&self, p: (f64, f64)) -> bool {
-        self.person_m.is_some_and(|(h, _)| {
-            (p.0 - h.0).hypot(p.1 - h.1) < self.settings.guided_person_radius_m
-        })
     }
 
     /// Carries the scan's points along the robot's own motion: it moved with `twist` for `dt_s` (the
@@ -279,12 +297,14 @@ impl CollisionMonitor {
         let age_s = |t: u64| now_ns.saturating_sub(t) as f64 * 1e-9;
         let scan_age_s = self.scan_at_ns.map_or(f64::INFINITY, age_s);
         let r = s.footprint_radius_m;
-        let obstacles: Vec<(f64, f64)> = self
-            .points_m
-            .iter()
-            .copied()
-            .filter(|&p| !self.is_person(p))
-            .collect();
+        let person = self.person_m.map(|(h, _)| h);
+        let person_r = s.guided_person_radius_m;
+        let is_person =
+            |p: (f64, f64)| person.is_some_and(|h| (p.0 - h.0).hypot(p.1 - h.1) < person_r);
+        self.obstacles_m.clear();
+        self.obstacles_m
+            .extend(self.points_m.iter().copied().filter(|&p| !is_person(p)));
+        let obstacles = &self.obstacles_m;
         let nearest_m = obstacles
             .iter()
             .map(|p| p.0.hypot(p.1) - r)
@@ -329,7 +349,7 @@ impl CollisionMonitor {
             scale = 0.0;
             verdict.action = Action::Stop;
         } else {
-            let ttc = time_to_collision_s(s, &obstacles, command);
+            let ttc = time_to_collision_s(s, obstacles, command);
             verdict.time_to_collision_s = ttc;
             if ttc.is_finite() {
                 scale = ttc / s.time_before_collision_s;
@@ -378,18 +398,14 @@ fn time_to_collision_s(s: &CollisionSettings, points: &[(f64, f64)], twist: Twis
     let r2 = s.footprint_radius_m * s.footprint_radius_m;
     // A point already inside the footprint (a body pressed against the robot) is the stop zone's: it
     // holds only motion that closes on it, and moving away must stay free.
-    let outside: Vec<(f64, f64)> = points
-        .iter()
-        .copied()
-        .filter(|p| p.0 * p.0 + p.1 * p.1 >= r2)
-        .collect();
-    let points = &outside;
+    let outside = |p: &&(f64, f64)| p.0 * p.0 + p.1 * p.1 >= r2;
     let steps = (s.time_before_collision_s / s.simulation_step_s).ceil() as usize;
     for k in 1..=steps {
         let t = (k as f64 * s.simulation_step_s).min(s.time_before_collision_s);
         let (x, y) = displacement(twist, t);
         if points
             .iter()
+            .filter(outside)
             .any(|p| (p.0 - x).powi(2) + (p.1 - y).powi(2) < r2)
         {
             // Touching between the previous step and this one: the earlier time, conservatively.
@@ -445,7 +461,7 @@ mod tests {
     }
 
     fn monitor_seeing(hits: &[(f64, f64)]) -> CollisionMonitor {
-        let mut m = CollisionMonitor::new(CollisionSettings::default());
+        let mut m = CollisionMonitor::new(CollisionSettings::default(), 1.5);
         m.on_scan(&scan_of(hits), 0);
         m
     }
@@ -532,7 +548,7 @@ mod tests {
 
     #[test]
     fn a_stale_or_missing_scan_stops_everything() {
-        let mut m = CollisionMonitor::new(CollisionSettings::default());
+        let mut m = CollisionMonitor::new(CollisionSettings::default(), 1.5);
         let v = m.limit(forward(0.5), 0);
         assert_eq!(
             (v.action, v.twist),
@@ -547,7 +563,7 @@ mod tests {
             enabled: false,
             ..Default::default()
         };
-        let mut m = CollisionMonitor::new(off);
+        let mut m = CollisionMonitor::new(off, 1.5);
         assert_eq!(m.limit(forward(0.5), 0).twist, forward(0.5));
     }
 

@@ -182,7 +182,10 @@ impl<B: Backend> ControlLoop<B> {
         Self {
             backend,
             safety: SafetyLayer::new(config.limits.clone()),
-            monitor: CollisionMonitor::new(config.collision.clone()),
+            monitor: CollisionMonitor::new(
+                config.collision.clone(),
+                config.limits.max_vx_mps.hypot(config.limits.max_vy_mps),
+            ),
             monitor_episode: None,
             leash_guard: LeashGuard::new(config.leash_guard.clone()),
             odometry_watch: OdometryWatch::new(

@@ -117,39 +117,8 @@ pub struct TraceSample {
     pub monitor: Option<(Monitor, f64)>,
 }
 
-/// What the gateway's collision monitor did to a command, as `status/gateway` says
-/// (`bvip.v1.CollisionAction`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Monitor {
-    /// Nothing in the way.
-    Clear,
-    /// Scaled down for the time to collision.
-    Approach,
-    /// Capped at the slowdown speed.
-    Slowdown,
-    /// Translation stopped.
-    Stop,
-    /// Stopped: no fresh scan.
-    ScanStale,
-    /// Held: no scan yet.
-    AwaitingScan,
-}
-
-impl Monitor {
-    /// The monitor's action in a gateway status, if it reports one.
-    fn of(c: &msgs::CollisionStatus) -> Option<Self> {
-        Some(match c.action() {
-            msgs::CollisionAction::Clear => Monitor::Clear,
-            msgs::CollisionAction::Approach => Monitor::Approach,
-            msgs::CollisionAction::Slowdown => Monitor::Slowdown,
-            msgs::CollisionAction::Stop => Monitor::Stop,
-            msgs::CollisionAction::ScanStale => Monitor::ScanStale,
-            msgs::CollisionAction::AwaitingScan => Monitor::AwaitingScan,
-            msgs::CollisionAction::Unspecified => return None,
-        })
-    }
-}
+/// What the gateway's collision monitor did to a command, as `status/gateway` says.
+pub use bvip_gateway::collision::Action as Monitor;
 
 /// What an MPC period did, as `status/mpc` says (`bvip.v1.MpcOutcome`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -510,7 +479,7 @@ pub fn run(spec: &WalkSpec) -> Result<WalkResult, WalkError> {
                 }
                 Outgoing::Status(status) => {
                     if let Some(c) = &status.collision {
-                        monitor = Monitor::of(c).map(|m| (m, c.speed_scale));
+                        monitor = Monitor::from_message(c.action()).map(|m| (m, c.speed_scale));
                     }
                     metrics.on_gateway_status(&status);
                 }
