@@ -15,7 +15,8 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 use bvip_system_tests::{
-    Proc, UNANSWERED_MAX_S, eval_walks, models, num, release_bin, scratch, shared_ros_maps,
+    Proc, Recorded, UNANSWERED_MAX_S, eval_walks, models, num, read_recording, release_bin,
+    scratch, shared_ros_maps,
 };
 
 /// Slow, medium and fast walkers among the ten simulated volunteers (`bvip sim people`): the slowest
@@ -291,38 +292,42 @@ fn random_routes_walked_in_real_time_leave_no_stall_unanswered() {
     }
 }
 
-/// Each change of the gateway's mode in `record` lines, as "t_s MODE (deadman count)".
-fn gateway_modes(record: &[serde_json::Value]) -> String {
-    let mut mode = serde_json::Value::Null;
+/// Each change of the gateway's mode in a recording, as "t_s MODE (deadman count)", t from the first
+/// message received.
+fn gateway_modes(record: &[Recorded]) -> String {
+    let t0 = record.first().map_or(0, |r| r.publish_ns);
+    let mut mode = None;
     let mut changes = Vec::new();
-    for l in record.iter().filter(|l| l["topic"] == "status/gateway") {
-        let m = &l["message"];
-        if m["mode"] != mode {
-            mode = m["mode"].clone();
-            let deadman = m["interventions"]
-                .as_array()
-                .into_iter()
-                .flatten()
-                .find(|c| c["reason"] == "INTERVENTION_REASON_DEADMAN")
-                .map_or(serde_json::Value::Null, |c| c["count"].clone());
-            changes.push(format!("{} {} ({deadman})", l["t_s"], mode));
+    for r in record.iter().filter(|r| r.topic == "status/gateway") {
+        let m: bvip_msgs::GatewayStatus = r.decode();
+        if Some(m.mode) != mode {
+            mode = Some(m.mode);
+            let deadman = m
+                .interventions
+                .iter()
+                .find(|c| c.reason == bvip_msgs::InterventionReason::Deadman as i32)
+                .map_or(0, |c| c.count);
+            changes.push(format!(
+                "{:.2} {} ({deadman})",
+                (r.publish_ns - t0) as f64 * 1e-9,
+                m.mode().as_str_name()
+            ));
         }
     }
     changes.join(", ")
 }
 
-/// The robot's speed in a `sim/truth/robot` record line.
-fn robot_speed(m: &serde_json::Value) -> f64 {
-    let t = &m["twist"];
-    let v = |k: &str| t[k].as_f64().unwrap_or(0.0);
-    v("vx").hypot(v("vy"))
+/// The robot's speed in a `sim/truth/robot` message, m/s.
+fn robot_speed(r: &Recorded) -> f64 {
+    let m: bvip_msgs::RobotState = r.decode();
+    m.twist.map_or(0.0, |t| t.vx.hypot(t.vy))
 }
 
 #[test]
 fn killing_the_mpc_mid_run_stops_the_robot_and_its_restart_resumes_the_run() {
     let dir = scratch("mpc-kill");
     let summary = dir.join("summary.json");
-    let record = dir.join("record.jsonl");
+    let record = dir.join("record.mcap");
     let (s, r, d, m) = (
         summary.display().to_string(),
         record.display().to_string(),
@@ -351,13 +356,12 @@ fn killing_the_mpc_mid_run_stops_the_robot_and_its_restart_resumes_the_run() {
     let deadline = Instant::now() + Duration::from_secs(90);
     let moving = loop {
         assert!(Instant::now() < deadline, "the robot never got under way");
-        let text = std::fs::read_to_string(&record).unwrap_or_default();
-        if text
-            .lines()
-            .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
-            .any(|l| l["topic"] == "sim/truth/robot" && robot_speed(&l["message"]) > 0.3)
+        let recorded = read_recording(&record);
+        if recorded
+            .iter()
+            .any(|r| r.topic == "sim/truth/robot" && robot_speed(r) > 0.3)
         {
-            break text.lines().count();
+            break recorded.len();
         }
         std::thread::sleep(Duration::from_millis(200));
     };
@@ -375,37 +379,79 @@ fn killing_the_mpc_mid_run_stops_the_robot_and_its_restart_resumes_the_run() {
         serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
     assert_eq!(s["service_restarts"]["mpc"], 1, "{s:#}");
     assert_eq!(s["collisions"], 0, "{s:#}");
-    let text = std::fs::read_to_string(&record).unwrap();
-    let parse = |from: usize| -> Vec<serde_json::Value> {
-        text.lines()
-            .skip(from)
-            .filter_map(|l| serde_json::from_str(l).ok())
-            .collect()
-    };
+    let recorded = read_recording(&record);
+    // The recording: every topic a run publishes, each message decoding as its channel's schema,
+    // stamps rising on each key.
+    let pool = bvip_msgs::descriptor_pool().unwrap();
+    let mut last_ns = std::collections::HashMap::new();
+    for r in &recorded {
+        let descriptor = pool
+            .get_message_by_name(&r.schema)
+            .unwrap_or_else(|| panic!("{}: schema {} is not in the contract", r.topic, r.schema));
+        prost_reflect::DynamicMessage::decode(descriptor, r.data.as_slice())
+            .unwrap_or_else(|e| panic!("{} does not decode as {}: {e}", r.topic, r.schema));
+        let last = last_ns.entry(r.topic.clone()).or_insert(0);
+        assert!(r.log_ns >= *last, "{}: log time went back", r.topic);
+        *last = r.log_ns;
+    }
+    for topic in [
+        "state/robot/odom",
+        "state/robot",
+        "state/human",
+        "state/leash",
+        "sensor/scan",
+        "sensor/torso",
+        "map",
+        "goal",
+        "plan/path",
+        "plan/waypoints",
+        "forecast/human",
+        "forecast/robot",
+        "cmd/velocity",
+        "cmd/leash",
+        "status/gateway",
+        "status/mpc",
+        "status/guide",
+        "heartbeat/gateway",
+        "heartbeat/mpc",
+        "sim/truth/robot",
+        "sim/truth/human",
+        "sim/status",
+    ] {
+        assert!(last_ns.contains_key(topic), "no {topic} in the recording");
+    }
+    eprintln!(
+        "recording: {} messages on {} keys, {:.1} MB",
+        recorded.len(),
+        last_ns.len(),
+        std::fs::metadata(&record).unwrap().len() as f64 / 1e6
+    );
     assert!(
         s["interventions_by_reason"]["INTERVENTION_REASON_DEADMAN"]
             .as_u64()
             .unwrap_or(0)
             >= 1,
-        "the gateway's deadman stopped the robot (the MPC was killed after record line {moving}); \
-         gateway modes in the record: {}; summary: {s:#}",
-        gateway_modes(&parse(0))
+        "the gateway's deadman stopped the robot (the MPC was killed after recorded message \
+         {moving}); gateway modes in the recording: {}; summary: {s:#}",
+        gateway_modes(&recorded)
     );
     // After the kill, the first deadman status; within 1.5 s of it the robot is (almost) still.
-    let lines = parse(moving);
-    let stop = lines
+    // Both on the gateway's clock: the header stamps of its status and of the simulator's truth.
+    let after = &recorded[moving..];
+    let stop = after
         .iter()
-        .find(|l| {
-            l["topic"] == "status/gateway" && l["message"]["mode"] == "GATEWAY_MODE_DEADMAN_STOP"
+        .find(|r| {
+            r.topic == "status/gateway"
+                && r.decode::<bvip_msgs::GatewayStatus>().mode()
+                    == bvip_msgs::GatewayMode::DeadmanStop
         })
         .expect("a deadman stop after the kill");
-    let t_stop = stop["t_s"].as_f64().unwrap();
-    let still = lines
+    let still = after
         .iter()
-        .filter(|l| l["topic"] == "sim/truth/robot")
-        .find(|l| l["t_s"].as_f64().unwrap() >= t_stop && robot_speed(&l["message"]) < 0.05)
+        .filter(|r| r.topic == "sim/truth/robot")
+        .find(|r| r.log_ns >= stop.log_ns && robot_speed(r) < 0.05)
         .expect("the robot came to a stop");
-    let t_still = still["t_s"].as_f64().unwrap() - t_stop;
+    let t_still = (still.log_ns - stop.log_ns) as f64 * 1e-9;
     eprintln!("robot still {t_still:.2} s after the gateway's deadman stop began (simulated)");
     assert!(t_still <= 1.5, "{t_still} s");
 }

@@ -334,3 +334,54 @@ pub fn eval_walks(out: &std::path::Path, args: &[&str]) -> serde_json::Value {
     serde_json::from_slice(&std::fs::read(out.join("walks.json")).expect("walks.json"))
         .expect("walks.json is JSON")
 }
+
+/// One message of an MCAP recording.
+#[derive(Debug, Clone)]
+pub struct Recorded {
+    /// The topic relative to the robot (`status/gateway`).
+    pub topic: String,
+    /// The schema's name: the message's full protobuf name.
+    pub schema: String,
+    /// Log time (the header's stamp), ns.
+    pub log_ns: u64,
+    /// Publish time (when the recorder received it), ns.
+    pub publish_ns: u64,
+    /// The protobuf payload.
+    pub data: Vec<u8>,
+}
+
+impl Recorded {
+    /// The payload decoded as `M`; panics naming the topic when it does not decode.
+    pub fn decode<M: prost::Message + Default>(&self) -> M {
+        M::decode(self.data.as_slice())
+            .unwrap_or_else(|e| panic!("{} does not decode: {e}", self.topic))
+    }
+}
+
+/// The messages of the MCAP recording at `path`, in file order. A recording still being written (or
+/// cut short by a crash) gives the messages of its closed chunks: reading stops at the first record
+/// that is not whole.
+pub fn read_recording(path: &Path) -> Vec<Recorded> {
+    let bytes = std::fs::read(path).unwrap_or_default();
+    let Ok(stream) = mcap::MessageStream::new(&bytes) else {
+        return Vec::new();
+    };
+    stream
+        .map_while(Result::ok)
+        .map(|m| {
+            let topic = m.channel.topic.clone();
+            let relative = topic.splitn(3, '/').nth(2).unwrap_or(&topic).to_owned();
+            Recorded {
+                topic: relative,
+                schema: m
+                    .channel
+                    .schema
+                    .as_ref()
+                    .map_or(String::new(), |s| s.name.clone()),
+                log_ns: m.log_time,
+                publish_ns: m.publish_time,
+                data: m.data.into_owned(),
+            }
+        })
+        .collect()
+}

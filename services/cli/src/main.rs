@@ -22,6 +22,7 @@ mod fleet;
 mod guide;
 mod plan;
 mod publish;
+mod record;
 mod router;
 mod sim;
 mod topics;
@@ -56,6 +57,8 @@ enum Command {
     Echo(echo::EchoArgs),
     /// Publish a message given as JSON.
     Pub(publish::PubArgs),
+    /// Record every topic (or those named) into an MCAP file until Ctrl-C or --duration.
+    Record(record::RecordArgs),
     /// Engage the e-stop and hold it (republished while this runs), or release it with `--reset`.
     Estop(estop::EstopArgs),
     /// Query a service (e.g. srv/map) with a JSON request and print the reply as JSON.
@@ -122,6 +125,7 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Echo(args) => echo::run(args, &config.bus).await,
         Command::Pub(args) => publish::run(args, &config.bus).await,
         Command::Estop(args) => estop::run(args, &config.bus).await,
+        Command::Record(args) => record::run(args, &config.bus).await,
         Command::Call(args) => call::run(args, &config.bus).await,
         Command::Up(args) => up::run(args, &cli.node, &config.bus).await,
         Command::Guide(args) => guide::run(args, &config.bus).await,

@@ -40,7 +40,7 @@ pub struct Run {
     pub tolerance_m: f64,
     /// Give up after this long, s.
     pub timeout_s: f64,
-    /// Record every message received as JSON lines here.
+    /// Record every topic of the catalog into this MCAP file.
     pub record: Option<PathBuf>,
     /// Write the summary as JSON here.
     pub summary: Option<PathBuf>,
@@ -61,8 +61,9 @@ pub struct RunArgs {
     /// Write the summary as JSON to this file.
     #[arg(long, value_name = "FILE.json")]
     pub summary: Option<PathBuf>,
-    /// Record the run (ground truth, leash, commands, statuses) as JSON lines to this file.
-    #[arg(long, value_name = "FILE")]
+    /// Record every topic of the run (the contract's protobuf messages with their schemas) into this
+    /// MCAP file, for Foxglove or any MCAP reader.
+    #[arg(long, value_name = "FILE.mcap")]
     pub record: Option<PathBuf>,
 }
 
@@ -192,7 +193,6 @@ pub async fn watch(
     let mpc = bus.subscriber(topics::MPC_STATUS).await?;
     let guide_status = bus.subscriber(topics::GUIDE_STATUS).await?;
     let sim = bus.subscriber(topics::SIM_STATUS).await?;
-    let leash_cmd = bus.subscriber(topics::LEASH_COMMAND).await?;
     let goal_pub = bus.publisher(topics::GOAL).await?;
     let goal = msgs::Goal {
         position: Some(msgs::Vec2 {
@@ -203,15 +203,8 @@ pub async fn watch(
         goal_id: tool.replace(' ', "-"),
         ..Default::default()
     };
-    let mut recorder = match &run.record {
-        Some(p) => Some(Recorder {
-            out: std::io::BufWriter::new(
-                std::fs::File::create(p)
-                    .with_context(|| format!("cannot create {}", p.display()))?,
-            ),
-            codec: bvip_cli::JsonCodec::new()?,
-            started: Instant::now(),
-        }),
+    let recording = match &run.record {
+        Some(p) => Some(crate::record::Recording::start(bus, p, Vec::new()).await?),
         None => None,
     };
     let mut metrics = RunMetrics::new(run.goal, run.tolerance_m);
@@ -238,32 +231,27 @@ pub async fn watch(
         tokio::select! {
             r = truth_human.recv() => {
                 let m = r?.message;
-                record(&mut recorder, topics::SIM_TRUTH_HUMAN.name, &m)?;
                 if have_path { metrics.on_person(&m); }
                 live.person_speed_mps = m.velocity.map_or(0.0, |v| v.x.hypot(v.y));
             }
             r = truth_robot.recv() => {
                 let m = r?.message;
-                record(&mut recorder, topics::SIM_TRUTH_ROBOT.name, &m)?;
                 metrics.on_robot(&m);
                 live.robot_speed_mps = m.twist.map_or(0.0, |v| v.vx.hypot(v.vy));
             }
             r = robot_forecast.recv() => metrics.on_robot_forecast(&r?.message),
             r = leash.recv() => {
                 let m = r?.message;
-                record(&mut recorder, topics::LEASH_STATE.name, &m)?;
                 metrics.on_leash(&m);
                 live.leash = (m.length_m, m.tension_n);
             }
             r = path.recv() => {
                 let m = r?.message;
-                record(&mut recorder, topics::PATH.name, &m)?;
                 metrics.on_path(&m);
                 have_path = true;
             }
             r = gateway.recv() => {
                 let m = r?.message;
-                record(&mut recorder, topics::GATEWAY_STATUS.name, &m)?;
                 metrics.on_gateway_status(&m);
                 live.gateway_mode = msgs::GatewayMode::try_from(m.mode)
                     .map(|g| g.as_str_name().trim_start_matches("GATEWAY_MODE_").to_lowercase())
@@ -271,14 +259,12 @@ pub async fn watch(
             }
             r = mpc.recv() => {
                 let m = r?.message;
-                record(&mut recorder, topics::MPC_STATUS.name, &m)?;
                 metrics.on_mpc_status(&m);
                 live.mpc_ms = m.period_time_s * 1e3;
                 live.mpc_outcome = m.outcome();
             }
             r = guide_status.recv() => {
                 let m = r?.message;
-                record(&mut recorder, topics::GUIDE_STATUS.name, &m)?;
                 metrics.on_guide_status(&m);
                 if m.state() == msgs::GuideState::Recovering && live.guide != m.detail {
                     progress.suspend(|| eprintln!("{tool}: stalled {:.1} m from the goal: {}", m.remaining_m, m.detail));
@@ -287,13 +273,8 @@ pub async fn watch(
             }
             r = sim.recv() => {
                 let m = r?.message;
-                record(&mut recorder, topics::SIM_STATUS.name, &m)?;
                 metrics.on_sim_status(&m);
                 live.comfortable_mps = m.comfortable_speed_mps;
-            }
-            r = leash_cmd.recv() => {
-                let m = r?.message;
-                record(&mut recorder, topics::LEASH_COMMAND.name, &m)?;
             }
             _ = tick.tick() => {}
             _ = &mut shutdown => {
@@ -334,8 +315,13 @@ pub async fn watch(
         }
     }
     progress.finish_and_clear();
-    if let Some(r) = recorder.as_mut() {
-        std::io::Write::flush(&mut r.out).context("cannot write the record")?;
+    if let Some(r) = recording {
+        let stats = r.stop().await?;
+        tracing::info!(
+            messages = stats.messages,
+            channels = stats.channels,
+            "recording closed"
+        );
     }
     let restarts = supervised
         .as_ref()
@@ -418,35 +404,6 @@ impl Live {
             self.gateway_mode
         )
     }
-}
-
-/// The `--record` file: one `{"t_s", "topic", "message"}` JSON object per message received.
-struct Recorder {
-    out: std::io::BufWriter<std::fs::File>,
-    codec: bvip_cli::JsonCodec,
-    started: Instant,
-}
-
-fn record<M: prost::Message + prost::Name>(
-    out: &mut Option<Recorder>,
-    topic: &str,
-    message: &M,
-) -> anyhow::Result<()> {
-    if let Some(Recorder {
-        out: w,
-        codec,
-        started,
-    }) = out
-    {
-        let json = codec
-            .to_json(&M::full_name(), &message.encode_to_vec())
-            .context("cannot record a message")?;
-        let t_s = (started.elapsed().as_secs_f64() * 1e3).round() / 1e3;
-        let line = serde_json::json!({"t_s": t_s, "topic": topic, "message": json});
-        std::io::Write::write_all(w, format!("{line}\n").as_bytes())
-            .context("cannot write the record")?;
-    }
-    Ok(())
 }
 
 fn opt(v: Option<f64>, unit: &str) -> String {

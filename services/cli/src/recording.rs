@@ -1,0 +1,196 @@
+//! MCAP recordings of the bus: every message as it travelled (protobuf), on a channel per key, with the
+//! contract's own descriptors as each channel's schema, so Foxglove, rosbag2's MCAP plugin and the
+//! `mcap` readers decode them without this project. Pure: the `bvip record` and `bvip up --record`
+//! shells feed it what they receive.
+//!
+//! Times: a message's log time is its header's stamp (ns on the publishing host's monotonic clock,
+//! the contract's convention), its publish time when the recorder received it (ns on the recorder's
+//! monotonic clock). Chunks are zstd-compressed and closed at least every [`CHUNK_EVERY_NS`], so a
+//! recorder that dies leaves a file readable up to its last closed chunk.
+
+use std::collections::{BTreeMap, HashMap};
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use bvip_msgs::Header;
+use prost::Message;
+
+/// A chunk is closed (and written through) at least this often, ns: what a crash may lose.
+pub const CHUNK_EVERY_NS: u64 = 1_000_000_000;
+
+/// The uncompressed size at which a chunk is closed sooner, bytes.
+const CHUNK_SIZE: u64 = 1 << 20;
+
+/// A recording failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    /// The file could not be created.
+    #[error("cannot create the recording {path}: {source}")]
+    Create {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// Writing the file failed.
+    #[error("cannot write the recording {path}: {source}")]
+    Write {
+        /// The file.
+        path: PathBuf,
+        /// The MCAP writer's error.
+        #[source]
+        source: mcap::McapError,
+    },
+}
+
+/// Only the header of a top-level contract message (its field 1): decoding it skips the rest.
+#[derive(Clone, PartialEq, prost::Message)]
+struct HeaderOnly {
+    #[prost(message, optional, tag = "1")]
+    header: Option<Header>,
+}
+
+/// Counts of a recording.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct RecordStats {
+    /// Messages written.
+    pub messages: u64,
+    /// Channels (keys) written.
+    pub channels: usize,
+    /// Messages whose payload had no decodable header (recorded with their publish time as log time).
+    pub headerless: u64,
+}
+
+/// An MCAP file being written.
+pub struct McapRecorder {
+    path: PathBuf,
+    writer: mcap::Writer<BufWriter<File>>,
+    /// Schema id per message type, channel id and next sequence per key.
+    schemas: HashMap<String, u16>,
+    channels: HashMap<String, u16>,
+    last_chunk_ns: u64,
+    stats: RecordStats,
+}
+
+impl McapRecorder {
+    /// A recording at `path` (replaced if it exists), its metadata naming `robot_id`.
+    pub fn create(path: &Path, robot_id: &str) -> Result<Self, RecordError> {
+        let file = File::create(path).map_err(|source| RecordError::Create {
+            path: path.to_owned(),
+            source,
+        })?;
+        let options = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .chunk_size(Some(CHUNK_SIZE))
+            .profile("")
+            .library(concat!("bvip ", env!("CARGO_PKG_VERSION")));
+        let write_err = |source| RecordError::Write {
+            path: path.to_owned(),
+            source,
+        };
+        let mut writer = options.create(BufWriter::new(file)).map_err(write_err)?;
+        writer
+            .write_metadata(&mcap::records::Metadata {
+                name: "bvip".into(),
+                metadata: BTreeMap::from([
+                    ("robot_id".to_owned(), robot_id.to_owned()),
+                    (
+                        "log_time".to_owned(),
+                        "the message header's stamp: ns on the publishing host's CLOCK_MONOTONIC"
+                            .to_owned(),
+                    ),
+                    (
+                        "publish_time".to_owned(),
+                        "reception by the recorder: ns on its host's CLOCK_MONOTONIC".to_owned(),
+                    ),
+                ]),
+            })
+            .map_err(write_err)?;
+        Ok(Self {
+            path: path.to_owned(),
+            writer,
+            schemas: HashMap::new(),
+            channels: HashMap::new(),
+            last_chunk_ns: 0,
+            stats: RecordStats::default(),
+        })
+    }
+
+    fn err(&self, source: mcap::McapError) -> RecordError {
+        RecordError::Write {
+            path: self.path.clone(),
+            source,
+        }
+    }
+
+    /// Writes `payload`, a `message_type` (full protobuf name) received on `key` at `received_ns`.
+    pub fn write(
+        &mut self,
+        key: &str,
+        message_type: &str,
+        payload: &[u8],
+        received_ns: u64,
+    ) -> Result<(), RecordError> {
+        let channel = match self.channels.get(key) {
+            Some(&id) => id,
+            None => {
+                let schema = match self.schemas.get(message_type) {
+                    Some(&id) => id,
+                    None => {
+                        let id = self
+                            .writer
+                            .add_schema(message_type, "protobuf", bvip_msgs::FILE_DESCRIPTOR_SET)
+                            .map_err(|e| self.err(e))?;
+                        self.schemas.insert(message_type.to_owned(), id);
+                        id
+                    }
+                };
+                let id = self
+                    .writer
+                    .add_channel(schema, key, "protobuf", &BTreeMap::new())
+                    .map_err(|e| self.err(e))?;
+                self.channels.insert(key.to_owned(), id);
+                self.stats.channels = self.channels.len();
+                id
+            }
+        };
+        let header = HeaderOnly::decode(payload).ok().and_then(|h| h.header);
+        let (log_time, sequence) = match header {
+            Some(h) if h.stamp_ns != 0 => (h.stamp_ns, h.seq as u32),
+            _ => {
+                self.stats.headerless += 1;
+                (received_ns, 0)
+            }
+        };
+        self.writer
+            .write_to_known_channel(
+                &mcap::records::MessageHeader {
+                    channel_id: channel,
+                    sequence,
+                    log_time,
+                    publish_time: received_ns,
+                },
+                payload,
+            )
+            .map_err(|e| self.err(e))?;
+        self.stats.messages += 1;
+        if received_ns.saturating_sub(self.last_chunk_ns) >= CHUNK_EVERY_NS {
+            self.writer.flush().map_err(|e| self.err(e))?;
+            self.last_chunk_ns = received_ns;
+        }
+        Ok(())
+    }
+
+    /// What has been written so far.
+    pub fn stats(&self) -> &RecordStats {
+        &self.stats
+    }
+
+    /// Closes the file: the last chunk, the index and the summary.
+    pub fn finish(mut self) -> Result<RecordStats, RecordError> {
+        self.writer.finish().map_err(|e| self.err(e))?;
+        Ok(self.stats)
+    }
+}
