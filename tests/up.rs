@@ -420,6 +420,39 @@ fn killing_the_mpc_mid_run_stops_the_robot_and_its_restart_resumes_the_run() {
     ] {
         assert!(last_ns.contains_key(topic), "no {topic} in the recording");
     }
+    // `bvip plot` draws the recording: four PNGs of the sizes it promises.
+    let plots = dir.join("plots");
+    let plotted = Command::new(release_bin("bvip"))
+        .args(["plot", &r, "--out", plots.to_str().unwrap()])
+        .output()
+        .expect("bvip plot runs");
+    assert!(
+        plotted.status.success(),
+        "bvip plot: {}",
+        String::from_utf8_lossy(&plotted.stderr)
+    );
+    for (file, size) in [
+        ("fig5.png", Some(bvip_cli::plot::FIG5_SIZE)),
+        ("leash.png", Some(bvip_cli::plot::LEASH_SIZE)),
+        ("timing.png", Some(bvip_cli::plot::TIMING_SIZE)),
+        ("paths.png", None),
+    ] {
+        let png = std::fs::read(plots.join(file)).unwrap_or_default();
+        assert!(
+            png.len() > 10_000 && png.starts_with(b"\x89PNG"),
+            "{file}: {} bytes",
+            png.len()
+        );
+        let dim = |at: usize| u32::from_be_bytes(png[at..at + 4].try_into().unwrap());
+        let (w, h) = (dim(16), dim(20));
+        match size {
+            Some(size) => assert_eq!((w, h), size, "{file}"),
+            None => assert!(
+                w == bvip_cli::plot::PATHS_WIDTH && h >= 300,
+                "{file}: {w} x {h}"
+            ),
+        }
+    }
     eprintln!(
         "recording: {} messages on {} keys, {:.1} MB",
         recorded.len(),

@@ -59,6 +59,8 @@ enum Command {
     Pub(publish::PubArgs),
     /// Record every topic (or those named) into an MCAP file until Ctrl-C or --duration.
     Record(record::RecordArgs),
+    /// Draw a recorded simulated run as PNGs: the Fig. 5 panel, the leash, the timing, the paths.
+    Plot(PlotArgs),
     /// Engage the e-stop and hold it (republished while this runs), or release it with `--reset`.
     Estop(estop::EstopArgs),
     /// Query a service (e.g. srv/map) with a JSON request and print the reply as JSON.
@@ -82,6 +84,16 @@ enum Command {
     /// Print the services' effective configuration (defaults < file < environment < flags), each
     /// value with where it came from; fail on a setting a service would refuse.
     Config(config::ConfigArgs),
+}
+
+/// Flags of `bvip plot`.
+#[derive(Debug, clap::Args)]
+struct PlotArgs {
+    /// The MCAP recording (`bvip up --record`, `bvip record`).
+    recording: std::path::PathBuf,
+    /// Folder to write the PNGs into (made if missing).
+    #[arg(long, default_value = "plots", value_name = "DIR")]
+    out: std::path::PathBuf,
 }
 
 /// Settings of the tools: only `[bus]` and `[node]` apply, so the tools' own table is empty.
@@ -133,6 +145,12 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         // Offline: the simulation, the planner's tools and the configuration need no bus.
         Command::Sim(command) => sim::run(command),
         Command::Config(args) => config::run(args, &cli.node),
+        Command::Plot(args) => {
+            for file in bvip_cli::plot::plot_run(&args.recording, &args.out)? {
+                println!("{}", file.display());
+            }
+            Ok(())
+        }
         Command::Eval(args) => evaluate::run(args),
         Command::Plan(args) => {
             let planner =

@@ -21,7 +21,7 @@ pub struct PlotError {
     pub detail: String,
 }
 
-fn register_font() {
+pub(crate) fn register_font() {
     static FONT: Once = Once::new();
     FONT.call_once(|| {
         // The font is valid: it ships with the dejavu crate.
@@ -51,7 +51,7 @@ fn condition_of(name: &str) -> Option<Condition> {
 }
 
 /// The legend of `chart`'s labelled series, at `position`.
-fn legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
+pub(crate) fn legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
     chart: &mut ChartContext<'a, DB, CT>,
     position: SeriesLabelPosition,
 ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
