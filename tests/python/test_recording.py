@@ -54,6 +54,8 @@ def test_a_bvip_up_recording_decodes_with_the_mcap_projects_readers(tmp_path):
             topic = channel.topic.split("/", 2)[2]
             assert schema.encoding == "protobuf" and schema.name.startswith("bvip.v1."), schema.name
             assert type(decoded).DESCRIPTOR.full_name == schema.name
+            # On the wall clock (UTC, after 2017), not a host's monotonic one (its uptime).
+            assert message.log_time > 1_500_000_000 * 10**9, f"{topic}: log time {message.log_time}"
             assert message.log_time >= last_log[topic], f"{topic}: log time went back"
             last_log[topic] = message.log_time
             counts[topic] += 1

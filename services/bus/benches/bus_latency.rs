@@ -48,6 +48,7 @@ fn leash(seq: u64, stamp_ns: u64, source_stamp_ns: u64) -> LeashState {
             frame_id: "base_link".into(),
             source_stamp_ns,
             sender_id: String::new(),
+            utc_stamp_ns: 0,
         }),
         tension_n: 7.25,
         length_m: 1.125,

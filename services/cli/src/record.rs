@@ -113,7 +113,7 @@ impl Recording {
                     &map_key,
                     <bvip_msgs::OccupancyGrid as prost::Name>::full_name().as_str(),
                     &prost::Message::encode_to_vec(&map),
-                    bvip_msgs::clock::monotonic_ns(),
+                    bvip_msgs::clock::utc_ns(),
                 )?,
                 Err(e) => {
                     tracing::warn!(error = %e, "no map to record yet (srv/map did not answer)")
@@ -131,7 +131,7 @@ impl Recording {
                             continue;
                         };
                         let payload = sample.payload().to_bytes();
-                        recorder.write(key, &message_type, &payload, bvip_msgs::clock::monotonic_ns())?;
+                        recorder.write(key, &message_type, &payload, bvip_msgs::clock::utc_ns())?;
                     }
                     _ = &mut stopped => break,
                 }

@@ -3,9 +3,10 @@
 //! `mcap` readers decode them without this project. Pure: the `bvip record` and `bvip up --record`
 //! shells feed it what they receive.
 //!
-//! Times: a message's log time is its header's stamp (ns on the publishing host's monotonic clock,
-//! the contract's convention), its publish time when the recorder received it (ns on the recorder's
-//! monotonic clock). Chunks are zstd-compressed and closed at least every [`CHUNK_EVERY_NS`], so a
+//! Times, all on wall clocks (ns since the Unix epoch, UTC), so that a robot's and a laptop's messages
+//! share one axis when their clocks are synchronised: a message's log time is its header's
+//! `utc_stamp_ns` (its stamp mapped through the publishing host's clocks; the monotonic `stamp_ns`
+//! where that is missing), its publish time when the recorder received it. Chunks are zstd-compressed and closed at least every [`CHUNK_EVERY_NS`], so a
 //! recorder that dies leaves a file readable up to its last closed chunk.
 
 use std::collections::{BTreeMap, HashMap};
@@ -98,12 +99,14 @@ impl McapRecorder {
                     ("robot_id".to_owned(), robot_id.to_owned()),
                     (
                         "log_time".to_owned(),
-                        "the message header's stamp: ns on the publishing host's CLOCK_MONOTONIC"
+                        "the message header's utc_stamp_ns: its stamp on the publishing host's \
+                         wall clock, ns since the Unix epoch (the monotonic stamp_ns if missing)"
                             .to_owned(),
                     ),
                     (
                         "publish_time".to_owned(),
-                        "reception by the recorder: ns on its host's CLOCK_MONOTONIC".to_owned(),
+                        "reception by the recorder: ns since the Unix epoch on its wall clock"
+                            .to_owned(),
                     ),
                 ]),
             })
@@ -158,6 +161,7 @@ impl McapRecorder {
         };
         let header = HeaderOnly::decode(payload).ok().and_then(|h| h.header);
         let (log_time, sequence) = match header {
+            Some(h) if h.utc_stamp_ns != 0 => (h.utc_stamp_ns, h.seq as u32),
             Some(h) if h.stamp_ns != 0 => (h.stamp_ns, h.seq as u32),
             _ => {
                 self.stats.headerless += 1;

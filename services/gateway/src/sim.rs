@@ -230,8 +230,10 @@ impl Backend for SimBackend {
         let Some(truth) = self.world().truth().copied() else {
             return;
         };
+        let utc_stamp_ns = msgs::clock::utc_of_monotonic_ns(stamp_ns);
         let header = |frame: &str| msgs::Header {
             stamp_ns,
+            utc_stamp_ns,
             frame_id: frame.to_owned(),
             ..Default::default()
         };

@@ -43,7 +43,9 @@ impl HeaderStamper {
         self.stamp_at(clock::monotonic_ns())
     }
 
-    /// The next header, stamped `stamp_ns` (e.g. the time of the sensor sample it carries).
+    /// The next header, stamped `stamp_ns` on this host's monotonic clock (e.g. the time of the sensor
+    /// sample it carries), and that stamp on the wall clock (meaningless for a simulated clock, as
+    /// `bvip eval`'s, which publishes nothing).
     pub fn stamp_at(&mut self, stamp_ns: u64) -> Header {
         let seq = self.next_seq;
         self.next_seq += 1;
@@ -54,6 +56,7 @@ impl HeaderStamper {
             frame_id: self.frame_id.clone(),
             source_stamp_ns: 0,
             sender_id: self.sender_id.clone(),
+            utc_stamp_ns: clock::utc_of_monotonic_ns(stamp_ns),
         }
     }
 }
