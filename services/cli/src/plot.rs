@@ -11,7 +11,9 @@ use bvip_msgs as msgs;
 use plotters::prelude::*;
 use prost::Message;
 
-use crate::eval::plots::{PlotError, legend, register_font};
+use crate::eval::plots::{
+    PlotError, draw_walls, legend, map_chart, map_extent, map_size, register_font,
+};
 
 /// Sizes of the figures, pixels (width, height).
 pub const FIG5_SIZE: (u32, u32) = (1000, 420);
@@ -365,15 +367,7 @@ pub fn paths(trace: &RunTrace, path: &Path, title: &str) -> Result<(), PlotError
         .map(|r| (r.1, r.2))
         .chain(trace.person.iter().map(|p| (p.1, p.2)));
     let (xs, ys) = match &trace.map {
-        Some(grid) => {
-            let res = grid.resolution_m();
-            let (x0, y0) = grid.cell_center(0, 0);
-            let (x1, y1) = grid.cell_center(grid.width() as i64 - 1, grid.height() as i64 - 1);
-            (
-                x0.min(x1) - res..x0.max(x1) + res,
-                y0.min(y1) - res..y0.max(y1) + res,
-            )
-        }
+        Some(grid) => map_extent(grid),
         None => {
             let (mut lo, mut hi) = ((f64::MAX, f64::MAX), (f64::MIN, f64::MIN));
             for (x, y) in points {
@@ -383,37 +377,11 @@ pub fn paths(trace: &RunTrace, path: &Path, title: &str) -> Result<(), PlotError
             (lo.0 - 1.0..hi.0 + 1.0, lo.1 - 1.0..hi.1 + 1.0)
         }
     };
-    let aspect = (ys.end - ys.start) / (xs.end - xs.start).max(1e-9);
-    let height = ((PATHS_WIDTH as f64 * aspect) as u32 + 60).clamp(300, 1400);
-    let root = BitMapBackend::new(path, (PATHS_WIDTH, height)).into_drawing_area();
+    let root = BitMapBackend::new(path, map_size(PATHS_WIDTH, &xs, &ys)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(&e))?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 16))
-        .margin(8)
-        .x_label_area_size(28)
-        .y_label_area_size(36)
-        .build_cartesian_2d(xs, ys)
-        .map_err(|e| err(&e))?;
-    chart
-        .configure_mesh()
-        .disable_mesh()
-        .x_desc("x (m)")
-        .y_desc("y (m)")
-        .draw()
-        .map_err(|e| err(&e))?;
+    let mut chart = map_chart(&root, title, xs, ys).map_err(|e| err(&e))?;
     if let Some(grid) = &trace.map {
-        let h = grid.resolution_m() / 2.0;
-        let walls = (0..grid.height() as i64)
-            .flat_map(|r| (0..grid.width() as i64).map(move |c| (c, r)))
-            .filter(|&(c, r)| !grid.is_passable(c, r))
-            .map(|(c, r)| {
-                let (x, y) = grid.cell_center(c, r);
-                Rectangle::new(
-                    [(x - h, y - h), (x + h, y + h)],
-                    RGBColor(60, 60, 60).filled(),
-                )
-            });
-        chart.draw_series(walls).map_err(|e| err(&e))?;
+        draw_walls(&mut chart, grid).map_err(|e| err(&e))?;
     }
     line!(
         chart,

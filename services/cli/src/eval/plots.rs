@@ -2,9 +2,13 @@
 //! font is needed): the paper's Fig. 5 analogue, pace ratio and distance std per person, and the
 //! person's paths on the map. Every figure is of simulated walks.
 
+use std::ops::Range;
 use std::path::Path;
 use std::sync::Once;
 
+use bvip_grid::Grid;
+use plotters::coord::Shift;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 
@@ -61,6 +65,73 @@ pub(crate) fn legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTran
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
         .draw()
+}
+
+/// A chart in map coordinates, m.
+pub(crate) type MapChart<'a, 'b> =
+    ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// The extent of `grid`'s cells, m: x and y ranges.
+pub(crate) fn map_extent(grid: &Grid) -> (Range<f64>, Range<f64>) {
+    let res = grid.resolution_m();
+    let (x0, y0) = grid.cell_center(0, 0);
+    let (x1, y1) = grid.cell_center(grid.width() as i64 - 1, grid.height() as i64 - 1);
+    (
+        x0.min(x1) - res..x0.max(x1) + res,
+        y0.min(y1) - res..y0.max(y1) + res,
+    )
+}
+
+/// The size of a map figure `width` pixels wide over `xs` × `ys`: its height follows their aspect.
+pub(crate) fn map_size(width: u32, xs: &Range<f64>, ys: &Range<f64>) -> (u32, u32) {
+    let aspect = (ys.end - ys.start) / (xs.end - xs.start).max(1e-9);
+    (
+        width,
+        ((width as f64 * aspect) as u32 + 60).clamp(300, 1400),
+    )
+}
+
+/// A chart titled `title` over `xs` × `ys` (m) filling `root`, axes in metres, no mesh.
+pub(crate) fn map_chart<'a, 'b>(
+    root: &'a DrawingArea<BitMapBackend<'b>, Shift>,
+    title: &str,
+    xs: Range<f64>,
+    ys: Range<f64>,
+) -> Result<MapChart<'a, 'b>, DrawingAreaErrorKind<<BitMapBackend<'b> as DrawingBackend>::ErrorType>>
+{
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, ("sans-serif", 16))
+        .margin(8)
+        .x_label_area_size(28)
+        .y_label_area_size(36)
+        .build_cartesian_2d(xs, ys)?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_desc("x (m)")
+        .y_desc("y (m)")
+        .draw()?;
+    Ok(chart)
+}
+
+/// `grid`'s occupied cells on `chart`, dark grey.
+pub(crate) fn draw_walls(
+    chart: &mut MapChart,
+    grid: &Grid,
+) -> Result<(), DrawingAreaErrorKind<<BitMapBackend<'static> as DrawingBackend>::ErrorType>> {
+    let h = grid.resolution_m() / 2.0;
+    let walls = (0..grid.height() as i64)
+        .flat_map(|r| (0..grid.width() as i64).map(move |c| (c, r)))
+        .filter(|&(c, r)| !grid.is_passable(c, r))
+        .map(|(c, r)| {
+            let (x, y) = grid.cell_center(c, r);
+            Rectangle::new(
+                [(x - h, y - h), (x + h, y + h)],
+                RGBColor(60, 60, 60).filled(),
+            )
+        });
+    chart.draw_series(walls)?;
+    Ok(())
 }
 
 /// A line of a panel: its label, colour and value.
@@ -200,44 +271,11 @@ pub fn paths(
         return Ok(());
     };
     let grid = &first.planned.route.map;
-    let res = grid.resolution_m();
-    let (x0, y0) = grid.cell_center(0, 0);
-    let (x1, y1) = grid.cell_center(grid.width() as i64 - 1, grid.height() as i64 - 1);
-    let (xs, ys) = (
-        x0.min(x1) - res..x0.max(x1) + res,
-        y0.min(y1) - res..y0.max(y1) + res,
-    );
-    let aspect = (ys.end - ys.start) / (xs.end - xs.start).max(1e-9);
-    let width = 1000u32;
-    let height = ((width as f64 * aspect) as u32 + 60).clamp(300, 1400);
-    let root = BitMapBackend::new(path, (width, height)).into_drawing_area();
+    let (xs, ys) = map_extent(grid);
+    let root = BitMapBackend::new(path, map_size(1000, &xs, &ys)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(&e))?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 16))
-        .margin(8)
-        .x_label_area_size(28)
-        .y_label_area_size(36)
-        .build_cartesian_2d(xs, ys)
-        .map_err(|e| err(&e))?;
-    chart
-        .configure_mesh()
-        .disable_mesh()
-        .x_desc("x (m)")
-        .y_desc("y (m)")
-        .draw()
-        .map_err(|e| err(&e))?;
-    let h = res / 2.0;
-    let walls = (0..grid.height() as i64)
-        .flat_map(|r| (0..grid.width() as i64).map(move |c| (c, r)))
-        .filter(|&(c, r)| !grid.is_passable(c, r))
-        .map(|(c, r)| {
-            let (x, y) = grid.cell_center(c, r);
-            Rectangle::new(
-                [(x - h, y - h), (x + h, y + h)],
-                RGBColor(60, 60, 60).filled(),
-            )
-        });
-    chart.draw_series(walls).map_err(|e| err(&e))?;
+    let mut chart = map_chart(&root, title, xs, ys).map_err(|e| err(&e))?;
+    draw_walls(&mut chart, grid).map_err(|e| err(&e))?;
     let mut labelled = Vec::new();
     for (w, trace) in walks {
         let Some(c) = condition_of(w.planned.condition.name()) else {
