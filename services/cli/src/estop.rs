@@ -65,18 +65,28 @@ pub async fn run(args: EstopArgs, config: &BusConfig) -> anyhow::Result<()> {
     );
     let bus = Bus::open(config).await?;
     let sender = format!("bvip-estop/{}", bus.session().zid());
-    let mut stamper = HeaderStamper::new(bus.keys().robot_id(), "").with_sender(sender);
-    let status = bus.subscriber(topics::GATEWAY_STATUS).await?;
-    let publisher = bus.publisher(topics::ESTOP).await?;
-    let timeout = Duration::from_secs_f64(args.timeout);
-    let result = if args.reset {
-        reset(&args, &mut stamper, &status, &publisher, timeout).await
-    } else {
-        engage(&args, &mut stamper, &status, &publisher, timeout).await
+    let mut link = Link {
+        stamper: HeaderStamper::new(bus.keys().robot_id(), "").with_sender(sender),
+        status: bus.subscriber(topics::GATEWAY_STATUS).await?,
+        publisher: bus.publisher(topics::ESTOP).await?,
+        timeout: Duration::from_secs_f64(args.timeout),
     };
-    drop(publisher);
+    let result = if args.reset {
+        reset(&args, &mut link).await
+    } else {
+        engage(&args, &mut link).await
+    };
+    drop(link);
     bus.close().await?;
     result
+}
+
+/// The tool's side of the e-stop: what it sends with, what it watches, how long it waits.
+struct Link {
+    stamper: HeaderStamper,
+    status: bvip_bus::Subscriber<msgs::GatewayStatus>,
+    publisher: bvip_bus::Publisher<msgs::EStop>,
+    timeout: Duration,
 }
 
 async fn next_status(
@@ -94,13 +104,7 @@ async fn next_status(
     Ok(received.message)
 }
 
-async fn engage(
-    args: &EstopArgs,
-    stamper: &mut HeaderStamper,
-    status: &bvip_bus::Subscriber<msgs::GatewayStatus>,
-    publisher: &bvip_bus::Publisher<msgs::EStop>,
-    timeout: Duration,
-) -> anyhow::Result<()> {
+async fn engage(args: &EstopArgs, link: &mut Link) -> anyhow::Result<()> {
     let stop = |header| msgs::EStop {
         header: Some(header),
         engage: true,
@@ -122,9 +126,9 @@ async fn engage(
         if hold.is_some_and(|h| started.elapsed() >= h) {
             break;
         }
-        publisher.put(&stop(stamper.stamp())).await?;
+        link.publisher.put(&stop(link.stamper.stamp())).await?;
         sent += 1;
-        while let Some(s) = status.try_recv()? {
+        while let Some(s) = link.status.try_recv()? {
             if !confirmed && s.message.mode == GatewayMode::Estop as i32 {
                 confirmed = true;
                 eprintln!(
@@ -135,11 +139,11 @@ async fn engage(
                 );
             }
         }
-        if !confirmed && started.elapsed() > timeout {
+        if !confirmed && started.elapsed() > link.timeout {
             anyhow::bail!(
                 "sent {sent} e-stops but no status/gateway reported GATEWAY_MODE_ESTOP within {:.1} s: \
                  the robot may not be stopped",
-                timeout.as_secs_f64()
+                link.timeout.as_secs_f64()
             );
         }
     }
@@ -150,21 +154,15 @@ async fn engage(
     Ok(())
 }
 
-async fn reset(
-    args: &EstopArgs,
-    stamper: &mut HeaderStamper,
-    status: &bvip_bus::Subscriber<msgs::GatewayStatus>,
-    publisher: &bvip_bus::Publisher<msgs::EStop>,
-    timeout: Duration,
-) -> anyhow::Result<()> {
+async fn reset(args: &EstopArgs, link: &mut Link) -> anyhow::Result<()> {
     let refused = |s: &msgs::GatewayStatus| {
         s.interventions
             .iter()
             .find(|c| c.reason == msgs::InterventionReason::ResetRefused as i32)
             .map_or(0, |c| c.count)
     };
-    let deadline = tokio::time::Instant::now() + timeout;
-    let seen = next_status(status, timeout).await?;
+    let deadline = tokio::time::Instant::now() + link.timeout;
+    let seen = next_status(&link.status, link.timeout).await?;
     if !latched(seen.mode) {
         eprintln!(
             "nothing to reset: the gateway is in {}",
@@ -174,9 +172,9 @@ async fn reset(
     }
     let refused_before = refused(&seen);
     let seen_ns = seen.header.as_ref().map_or(0, |h| h.stamp_ns);
-    publisher
+    link.publisher
         .put(&msgs::EStop {
-            header: Some(stamper.stamp()),
+            header: Some(link.stamper.stamp()),
             reset: true,
             reason: args.reason.clone(),
             seen_status_stamp_ns: seen_ns,
@@ -185,7 +183,7 @@ async fn reset(
         .await?;
     loop {
         let left = deadline.saturating_duration_since(tokio::time::Instant::now());
-        let s = next_status(status, left).await.with_context(|| {
+        let s = next_status(&link.status, left).await.with_context(|| {
             format!(
                 "the reset was sent while the gateway was in {}; no answer came",
                 mode_name(seen.mode)
