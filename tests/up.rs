@@ -380,14 +380,23 @@ fn killing_the_mpc_mid_run_stops_the_robot_and_its_restart_resumes_the_run() {
     assert_eq!(s["service_restarts"]["mpc"], 1, "{s:#}");
     assert_eq!(s["collisions"], 0, "{s:#}");
     let recorded = read_recording(&record);
-    // The recording: every topic a run publishes, each message decoding as its channel's schema,
-    // stamps rising on each key.
-    let pool = bvip_msgs::descriptor_pool().unwrap();
+    // The recording: every topic a run publishes, each message decoding as its channel's schema
+    // (the contract's, or Foxglove's for the scene), stamps rising on each key.
+    let mut pools = std::collections::HashMap::new();
     let mut last_ns = std::collections::HashMap::new();
     for r in &recorded {
-        let descriptor = pool
-            .get_message_by_name(&r.schema)
-            .unwrap_or_else(|| panic!("{}: schema {} is not in the contract", r.topic, r.schema));
+        assert!(
+            r.schema.starts_with("bvip.v1.") || r.topic.starts_with("scene/"),
+            "{}: schema {}",
+            r.topic,
+            r.schema
+        );
+        let pool: &prost_reflect::DescriptorPool = pools
+            .entry(r.schema.clone())
+            .or_insert_with(|| prost_reflect::DescriptorPool::decode(&*r.schema_data).unwrap());
+        let descriptor = pool.get_message_by_name(&r.schema).unwrap_or_else(|| {
+            panic!("{}: schema {} is not in its descriptors", r.topic, r.schema)
+        });
         prost_reflect::DynamicMessage::decode(descriptor, r.data.as_slice())
             .unwrap_or_else(|e| panic!("{} does not decode as {}: {e}", r.topic, r.schema));
         let last = last_ns.entry(r.topic.clone()).or_insert(0);
@@ -419,6 +428,13 @@ fn killing_the_mpc_mid_run_stops_the_robot_and_its_restart_resumes_the_run() {
         "sim/status",
     ] {
         assert!(last_ns.contains_key(topic), "no {topic} in the recording");
+    }
+    for topic in bvip_cli::scene::SCENE_TOPICS {
+        assert!(
+            last_ns.contains_key(topic.name),
+            "no {} in the recording",
+            topic.name
+        );
     }
     // `bvip plot` draws the recording: four PNGs of the sizes it promises.
     let plots = dir.join("plots");

@@ -21,6 +21,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         out.join("bvip_descriptor.bin"),
         prost::Message::encode_to_vec(&fds),
     )?;
+    // Without the comments: the schema recordings and the live view carry once per channel.
+    let mut schema = fds.clone();
+    for file in &mut schema.file {
+        file.source_code_info = None;
+    }
+    std::fs::write(
+        out.join("bvip_schema.bin"),
+        prost::Message::encode_to_vec(&schema),
+    )?;
 
     prost_build::Config::new()
         .enable_type_names()

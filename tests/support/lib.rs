@@ -342,6 +342,8 @@ pub struct Recorded {
     pub topic: String,
     /// The schema's name: the message's full protobuf name.
     pub schema: String,
+    /// The schema's encoded `FileDescriptorSet`, as the recording carries it.
+    pub schema_data: std::sync::Arc<[u8]>,
     /// Log time (the header's stamp), ns.
     pub log_ns: u64,
     /// Publish time (when the recorder received it), ns.
@@ -366,9 +368,17 @@ pub fn read_recording(path: &Path) -> Vec<Recorded> {
     let Ok(stream) = mcap::MessageStream::new(&bytes) else {
         return Vec::new();
     };
+    // One copy of each schema's descriptors, shared by its messages.
+    let mut schema_data: std::collections::HashMap<u16, std::sync::Arc<[u8]>> = Default::default();
     stream
         .map_while(Result::ok)
         .map(|m| {
+            let data = m.channel.schema.as_ref().map(|s| {
+                schema_data
+                    .entry(s.id)
+                    .or_insert_with(|| std::sync::Arc::from(&*s.data))
+                    .clone()
+            });
             let topic = m.channel.topic.clone();
             let relative = topic.splitn(3, '/').nth(2).unwrap_or(&topic).to_owned();
             Recorded {
@@ -378,6 +388,7 @@ pub fn read_recording(path: &Path) -> Vec<Recorded> {
                     .schema
                     .as_ref()
                     .map_or(String::new(), |s| s.name.clone()),
+                schema_data: data.unwrap_or_else(|| std::sync::Arc::from(&[][..])),
                 log_ns: m.log_time,
                 publish_ns: m.publish_time,
                 data: m.data.into_owned(),

@@ -8,6 +8,7 @@ pub mod exit;
 pub mod plot;
 pub mod recording;
 pub mod run_metrics;
+pub mod scene;
 
 use std::path::{Path, PathBuf};
 

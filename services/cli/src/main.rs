@@ -7,6 +7,8 @@
 //! - `bvip call <service> [json]`: a query service asked, its reply printed as JSON.
 //! - `bvip sim people` / `bvip sim dataset`: the simulated volunteers and the paper's data protocols.
 //! - `bvip plan scen`: Dijkstra on a MovingAI benchmark, checked against its optimal lengths.
+//! - `bvip record FILE.mcap` / `bvip view`: every topic and its Foxglove scene, to a file or served
+//!   live to Foxglove; `bvip plot`: a recording's figures.
 //! - `bvip up`: the whole guiding loop, every service as its own process, with a simulated person.
 //! - `bvip guide` / `bvip alive`: guide through services already running; check who is alive.
 //! - `bvip config`: the services' effective configuration, each value with its source.
@@ -27,6 +29,7 @@ mod router;
 mod sim;
 mod topics;
 mod up;
+mod view;
 mod watch;
 
 use std::process::ExitCode;
@@ -59,6 +62,9 @@ enum Command {
     Pub(publish::PubArgs),
     /// Record every topic (or those named) into an MCAP file until Ctrl-C or --duration.
     Record(record::RecordArgs),
+    /// Serve every topic (or those named) and the scene drawn from them live to Foxglove, over its
+    /// WebSocket protocol, until Ctrl-C.
+    View(view::ViewArgs),
     /// Draw a recorded simulated run as PNGs: the Fig. 5 panel, the leash, the timing, the paths.
     Plot(PlotArgs),
     /// Engage the e-stop and hold it (republished while this runs), or release it with `--reset`.
@@ -138,6 +144,7 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Pub(args) => publish::run(args, &config.bus).await,
         Command::Estop(args) => estop::run(args, &config.bus).await,
         Command::Record(args) => record::run(args, &config.bus).await,
+        Command::View(args) => view::run(args, &config.bus).await,
         Command::Call(args) => call::run(args, &config.bus).await,
         Command::Up(args) => up::run(args, &cli.node, &config.bus).await,
         Command::Guide(args) => guide::run(args, &config.bus).await,
@@ -182,5 +189,37 @@ fn resolve_key(keys: &bvip_bus::Keys, topic: &str) -> String {
         topic.to_owned()
     } else {
         format!("{}/{}", keys.prefix(), topic.trim_matches('/'))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::collections::HashSet;
+
+    use clap::CommandFactory;
+
+    /// Every argument of `command` and its subcommands has its own id and its own long flag (clap
+    /// checks this only in debug builds; the suite runs release ones).
+    fn assert_unique_arguments(command: &clap::Command, path: &str) {
+        let mut ids = HashSet::new();
+        let mut longs = HashSet::new();
+        for arg in command.get_arguments() {
+            assert!(
+                ids.insert(arg.get_id().clone()),
+                "{path}: argument id `{}` twice",
+                arg.get_id()
+            );
+            if let Some(long) = arg.get_long() {
+                assert!(longs.insert(long.to_owned()), "{path}: --{long} twice");
+            }
+        }
+        for sub in command.get_subcommands() {
+            assert_unique_arguments(sub, &format!("{path} {}", sub.get_name()));
+        }
+    }
+
+    #[test]
+    fn the_command_line_has_no_clashing_arguments() {
+        assert_unique_arguments(&super::Cli::command(), "bvip");
     }
 }

@@ -1,12 +1,14 @@
-//! `bvip record`: every topic of the catalog (or the ones named) into an MCAP file, until Ctrl-C or
-//! `--duration`; and the same recorder behind `bvip up --record`.
+//! `bvip record`: every topic of the catalog (or the ones named) and the scene drawn from them into an
+//! MCAP file, until Ctrl-C or `--duration`; and the one tap of the bus behind `bvip up --record`,
+//! `bvip view` and `bvip up --view`, which records and serves the same messages.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::Context;
 use bvip_bus::{Bus, BusConfig, CatalogEntry, EntryKind, Keys};
-use bvip_cli::recording::{McapRecorder, RecordStats};
+use bvip_cli::recording::{LogStamp, McapRecorder};
+use bvip_cli::scene::{Scene, SceneSettings};
 use indicatif::{ProgressBar, ProgressStyle};
 use tokio::sync::oneshot;
 
@@ -31,7 +33,11 @@ pub async fn run(args: RecordArgs, config: &BusConfig) -> anyhow::Result<()> {
         args.duration
     );
     let bus = Bus::open(config).await?;
-    let recording = Recording::start(&bus, &args.file, args.topics.clone()).await?;
+    let outputs = Outputs {
+        file: Some(args.file.clone()),
+        view: None,
+    };
+    let recording = Recording::start(&bus, outputs, args.topics.clone()).await?;
     let progress = ProgressBar::new_spinner();
     progress.set_style(ProgressStyle::with_template(
         "{spinner} {elapsed:>4} {msg}",
@@ -52,8 +58,8 @@ pub async fn run(args: RecordArgs, config: &BusConfig) -> anyhow::Result<()> {
     let stats = recording.stop().await?;
     eprintln!(
         "recorded {} messages on {} channels to {}",
-        stats.messages,
-        stats.channels,
+        stats.recorded.messages,
+        stats.recorded.channels,
         args.file.display()
     );
     bus.close().await?;
@@ -63,10 +69,31 @@ pub async fn run(args: RecordArgs, config: &BusConfig) -> anyhow::Result<()> {
 /// How long a recorder waits for the mapping service's map.
 const MAP_QUERY_TIMEOUT: Duration = Duration::from_secs(5);
 
-/// A recorder running beside other work on the bus, until [`Recording::stop`].
+/// Where a tap of the bus goes: a file, a live view, or both.
+#[derive(Debug, Clone, Default)]
+pub struct Outputs {
+    /// The MCAP file to write.
+    pub file: Option<PathBuf>,
+    /// Where to serve the live view.
+    pub view: Option<crate::view::ViewAt>,
+}
+
+/// What a tap did.
+#[derive(Debug, Clone, Default)]
+pub struct TapStats {
+    /// What the file holds (zero without a file).
+    pub recorded: bvip_cli::recording::RecordStats,
+    /// Messages handed to the live view.
+    pub view_messages: u64,
+    /// Contract messages the scene could not draw (malformed payloads; recorded as they came).
+    pub undrawable: u64,
+}
+
+/// A tap running beside other work on the bus, until [`Recording::stop`].
 pub struct Recording {
     stop: oneshot::Sender<()>,
-    task: tokio::task::JoinHandle<anyhow::Result<RecordStats>>,
+    task: tokio::task::JoinHandle<anyhow::Result<TapStats>>,
+    view_port: Option<u16>,
 }
 
 /// The message type recorded for `key`, when it is a catalog topic `filter` selects.
@@ -91,29 +118,119 @@ fn recorded_type(
     selected.then(|| entry.message.clone())
 }
 
+/// The tap's outputs, fed each message in turn.
+struct Sinks {
+    prefix: String,
+    recorder: Option<McapRecorder>,
+    view: Option<crate::view::LiveView>,
+    scene: Scene,
+    undrawable: u64,
+}
+
+impl Sinks {
+    /// Records and serves `payload`, a `message_type` on `key`, and the scene drawn from it.
+    fn take(
+        &mut self,
+        key: &str,
+        relative: &str,
+        message_type: &str,
+        payload: &[u8],
+    ) -> anyhow::Result<()> {
+        let received_ns = bvip_msgs::clock::utc_ns();
+        let log_time_ns = match &mut self.recorder {
+            Some(r) => r.write(key, message_type, payload, received_ns)?,
+            None => LogStamp::of(payload, received_ns).log_time_ns,
+        };
+        let latch =
+            relative == bvip_bus::topics::MAP.name || relative == bvip_bus::topics::PATH.name;
+        if let Some(v) = &mut self.view {
+            let schema = || {
+                foxglove::Schema::new(message_type, "protobuf", bvip_msgs::SCHEMA_DESCRIPTOR_SET)
+            };
+            v.log(key, schema, payload, log_time_ns, latch)?;
+        }
+        let drawn = match self.scene.on_message(relative, payload, log_time_ns) {
+            Ok(drawn) => drawn,
+            Err(e) => {
+                if self.undrawable == 0 {
+                    tracing::warn!(error = %e, "a message the scene cannot draw (recorded as it came)");
+                }
+                self.undrawable += 1;
+                Vec::new()
+            }
+        };
+        for m in drawn {
+            let scene_key = format!("{}/{}", self.prefix, m.topic.name);
+            if let Some(r) = &mut self.recorder {
+                r.write_scene(&scene_key, &m, log_time_ns, received_ns)?;
+            }
+            if let Some(v) = &mut self.view {
+                v.log(
+                    &scene_key,
+                    || m.topic.schema.schema(),
+                    &m.data,
+                    log_time_ns,
+                    latch,
+                )?;
+            }
+        }
+        Ok(())
+    }
+
+    async fn finish(self) -> anyhow::Result<TapStats> {
+        let mut stats = TapStats {
+            undrawable: self.undrawable,
+            ..TapStats::default()
+        };
+        if let Some(v) = self.view {
+            stats.view_messages = v.logged();
+            v.stop().await;
+        }
+        if let Some(r) = self.recorder {
+            stats.recorded = r.finish()?;
+        }
+        Ok(stats)
+    }
+}
+
 impl Recording {
-    /// Starts recording the catalog topics `filter` selects (all when empty) of `bus`'s robot to
-    /// `path`.
-    pub async fn start(bus: &Bus, path: &Path, filter: Vec<String>) -> anyhow::Result<Self> {
+    /// Starts tapping the catalog topics `filter` selects (all when empty) of `bus`'s robot into
+    /// `outputs`.
+    pub async fn start(bus: &Bus, outputs: Outputs, filter: Vec<String>) -> anyhow::Result<Self> {
         let keys = bus.keys().clone();
-        let mut recorder = McapRecorder::create(path, keys.robot_id())?;
-        let all = format!("{}/{}/**", bvip_bus::keys::ROOT, keys.robot_id());
+        let recorder = match &outputs.file {
+            Some(path) => Some(McapRecorder::create(path, keys.robot_id())?),
+            None => None,
+        };
+        let view = match &outputs.view {
+            Some(at) => Some(crate::view::LiveView::start(at, keys.robot_id()).await?),
+            None => None,
+        };
+        let view_port = view.as_ref().map(|v| v.port());
+        let mut sinks = Sinks {
+            prefix: keys.prefix(),
+            recorder,
+            view,
+            scene: Scene::new(SceneSettings::default()),
+            undrawable: 0,
+        };
+        let all = keys.all_topics();
         let subscriber = bus
             .session()
             .declare_subscriber(all.clone())
             .await
             .map_err(|e| anyhow::anyhow!("cannot subscribe to `{all}`: {e}"))?;
         let catalog = bvip_bus::catalog();
-        // The map is published when it changes, most likely before the recording began: it is asked
-        // for once, as late joiners do, and recorded as the map topic's message.
+        // The map is published when it changes, most likely before the tap began: it is asked for
+        // once, as late joiners do, and taken as the map topic's message.
         let map_key = keys.topic(&bvip_bus::topics::MAP);
-        if recorded_type(&keys, &catalog, &filter, &map_key).is_some() {
+        if let Some(message_type) = recorded_type(&keys, &catalog, &filter, &map_key) {
             match Self::current_map(bus).await {
-                Ok(map) => recorder.write(
+                Ok(map) => sinks.take(
                     &map_key,
-                    <bvip_msgs::OccupancyGrid as prost::Name>::full_name().as_str(),
+                    bvip_bus::topics::MAP.name,
+                    &message_type,
                     &prost::Message::encode_to_vec(&map),
-                    bvip_msgs::clock::utc_ns(),
                 )?,
                 Err(e) => {
                     tracing::warn!(error = %e, "no map to record yet (srv/map did not answer)")
@@ -130,15 +247,25 @@ impl Recording {
                         let Some(message_type) = recorded_type(&keys, &catalog, &filter, key) else {
                             continue;
                         };
+                        let relative = keys.relative(key).unwrap_or(key);
                         let payload = sample.payload().to_bytes();
-                        recorder.write(key, &message_type, &payload, bvip_msgs::clock::utc_ns())?;
+                        sinks.take(key, relative, &message_type, &payload)?;
                     }
                     _ = &mut stopped => break,
                 }
             }
-            Ok(recorder.finish()?)
+            sinks.finish().await
         });
-        Ok(Self { stop, task })
+        Ok(Self {
+            stop,
+            task,
+            view_port,
+        })
+    }
+
+    /// The port the live view listens on, when it serves one.
+    pub fn view_port(&self) -> Option<u16> {
+        self.view_port
     }
 
     async fn current_map(bus: &Bus) -> anyhow::Result<bvip_msgs::OccupancyGrid> {
@@ -149,8 +276,8 @@ impl Recording {
         Ok(querier.get(&bvip_msgs::MapRequest::default()).await?)
     }
 
-    /// Stops and closes the file; what was written.
-    pub async fn stop(self) -> anyhow::Result<RecordStats> {
+    /// Stops, closes the file and the live view; what was done.
+    pub async fn stop(self) -> anyhow::Result<TapStats> {
         let _ = self.stop.send(());
         self.task.await.context("the recorder's task failed")?
     }

@@ -1,13 +1,15 @@
 //! MCAP recordings of the bus: every message as it travelled (protobuf), on a channel per key, with the
 //! contract's own descriptors as each channel's schema, so Foxglove, rosbag2's MCAP plugin and the
-//! `mcap` readers decode them without this project. Pure: the `bvip record` and `bvip up --record`
+//! `mcap` readers decode them without this project; beside them the Foxglove scene drawn from them
+//! ([`crate::scene`]), in Foxglove's own schemas. Pure: the `bvip record` and `bvip up --record`
 //! shells feed it what they receive.
 //!
 //! Times, all on wall clocks (ns since the Unix epoch, UTC), so that a robot's and a laptop's messages
 //! share one axis when their clocks are synchronised: a message's log time is its header's
 //! `utc_stamp_ns` (its stamp mapped through the publishing host's clocks; the monotonic `stamp_ns`
-//! where that is missing), its publish time when the recorder received it. Chunks are zstd-compressed and closed at least every [`CHUNK_EVERY_NS`], so a
-//! recorder that dies leaves a file readable up to its last closed chunk.
+//! where that is missing), its publish time when the recorder received it; a scene message has the
+//! times of the message it was drawn from. Chunks are zstd-compressed and closed at least every
+//! [`CHUNK_EVERY_NS`], so a recorder that dies leaves a file readable up to its last closed chunk.
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
@@ -16,6 +18,8 @@ use std::path::{Path, PathBuf};
 
 use bvip_msgs::Header;
 use prost::Message;
+
+use crate::scene::SceneMessage;
 
 /// A chunk is closed (and written through) at least this often, ns: what a crash may lose.
 pub const CHUNK_EVERY_NS: u64 = 1_000_000_000;
@@ -51,6 +55,41 @@ pub enum RecordError {
 struct HeaderOnly {
     #[prost(message, optional, tag = "1")]
     header: Option<Header>,
+}
+
+/// When a contract message happened, by its own header.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LogStamp {
+    /// The header's `utc_stamp_ns` (its monotonic `stamp_ns` where that is missing; the reception
+    /// time where the header is), ns.
+    pub log_time_ns: u64,
+    /// The header's sequence number (truncated), 0 without one.
+    pub sequence: u32,
+    /// False when the payload had no decodable header.
+    pub from_header: bool,
+}
+
+impl LogStamp {
+    /// The stamp of `payload`, a top-level contract message received at `received_ns`.
+    pub fn of(payload: &[u8], received_ns: u64) -> Self {
+        let header = HeaderOnly::decode(payload).ok().and_then(|h| h.header);
+        match header {
+            Some(h) if h.utc_stamp_ns != 0 || h.stamp_ns != 0 => Self {
+                log_time_ns: if h.utc_stamp_ns != 0 {
+                    h.utc_stamp_ns
+                } else {
+                    h.stamp_ns
+                },
+                sequence: h.seq as u32,
+                from_header: true,
+            },
+            _ => Self {
+                log_time_ns: received_ns,
+                sequence: 0,
+                from_header: false,
+            },
+        }
+    }
 }
 
 /// Counts of a recording.
@@ -128,50 +167,49 @@ impl McapRecorder {
         }
     }
 
-    /// Writes `payload`, a `message_type` (full protobuf name) received on `key` at `received_ns`.
-    pub fn write(
+    /// The channel of `key`, registered on first use with the schema `schema_name` (`encoding`
+    /// protobuf, described by the `FileDescriptorSet` `schema_data`).
+    fn channel(
         &mut self,
         key: &str,
-        message_type: &str,
-        payload: &[u8],
-        received_ns: u64,
-    ) -> Result<(), RecordError> {
-        let channel = match self.channels.get(key) {
+        schema_name: &str,
+        schema_data: &[u8],
+    ) -> Result<u16, RecordError> {
+        if let Some(&id) = self.channels.get(key) {
+            return Ok(id);
+        }
+        let schema = match self.schemas.get(schema_name) {
             Some(&id) => id,
             None => {
-                let schema = match self.schemas.get(message_type) {
-                    Some(&id) => id,
-                    None => {
-                        let id = self
-                            .writer
-                            .add_schema(message_type, "protobuf", bvip_msgs::FILE_DESCRIPTOR_SET)
-                            .map_err(|e| self.err(e))?;
-                        self.schemas.insert(message_type.to_owned(), id);
-                        id
-                    }
-                };
                 let id = self
                     .writer
-                    .add_channel(schema, key, "protobuf", &BTreeMap::new())
+                    .add_schema(schema_name, "protobuf", schema_data)
                     .map_err(|e| self.err(e))?;
-                self.channels.insert(key.to_owned(), id);
-                self.stats.channels = self.channels.len();
+                self.schemas.insert(schema_name.to_owned(), id);
                 id
             }
         };
-        let header = HeaderOnly::decode(payload).ok().and_then(|h| h.header);
-        let (log_time, sequence) = match header {
-            Some(h) if h.utc_stamp_ns != 0 => (h.utc_stamp_ns, h.seq as u32),
-            Some(h) if h.stamp_ns != 0 => (h.stamp_ns, h.seq as u32),
-            _ => {
-                self.stats.headerless += 1;
-                (received_ns, 0)
-            }
-        };
+        let id = self
+            .writer
+            .add_channel(schema, key, "protobuf", &BTreeMap::new())
+            .map_err(|e| self.err(e))?;
+        self.channels.insert(key.to_owned(), id);
+        self.stats.channels = self.channels.len();
+        Ok(id)
+    }
+
+    fn write_message(
+        &mut self,
+        channel_id: u16,
+        sequence: u32,
+        log_time: u64,
+        received_ns: u64,
+        payload: &[u8],
+    ) -> Result<(), RecordError> {
         self.writer
             .write_to_known_channel(
                 &mcap::records::MessageHeader {
-                    channel_id: channel,
+                    channel_id,
                     sequence,
                     log_time,
                     publish_time: received_ns,
@@ -185,6 +223,44 @@ impl McapRecorder {
             self.last_chunk_ns = received_ns;
         }
         Ok(())
+    }
+
+    /// Writes `payload`, a contract `message_type` (full protobuf name) received on `key` at
+    /// `received_ns`; returns the log time it was given.
+    pub fn write(
+        &mut self,
+        key: &str,
+        message_type: &str,
+        payload: &[u8],
+        received_ns: u64,
+    ) -> Result<u64, RecordError> {
+        let channel = self.channel(key, message_type, bvip_msgs::SCHEMA_DESCRIPTOR_SET)?;
+        let stamp = LogStamp::of(payload, received_ns);
+        if !stamp.from_header {
+            self.stats.headerless += 1;
+        }
+        self.write_message(
+            channel,
+            stamp.sequence,
+            stamp.log_time_ns,
+            received_ns,
+            payload,
+        )?;
+        Ok(stamp.log_time_ns)
+    }
+
+    /// Writes a scene message on `key` (its topic under the robot prefix) with the log time of the
+    /// contract message it was drawn from.
+    pub fn write_scene(
+        &mut self,
+        key: &str,
+        message: &SceneMessage,
+        log_time: u64,
+        received_ns: u64,
+    ) -> Result<(), RecordError> {
+        let schema = message.topic.schema.schema();
+        let channel = self.channel(key, &schema.name, &schema.data)?;
+        self.write_message(channel, 0, log_time, received_ns, &message.data)
     }
 
     /// What has been written so far.

@@ -504,6 +504,11 @@ mod tests {
                 timeout: 1.0,
                 summary: None,
                 record: None,
+                view: false,
+                view_at: crate::view::ViewAt {
+                    view_port: crate::view::DEFAULT_PORT,
+                    view_host: "127.0.0.1".into(),
+                },
             },
             log_dir: None,
             bin_dir: None,

@@ -42,6 +42,8 @@ pub struct Run {
     pub timeout_s: f64,
     /// Record every topic of the catalog into this MCAP file.
     pub record: Option<PathBuf>,
+    /// Serve the run live to Foxglove here.
+    pub view: Option<crate::view::ViewAt>,
     /// Write the summary as JSON here.
     pub summary: Option<PathBuf>,
     /// Name of the tool, for its log lines.
@@ -65,6 +67,12 @@ pub struct RunArgs {
     /// MCAP file, for Foxglove or any MCAP reader.
     #[arg(long, value_name = "FILE.mcap")]
     pub record: Option<PathBuf>,
+    /// Serve the run live to Foxglove (its WebSocket protocol, "Open connection" in the app) on
+    /// --view-port: every topic and the scene drawn from them.
+    #[arg(long)]
+    pub view: bool,
+    #[command(flatten)]
+    pub view_at: crate::view::ViewAt,
 }
 
 impl RunArgs {
@@ -83,6 +91,7 @@ impl RunArgs {
             tolerance_m: self.tolerance,
             timeout_s: self.timeout,
             record: self.record.clone(),
+            view: self.view.then(|| self.view_at.clone()),
             summary: self.summary.clone(),
             tool,
         })
@@ -203,9 +212,22 @@ pub async fn watch(
         goal_id: tool.replace(' ', "-"),
         ..Default::default()
     };
-    let recording = match &run.record {
-        Some(p) => Some(crate::record::Recording::start(bus, p, Vec::new()).await?),
-        None => None,
+    let recording = if run.record.is_some() || run.view.is_some() {
+        let outputs = crate::record::Outputs {
+            file: run.record.clone(),
+            view: run.view.clone(),
+        };
+        let tap = crate::record::Recording::start(bus, outputs, Vec::new()).await?;
+        if let (Some(at), Some(port)) = (&run.view, tap.view_port()) {
+            eprintln!(
+                "{tool}: live view at ws://{}:{port} (Foxglove: Open connection; layout in \
+                 deploy/foxglove/bvip.json)",
+                at.view_host
+            );
+        }
+        Some(tap)
+    } else {
+        None
     };
     let mut metrics = RunMetrics::new(run.goal, run.tolerance_m);
     let progress = ProgressBar::new_spinner();
@@ -318,9 +340,11 @@ pub async fn watch(
     if let Some(r) = recording {
         let stats = r.stop().await?;
         tracing::info!(
-            messages = stats.messages,
-            channels = stats.channels,
-            "recording closed"
+            messages = stats.recorded.messages,
+            channels = stats.recorded.channels,
+            served = stats.view_messages,
+            undrawable = stats.undrawable,
+            "recording and live view closed"
         );
     }
     let restarts = supervised

@@ -27,6 +27,11 @@ pub use v1::*;
 pub const FILE_DESCRIPTOR_SET: &[u8] =
     include_bytes!(concat!(env!("OUT_DIR"), "/bvip_descriptor.bin"));
 
+/// The encoded `FileDescriptorSet` of the whole contract without its comments (source info): the
+/// schema of every contract channel in recordings and the live view, a quarter of the size.
+pub const SCHEMA_DESCRIPTOR_SET: &[u8] =
+    include_bytes!(concat!(env!("OUT_DIR"), "/bvip_schema.bin"));
+
 /// The protobuf package every message belongs to.
 pub const PACKAGE: &str = "bvip.v1";
 
@@ -109,5 +114,23 @@ mod tests {
             message_descriptor(&pool, "bvip.v1.Nope"),
             Err(ContractError::UnknownMessage(_))
         ));
+    }
+
+    #[test]
+    fn the_schema_set_describes_every_message_without_the_comments() {
+        let full = descriptor_pool().unwrap();
+        let schema = prost_reflect::DescriptorPool::decode(SCHEMA_DESCRIPTOR_SET).unwrap();
+        let names = |pool: &prost_reflect::DescriptorPool| {
+            pool.all_messages()
+                .map(|m| m.full_name().to_owned())
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(names(&schema), names(&full));
+        assert!(
+            schema
+                .files()
+                .all(|f| f.file_descriptor_proto().source_code_info.is_none())
+        );
+        assert!(SCHEMA_DESCRIPTOR_SET.len() < FILE_DESCRIPTOR_SET.len() / 2);
     }
 }
