@@ -274,6 +274,36 @@ fn a_limit_the_gateway_cannot_enforce_stops_it_at_start_by_name() {
 }
 
 /// The gateway with `config`, its log (stderr, at info) kept to read after it exits.
+#[test]
+fn an_estop_no_gateway_confirms_fails_even_after_its_hold() {
+    // No gateway on the bus: whatever --for says, the tool keeps sending until its timeout and says
+    // the robot may not be stopped.
+    let (_router, endpoint) = router();
+    let started = Instant::now();
+    let out = Command::new(bin("bvip"))
+        .args([
+            "estop",
+            "--for",
+            "0.2",
+            "--timeout",
+            "1",
+            "--connect",
+            &endpoint,
+        ])
+        .output()
+        .expect("bvip estop runs");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success(),
+        "bvip estop succeeded unconfirmed: {stderr}"
+    );
+    assert!(stderr.contains("may not be stopped"), "{stderr}");
+    assert!(
+        started.elapsed() >= Duration::from_secs(1),
+        "it gave up before its timeout"
+    );
+}
+
 fn gateway_logged(endpoint: &str, config: &bvip_gateway::Config) -> std::process::Child {
     let path = config_file(bvip_gateway::SERVICE, config);
     Command::new(bin("bvip-gateway"))

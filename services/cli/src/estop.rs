@@ -23,7 +23,8 @@ pub struct EstopArgs {
     /// Republish the engaged stop this many times a second while the tool runs.
     #[arg(long, default_value_t = 10.0, value_name = "HZ")]
     pub rate: f64,
-    /// Hold the stop for this long, s, then exit (it stays latched in the gateway); 0: until Ctrl-C.
+    /// Hold the stop for this long, s (and at least until the gateway confirms it), then exit (it
+    /// stays latched in the gateway); 0: until Ctrl-C.
     #[arg(long = "for", default_value_t = 0.0, value_name = "SECONDS")]
     pub hold_s: f64,
     /// How long to wait for the gateway's status, s.
@@ -117,13 +118,16 @@ async fn engage(args: &EstopArgs, link: &mut Link) -> anyhow::Result<()> {
     let hold = (args.hold_s > 0.0).then(|| Duration::from_secs_f64(args.hold_s));
     let started = tokio::time::Instant::now();
     let mut confirmed = false;
+    let mut interrupted = false;
     let mut sent = 0u64;
     loop {
         tokio::select! {
             _ = tick.tick() => {}
-            _ = &mut shutdown => break,
+            _ = &mut shutdown => { interrupted = true; break }
         }
-        if hold.is_some_and(|h| started.elapsed() >= h) {
+        // The hold ends only once the gateway has confirmed: until then the stop keeps going out
+        // (at most until the timeout below).
+        if confirmed && hold.is_some_and(|h| started.elapsed() >= h) {
             break;
         }
         link.publisher.put(&stop(link.stamper.stamp())).await?;
@@ -147,8 +151,15 @@ async fn engage(args: &EstopArgs, link: &mut Link) -> anyhow::Result<()> {
             );
         }
     }
+    if !confirmed {
+        anyhow::bail!(
+            "sent {sent} e-stops but was interrupted before any status/gateway reported \
+             GATEWAY_MODE_ESTOP: the robot may not be stopped"
+        );
+    }
     tracing::info!(
         sent,
+        interrupted,
         "e-stop held; it stays latched in the gateway until `bvip estop --reset`"
     );
     Ok(())
