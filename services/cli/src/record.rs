@@ -2,6 +2,7 @@
 //! MCAP file, until Ctrl-C or `--duration`; and the one tap of the bus behind `bvip up --record`,
 //! `bvip view` and `bvip up --view`, which records and serves the same messages.
 
+use std::collections::HashMap;
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -57,10 +58,11 @@ pub async fn run(args: RecordArgs, config: &BusConfig) -> anyhow::Result<()> {
     progress.finish_and_clear();
     let stats = recording.stop().await?;
     eprintln!(
-        "recorded {} messages on {} channels to {}",
+        "recorded {} messages on {} channels to {} ({} missed)",
         stats.recorded.messages,
         stats.recorded.channels,
-        args.file.display()
+        args.file.display(),
+        stats.missed
     );
     bus.close().await?;
     Ok(())
@@ -87,6 +89,9 @@ pub struct TapStats {
     pub view_messages: u64,
     /// Contract messages the scene could not draw (malformed payloads; recorded as they came).
     pub undrawable: u64,
+    /// Messages the tap never received: gaps in their publishers' sequence numbers (each publisher
+    /// numbers its messages from 1 per key; a restart starts again).
+    pub missed: u64,
 }
 
 /// A tap running beside other work on the bus, until [`Recording::stop`].
@@ -125,6 +130,9 @@ struct Sinks {
     view: Option<crate::view::LiveView>,
     scene: Scene,
     undrawable: u64,
+    /// The last sequence number seen on each key.
+    last_seq: HashMap<String, u32>,
+    missed: u64,
 }
 
 impl Sinks {
@@ -137,9 +145,18 @@ impl Sinks {
         payload: &[u8],
     ) -> anyhow::Result<()> {
         let received_ns = bvip_msgs::clock::utc_ns();
+        let stamp = LogStamp::of(payload, received_ns);
+        if stamp.sequence != 0 {
+            match self.last_seq.insert(key.to_owned(), stamp.sequence) {
+                Some(last) if stamp.sequence > last => {
+                    self.missed += u64::from(stamp.sequence - last - 1);
+                }
+                _ => {}
+            }
+        }
         let log_time_ns = match &mut self.recorder {
             Some(r) => r.write(key, message_type, payload, received_ns)?,
-            None => LogStamp::of(payload, received_ns).log_time_ns,
+            None => stamp.log_time_ns,
         };
         let latch =
             relative == bvip_bus::topics::MAP.name || relative == bvip_bus::topics::PATH.name;
@@ -180,6 +197,7 @@ impl Sinks {
     async fn finish(self) -> anyhow::Result<TapStats> {
         let mut stats = TapStats {
             undrawable: self.undrawable,
+            missed: self.missed,
             ..TapStats::default()
         };
         if let Some(v) = self.view {
@@ -213,6 +231,8 @@ impl Recording {
             view,
             scene: Scene::new(SceneSettings::default()),
             undrawable: 0,
+            last_seq: HashMap::new(),
+            missed: 0,
         };
         let all = keys.all_topics();
         let subscriber = bus

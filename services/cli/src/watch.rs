@@ -344,6 +344,7 @@ pub async fn watch(
             channels = stats.recorded.channels,
             served = stats.view_messages,
             undrawable = stats.undrawable,
+            missed = stats.missed,
             "recording and live view closed"
         );
     }
