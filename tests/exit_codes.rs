@@ -30,7 +30,7 @@ fn help_lists_every_subcommand_and_the_exit_statuses() {
     let help = String::from_utf8_lossy(&out.stdout);
     for sub in [
         "router", "topics", "echo", "pub", "call", "plan", "sim", "up", "guide", "alive", "config",
-        "eval",
+        "eval", "record", "view", "plot", "estop",
     ] {
         assert!(
             help.lines()

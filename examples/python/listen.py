@@ -25,6 +25,7 @@ from pathlib import Path
 
 import zenoh
 from google.protobuf.json_format import MessageToDict
+from google.protobuf.message import DecodeError
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -98,7 +99,12 @@ def main(argv=None):
                     break
                 if 0 < args.count <= seen[topic]:
                     continue
-                message = classes[topic].FromString(sample.payload.to_bytes())
+                try:
+                    message = classes[topic].FromString(sample.payload.to_bytes())
+                except DecodeError as e:
+                    print(f"skipped a {topic} payload that is not a {classes[topic].__name__}: {e}",
+                          file=sys.stderr)
+                    continue
                 line = {"topic": topic, "received_utc_ns": time.time_ns(),
                         "message": MessageToDict(message, preserving_proto_field_name=True)}
                 print(json.dumps(line), flush=True)
