@@ -339,30 +339,24 @@ impl<B: Backend> ControlLoop<B> {
                 self.events.push(SafetyEvent::FaultStop { failing_for_s });
             }
         }
-        if let Some(o) = &odometry {
-            let stopping = matches!(
-                output.mode,
-                GatewayMode::DeadmanStop
-                    | GatewayMode::Estop
-                    | GatewayMode::Fault
-                    | GatewayMode::ProtectiveStop
-                    | GatewayMode::Shutdown
-            );
-            if let Some(alarm) = self.odometry_watch.check(o, stopping, output.twist, now_ns) {
-                let reason = match alarm {
-                    OdometryAlarm::NonFinite | OdometryAlarm::Jump { .. } => {
-                        msgs::InterventionReason::OdometryJump
-                    }
-                    OdometryAlarm::BrakingTooSlow { .. } | OdometryAlarm::Creep { .. } => {
-                        msgs::InterventionReason::BrakingFailed
-                    }
-                };
-                if !self.safety.fault_latched() {
-                    self.fault_cause = Some(alarm.describe());
+        if let Some(o) = &odometry
+            && let Some(alarm) =
+                self.odometry_watch
+                    .check(o, output.stopping(), output.twist, now_ns)
+        {
+            let reason = match alarm {
+                OdometryAlarm::NonFinite | OdometryAlarm::Jump { .. } => {
+                    msgs::InterventionReason::OdometryJump
                 }
-                self.safety.on_fault(reason);
-                self.events.push(SafetyEvent::OdometryFault { alarm });
+                OdometryAlarm::BrakingTooSlow { .. } | OdometryAlarm::Creep { .. } => {
+                    msgs::InterventionReason::BrakingFailed
+                }
+            };
+            if !self.safety.fault_latched() {
+                self.fault_cause = Some(alarm.describe());
             }
+            self.safety.on_fault(reason);
+            self.events.push(SafetyEvent::OdometryFault { alarm });
         }
         if !self.safety.fault_latched() {
             self.fault_cause = None;

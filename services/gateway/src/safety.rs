@@ -186,6 +186,22 @@ pub struct Output {
     pub mode: GatewayMode,
 }
 
+impl Output {
+    /// True in the modes that brake a commanded robot to rest and hold it there: a deadman, e-stop,
+    /// fault, protective or shutdown stop (what the odometry watch monitors). Idle is not one: nothing
+    /// was ever commanded.
+    pub fn stopping(&self) -> bool {
+        matches!(
+            self.mode,
+            GatewayMode::DeadmanStop
+                | GatewayMode::Estop
+                | GatewayMode::Fault
+                | GatewayMode::ProtectiveStop
+                | GatewayMode::Shutdown
+        )
+    }
+}
+
 /// Order and delay tracking of one command stream.
 #[derive(Debug, Clone, Default)]
 struct Stream {
@@ -1077,6 +1093,37 @@ mod tests {
             spoil(&mut l);
             let e = l.validate("gateway.limits").expect_err(name);
             assert_eq!(e.key, format!("gateway.limits.{name}"), "{e}");
+        }
+    }
+
+    #[test]
+    fn the_stopping_modes_are_those_that_brake_a_commanded_robot() {
+        for mode in [
+            GatewayMode::Unspecified,
+            GatewayMode::Idle,
+            GatewayMode::Active,
+            GatewayMode::DeadmanStop,
+            GatewayMode::Estop,
+            GatewayMode::Fault,
+            GatewayMode::ProtectiveStop,
+            GatewayMode::Shutdown,
+        ] {
+            // Exhaustive: a new mode must be placed here.
+            let expected = match mode {
+                GatewayMode::Unspecified | GatewayMode::Idle | GatewayMode::Active => false,
+                GatewayMode::DeadmanStop
+                | GatewayMode::Estop
+                | GatewayMode::Fault
+                | GatewayMode::ProtectiveStop
+                | GatewayMode::Shutdown => true,
+            };
+            let output = Output {
+                twist: Twist::default(),
+                tension_n: 0.0,
+                length_m: 0.0,
+                mode,
+            };
+            assert_eq!(output.stopping(), expected, "{mode:?}");
         }
     }
 }
