@@ -58,7 +58,8 @@ async fn main() -> anyhow::Result<()> {
     let backend = settings
         .sim
         .backend()
-        .context("gateway: cannot start the simulation backend")?;
+        .context("gateway: cannot start the simulation backend")?
+        .with_robot_id(node.bus().keys().robot_id());
     let rates = Rates::default();
     let mut control = ControlLoop::new(backend, &settings, rates, node.bus().keys().robot_id());
     let latch = settings.estop_latch_file.clone();

@@ -89,6 +89,27 @@ pub struct SimBackend {
     max_length_m: f64,
     frame: Option<bvip_sim::sensors::SensorFrame>,
     pending_scan: Option<Scan>,
+    stampers: SimStampers,
+}
+
+/// One header stamper per message the backend adds, so each is numbered on its own key.
+#[derive(Debug, Clone)]
+struct SimStampers {
+    truth_robot: msgs::HeaderStamper,
+    truth_human: msgs::HeaderStamper,
+    status: msgs::HeaderStamper,
+    torso: msgs::HeaderStamper,
+}
+
+impl SimStampers {
+    fn new(robot_id: &str) -> Self {
+        Self {
+            truth_robot: msgs::HeaderStamper::new(robot_id, "map"),
+            truth_human: msgs::HeaderStamper::new(robot_id, "map"),
+            status: msgs::HeaderStamper::new(robot_id, ""),
+            torso: msgs::HeaderStamper::new(robot_id, "base_link"),
+        }
+    }
 }
 
 impl SimBackend {
@@ -108,7 +129,15 @@ impl SimBackend {
             max_length_m,
             frame: None,
             pending_scan: None,
+            stampers: SimStampers::new(""),
         })
+    }
+
+    /// The same backend, naming `robot_id` in the headers of the messages it adds (truth, status,
+    /// torso tag).
+    pub fn with_robot_id(mut self, robot_id: &str) -> Self {
+        self.stampers = SimStampers::new(robot_id);
+        self
     }
 
     /// Advances the world one step with the commands given so far; returns the truth.
@@ -230,23 +259,18 @@ impl Backend for SimBackend {
         let Some(truth) = self.world().truth().copied() else {
             return;
         };
-        let utc_stamp_ns = msgs::clock::utc_of_monotonic_ns(stamp_ns);
-        let header = |frame: &str| msgs::Header {
-            stamp_ns,
-            utc_stamp_ns,
-            frame_id: frame.to_owned(),
-            ..Default::default()
-        };
         out.push(Outgoing::TruthRobot(truth_robot_state(
             &truth,
-            header("map"),
+            self.stampers.truth_robot.stamp_at(stamp_ns),
         )));
-        if let Some(human) = truth_human_state(&truth, header("map")) {
+        let human_header = self.stampers.truth_human.stamp_at(stamp_ns);
+        if let Some(human) = truth_human_state(&truth, human_header) {
             out.push(Outgoing::TruthHuman(human));
         }
+        let status_header = self.stampers.status.stamp_at(stamp_ns);
         let person = &self.world().params().person;
         out.push(Outgoing::SimStatus(msgs::SimStatus {
-            header: Some(header("")),
+            header: Some(status_header),
             person_id: person.id.clone(),
             comfortable_speed_mps: person.comfortable_speed_mps,
             robot_collisions: truth.collisions.robot,
@@ -256,11 +280,54 @@ impl Backend for SimBackend {
             person_pedestrian_collisions: truth.collisions.person_pedestrian,
         }));
         if let Some((x, y)) = self.frame().and_then(|f| f.tag_body_m) {
+            let header = self.stampers.torso.stamp_at(stamp_ns);
             out.push(Outgoing::Torso(msgs::TorsoDetection {
-                header: Some(header("base_link")),
+                header: Some(header),
                 position: Some(msgs::Vec2 { x, y }),
                 sigma_m: self.world().params().sensors.tag_sigma_m,
             }));
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_added_messages_name_the_robot_and_number_each_key_from_one() {
+        let mut sim = SimSettings::default()
+            .backend()
+            .unwrap()
+            .with_robot_id("g7");
+        let mut seqs = Vec::new();
+        for k in 0..2u64 {
+            sim.advance().unwrap();
+            let mut out = Vec::new();
+            sim.extras(1_000 + k, &mut out);
+            for o in out {
+                let header = match o {
+                    Outgoing::TruthRobot(m) => ("truth_robot", m.header),
+                    Outgoing::TruthHuman(m) => ("truth_human", m.header),
+                    Outgoing::SimStatus(m) => ("status", m.header),
+                    _ => continue,
+                };
+                let h = header.1.unwrap();
+                assert_eq!((h.robot_id.as_str(), h.stamp_ns), ("g7", 1_000 + k));
+                seqs.push((header.0, h.seq));
+            }
+        }
+        seqs.sort();
+        assert_eq!(
+            seqs,
+            [
+                ("status", 1),
+                ("status", 2),
+                ("truth_human", 1),
+                ("truth_human", 2),
+                ("truth_robot", 1),
+                ("truth_robot", 2)
+            ]
+        );
     }
 }
