@@ -38,7 +38,7 @@ pub async fn run(args: RecordArgs, config: &BusConfig) -> anyhow::Result<()> {
         file: Some(args.file.clone()),
         view: None,
     };
-    let recording = Recording::start(&bus, outputs, args.topics.clone()).await?;
+    let recording = Tap::start(&bus, outputs, args.topics.clone()).await?;
     let progress = ProgressBar::new_spinner();
     progress.set_style(ProgressStyle::with_template(
         "{spinner} {elapsed:>4} {msg}",
@@ -94,8 +94,8 @@ pub struct TapStats {
     pub missed: u64,
 }
 
-/// A tap running beside other work on the bus, until [`Recording::stop`].
-pub struct Recording {
+/// A tap running beside other work on the bus, until [`Tap::stop`].
+pub struct Tap {
     stop: oneshot::Sender<()>,
     task: tokio::task::JoinHandle<anyhow::Result<TapStats>>,
     view_port: Option<u16>,
@@ -211,7 +211,7 @@ impl Sinks {
     }
 }
 
-impl Recording {
+impl Tap {
     /// Starts tapping the catalog topics `filter` selects (all when empty) of `bus`'s robot into
     /// `outputs`.
     pub async fn start(bus: &Bus, outputs: Outputs, filter: Vec<String>) -> anyhow::Result<Self> {

@@ -4,6 +4,7 @@
 
 use std::collections::HashMap;
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use anyhow::Context as _;
@@ -13,7 +14,7 @@ use foxglove::{
 };
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::record::{Outputs, Recording};
+use crate::record::{Outputs, Tap};
 
 /// Foxglove's default port, which its "Open connection" dialog proposes.
 pub const DEFAULT_PORT: u16 = 8765;
@@ -47,7 +48,7 @@ pub async fn run(args: ViewArgs, config: &BusConfig) -> anyhow::Result<()> {
         file: None,
         view: Some(args.at.clone()),
     };
-    let tap = Recording::start(&bus, outputs, args.topics.clone()).await?;
+    let tap = Tap::start(&bus, outputs, args.topics.clone()).await?;
     let progress = ProgressBar::new_spinner();
     progress.set_style(ProgressStyle::with_template(
         "{spinner} {elapsed:>4} {msg}",
@@ -71,22 +72,35 @@ pub struct LiveView {
     context: Arc<Context>,
     server: WebSocketServerHandle,
     channels: HashMap<String, Arc<RawChannel>>,
-    /// The last message of the channels that change rarely (the map, the path), resent every
-    /// [`LATCH_EVERY`] for viewers that connect after it was published: the protocol keeps nothing.
+    /// The last message of the channels that change rarely (the map, the path), resent whenever a
+    /// viewer subscribes to a channel after it was published: the protocol keeps nothing.
     latched: HashMap<String, (Vec<u8>, u64)>,
-    last_resent: std::time::Instant,
+    /// Set by the server when a viewer subscribed.
+    subscribed: Arc<AtomicBool>,
     logged: u64,
 }
 
-/// How often the latched channels are resent.
-const LATCH_EVERY: Duration = Duration::from_secs(1);
+/// Raises a flag when a viewer subscribes to a channel (called on the server's task).
+struct OnSubscribe(Arc<AtomicBool>);
+
+impl foxglove::websocket::ServerListener for OnSubscribe {
+    fn on_subscribe(
+        &self,
+        _client: foxglove::websocket::Client,
+        _channel: foxglove::websocket::ChannelView,
+    ) {
+        self.0.store(true, Ordering::Relaxed);
+    }
+}
 
 impl LiveView {
     /// Starts the server at `at`, named after the robot.
     pub async fn start(at: &ViewAt, robot_id: &str) -> anyhow::Result<Self> {
         let context = Context::new();
+        let subscribed = Arc::new(AtomicBool::new(false));
         let server = foxglove::WebSocketServer::new()
             .name(format!("bvip {robot_id}"))
+            .listener(Arc::new(OnSubscribe(subscribed.clone())))
             .bind(at.view_host.clone(), at.view_port)
             .context(&context)
             .start()
@@ -102,7 +116,7 @@ impl LiveView {
             server,
             channels: HashMap::new(),
             latched: HashMap::new(),
-            last_resent: std::time::Instant::now(),
+            subscribed,
             logged: 0,
         })
     }
@@ -145,8 +159,8 @@ impl LiveView {
             self.latched
                 .insert(key.to_owned(), (payload.to_vec(), log_time_ns));
         }
-        if self.last_resent.elapsed() >= LATCH_EVERY {
-            self.last_resent = std::time::Instant::now();
+        // On the next message after a subscription, when the server has it in place.
+        if self.subscribed.swap(false, Ordering::Relaxed) {
             for (key, (payload, log_time_ns)) in &self.latched {
                 if let Some(c) = self.channels.get(key) {
                     c.log_with_meta(payload, PartialMetadata::with_log_time(*log_time_ns));

@@ -217,7 +217,7 @@ pub async fn watch(
             file: run.record.clone(),
             view: run.view.clone(),
         };
-        let tap = crate::record::Recording::start(bus, outputs, Vec::new()).await?;
+        let tap = crate::record::Tap::start(bus, outputs, Vec::new()).await?;
         if let (Some(at), Some(port)) = (&run.view, tap.view_port()) {
             eprintln!(
                 "{tool}: live view at ws://{}:{port} (Foxglove: Open connection; layout in \
