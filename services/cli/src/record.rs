@@ -154,10 +154,10 @@ impl Sinks {
                 _ => {}
             }
         }
-        let log_time_ns = match &mut self.recorder {
-            Some(r) => r.write(key, message_type, payload, received_ns)?,
-            None => stamp.log_time_ns,
-        };
+        let log_time_ns = stamp.log_time_ns;
+        if let Some(r) = &mut self.recorder {
+            r.write(key, message_type, payload, stamp, received_ns)?;
+        }
         let latch =
             relative == bvip_bus::topics::MAP.name || relative == bvip_bus::topics::PATH.name;
         if let Some(v) = &mut self.view {

@@ -226,16 +226,16 @@ impl McapRecorder {
     }
 
     /// Writes `payload`, a contract `message_type` (full protobuf name) received on `key` at
-    /// `received_ns`; returns the log time it was given.
+    /// `received_ns` and stamped `stamp` (its [`LogStamp::of`]).
     pub fn write(
         &mut self,
         key: &str,
         message_type: &str,
         payload: &[u8],
+        stamp: LogStamp,
         received_ns: u64,
-    ) -> Result<u64, RecordError> {
+    ) -> Result<(), RecordError> {
         let channel = self.channel(key, message_type, bvip_msgs::SCHEMA_DESCRIPTOR_SET)?;
-        let stamp = LogStamp::of(payload, received_ns);
         if !stamp.from_header {
             self.stats.headerless += 1;
         }
@@ -246,7 +246,7 @@ impl McapRecorder {
             received_ns,
             payload,
         )?;
-        Ok(stamp.log_time_ns)
+        Ok(())
     }
 
     /// Writes a scene message on `key` (its topic under the robot prefix) with the log time of the

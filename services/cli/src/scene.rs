@@ -281,6 +281,34 @@ fn update(topic: SceneTopic, entities: Vec<SceneEntity>) -> SceneMessage {
     }
 }
 
+/// map → `child` at (`x_m`, `y_m`) turned by `yaw_rad`, on `topic`.
+fn transform(
+    topic: SceneTopic,
+    child: &str,
+    x_m: f64,
+    y_m: f64,
+    yaw_rad: f64,
+    stamp_ns: u64,
+) -> SceneMessage {
+    SceneMessage {
+        topic,
+        data: FrameTransforms {
+            transforms: vec![FrameTransform {
+                timestamp: Some(timestamp(stamp_ns)),
+                parent_frame_id: MAP_FRAME.into(),
+                child_frame_id: child.into(),
+                translation: Some(Vector3 {
+                    x: x_m,
+                    y: y_m,
+                    z: 0.0,
+                }),
+                rotation: Some(yaw_quaternion(yaw_rad)),
+            }],
+        }
+        .encode_to_vec(),
+    }
+}
+
 fn decode<M: Message + Default>(topic: &str, payload: &[u8]) -> Result<M, SceneError> {
     M::decode(payload).map_err(|source| SceneError {
         topic: topic.to_owned(),
@@ -392,46 +420,28 @@ impl Scene {
                 let s: bvip_msgs::RobotState = decode(t, payload)?;
                 let p = s.pose.unwrap_or_default();
                 self.robot = Some([p.x, p.y, p.yaw]);
-                out.push(SceneMessage {
-                    topic: SCENE_TF_ROBOT,
-                    data: FrameTransforms {
-                        transforms: vec![FrameTransform {
-                            timestamp: Some(timestamp(stamp_ns)),
-                            parent_frame_id: MAP_FRAME.into(),
-                            child_frame_id: ROBOT_FRAME.into(),
-                            translation: Some(Vector3 {
-                                x: p.x,
-                                y: p.y,
-                                z: 0.0,
-                            }),
-                            rotation: Some(yaw_quaternion(p.yaw)),
-                        }],
-                    }
-                    .encode_to_vec(),
-                });
+                out.push(transform(
+                    SCENE_TF_ROBOT,
+                    ROBOT_FRAME,
+                    p.x,
+                    p.y,
+                    p.yaw,
+                    stamp_ns,
+                ));
                 out.extend(self.bodies(stamp_ns));
             }
             t if t == topics::HUMAN_STATE.name => {
                 let s: bvip_msgs::HumanState = decode(t, payload)?;
                 let p = s.position.unwrap_or_default();
                 self.person = Some([p.x, p.y]);
-                out.push(SceneMessage {
-                    topic: SCENE_TF_PERSON,
-                    data: FrameTransforms {
-                        transforms: vec![FrameTransform {
-                            timestamp: Some(timestamp(stamp_ns)),
-                            parent_frame_id: MAP_FRAME.into(),
-                            child_frame_id: PERSON_FRAME.into(),
-                            translation: Some(Vector3 {
-                                x: p.x,
-                                y: p.y,
-                                z: 0.0,
-                            }),
-                            rotation: Some(yaw_quaternion(0.0)),
-                        }],
-                    }
-                    .encode_to_vec(),
-                });
+                out.push(transform(
+                    SCENE_TF_PERSON,
+                    PERSON_FRAME,
+                    p.x,
+                    p.y,
+                    0.0,
+                    stamp_ns,
+                ));
             }
             t if t == topics::SIM_TRUTH_HUMAN.name
                 && self.due("true_person", self.min_interval_ns, stamp_ns) =>
