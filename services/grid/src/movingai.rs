@@ -51,6 +51,18 @@ pub fn parse(path: &Path, text: &str) -> Result<Grid, GridError> {
     let height = number(header("height")?, "height")?;
     let width = number(header("width")?, "width")?;
     header("map")?;
+    // Untrusted sizes: check them against the file before allocating, so that a short file with a
+    // huge header is an error rather than gigabytes of cells (or a product that wraps).
+    if width.checked_mul(height).is_none_or(|n| n > text.len()) {
+        return Err(GridError::format(
+            path,
+            "map",
+            format!(
+                "{width}x{height} cells where the file has {} bytes",
+                text.len()
+            ),
+        ));
+    }
     let mut cells = vec![FREE; width * height];
     for y in 0..height {
         let (n, line) = lines.next().ok_or_else(|| {
@@ -127,6 +139,14 @@ mod tests {
             ("type octile\nheight 2\nwidth 2\nmap\n..\n", "1 rows"),
             ("type octile\nheight 1\nwidth 2\nmap\n...\n", "line 5"),
             ("type octile\nheight 1\nwidth 2\nmap\n.?\n", "column 2"),
+            (
+                "type octile\nheight 100000\nwidth 100000\nmap\n..\n",
+                "100000x100000 cells",
+            ),
+            (
+                "type octile\nheight 4294967296\nwidth 4294967296\nmap\n.\n",
+                "4294967296x4294967296 cells",
+            ),
         ] {
             let err = parse(Path::new("bad.map"), text).unwrap_err().to_string();
             assert!(

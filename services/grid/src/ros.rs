@@ -251,12 +251,24 @@ fn read_pgm(path: &Path, bytes: &[u8]) -> Result<Image, GridError> {
             format!("unusable size {width}x{height} or maxval {maxval}"),
         ));
     }
+    // A header's sizes are untrusted: a product that wraps would pass the length checks below with a
+    // few bytes and leave the grid indexing pixels that are not there.
+    let wide = maxval > 255;
+    let need = width
+        .checked_mul(height)
+        .and_then(|n| n.checked_mul(if binary && wide { 2 } else { 1 }))
+        .filter(|need| need.checked_add(pos + 1).is_some())
+        .ok_or_else(|| {
+            GridError::format(
+                path,
+                "header",
+                format!("size {width}x{height} is too large to address"),
+            )
+        })?;
     let n = width * height;
     let scale = |v: usize| ((v.min(maxval) * 255 + maxval / 2) / maxval) as u8;
     let shade: Vec<u8> = if binary {
         pos += 1; // the single whitespace after maxval
-        let wide = maxval > 255;
-        let need = n * if wide { 2 } else { 1 };
         let data = bytes.get(pos..pos + need).ok_or_else(|| {
             GridError::format(
                 path,
@@ -498,6 +510,17 @@ mod tests {
         );
         let err = load(&y).unwrap_err().to_string();
         assert!(err.contains("h.pgm") && err.contains("header"), "{err}");
+        // Sizes whose product wraps: 2^32 x 2^32 pixels, 2^32 x 2^31 of two bytes (both to 0 bytes,
+        // which a few bytes of data would pass), a P2 row of 2^64 - 1. Refused by the header.
+        for header in [
+            &b"P5\n4294967296 4294967296\n255\n"[..],
+            &b"P5\n4294967296 2147483648\n65535\n"[..],
+            &b"P2\n18446744073709551615 2\n255\n0 0\n"[..],
+        ] {
+            write(dir.path(), "h.pgm", header);
+            let err = load(&y).unwrap_err().to_string();
+            assert!(err.contains("h.pgm") && err.contains("too large"), "{err}");
+        }
     }
 
     #[test]
