@@ -174,6 +174,9 @@ def fit_gradient(model, arch, task, train, val, seed, schedule=None, progress=No
             if val_batches and epoch - best_epoch >= PATIENCE:
                 break
     if val_batches:
+        if best is None:
+            # Only a validation loss that is never finite (training diverged) leaves nothing to keep.
+            raise RuntimeError(f"{arch}: no epoch of {epochs} gave a finite validation loss (last: {val_loss})")
         model.load_state_dict(best)
     model.eval()
     return model, best_epoch, history
