@@ -42,6 +42,10 @@ pub const OCCUPIED: i8 = 100;
 /// scale-mode map blocks where a trinary reading of the same image would).
 pub const OBSTACLE_MIN: i8 = 65;
 
+/// The most cells a grid may hold (a 1 km x 1 km floor at 0.1 m, 100 MB of cells before the
+/// planners' layers): a map file or message claiming more is refused before anything is allocated.
+pub const MAX_CELLS: usize = 100_000_000;
+
 /// A planar pose: the grid origin, m and rad.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Origin {
@@ -126,6 +130,11 @@ impl Grid {
                 "size {width}x{height} has no cells"
             )));
         }
+        if width.checked_mul(height).is_none_or(|n| n > MAX_CELLS) {
+            return Err(GridError::Invalid(format!(
+                "size {width}x{height} is more than the {MAX_CELLS} cells a grid may hold"
+            )));
+        }
         if cells.len() != width * height {
             return Err(GridError::Invalid(format!(
                 "{} cells given for a {width}x{height} grid",
@@ -171,13 +180,12 @@ impl Grid {
         origin: Origin,
         value: i8,
     ) -> Result<Self, GridError> {
-        Self::new(
-            width,
-            height,
-            resolution_m,
-            origin,
-            vec![value; width * height],
-        )
+        let cells = match width.checked_mul(height).filter(|&n| n <= MAX_CELLS) {
+            Some(n) => vec![value; n],
+            // Too many: `new` refuses the size by name, and nothing is allocated for it.
+            None => Vec::new(),
+        };
+        Self::new(width, height, resolution_m, origin, cells)
     }
 
     /// Number of columns.
@@ -321,6 +329,23 @@ mod tests {
         .unwrap();
         g.set(3, 2, OCCUPIED);
         g
+    }
+
+    #[test]
+    fn sizes_past_max_cells_are_refused_by_name_without_allocating() {
+        for (w, h) in [(usize::MAX, 2), (200_000, 200_000), (MAX_CELLS + 1, 1)] {
+            let err = Grid::filled(w, h, 0.1, Origin::default(), FREE)
+                .unwrap_err()
+                .to_string();
+            assert!(
+                err.contains(&format!("{w}x{h}")) && err.contains("cells"),
+                "{err}"
+            );
+            let err = Grid::new(w, h, 0.1, Origin::default(), vec![FREE; 4])
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains("may hold"), "{err}");
+        }
     }
 
     #[test]

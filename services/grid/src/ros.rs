@@ -59,7 +59,12 @@ struct RawYaml {
 /// Reads a map YAML (without loading its image).
 pub fn read_metadata(yaml_path: &Path) -> Result<MapMetadata, GridError> {
     let text = std::fs::read_to_string(yaml_path).map_err(|e| GridError::io(yaml_path, e))?;
-    let raw: RawYaml = serde_yaml_ng::from_str(&text).map_err(|e| {
+    parse_metadata(yaml_path, &text)
+}
+
+/// Parses the text of a map YAML; `yaml_path` names it in errors and resolves the image's path.
+pub fn parse_metadata(yaml_path: &Path, text: &str) -> Result<MapMetadata, GridError> {
+    let raw: RawYaml = serde_yaml_ng::from_str(text).map_err(|e| {
         let location = e
             .location()
             .map(|l| format!("line {}", l.line()))
@@ -148,13 +153,24 @@ struct Image {
 /// Loads a ROS map: the YAML and the image it names.
 pub fn load(yaml_path: &Path) -> Result<Grid, GridError> {
     let meta = read_metadata(yaml_path)?;
-    let image = read_image(&meta.image)?;
+    let bytes = std::fs::read(&meta.image).map_err(|e| GridError::io(&meta.image, e))?;
+    to_grid(&meta, &decode_image(&meta.image, &bytes)?)
+}
+
+/// A ROS map from the text of its YAML and the bytes of the image it names, as [`load`] reads them
+/// from files (`yaml_path` names the YAML in errors; the image is named by the YAML's `image`).
+pub fn from_bytes(yaml_path: &Path, yaml: &str, image: &[u8]) -> Result<Grid, GridError> {
+    let meta = parse_metadata(yaml_path, yaml)?;
+    to_grid(&meta, &decode_image(&meta.image, image)?)
+}
+
+fn to_grid(meta: &MapMetadata, image: &Image) -> Result<Grid, GridError> {
     let mut cells = vec![UNKNOWN; image.width * image.height];
     for row_top in 0..image.height {
         let row = image.height - 1 - row_top;
         for col in 0..image.width {
             let i = row_top * image.width + col;
-            cells[row * image.width + col] = cell_value(&meta, image.shade[i], image.opaque[i]);
+            cells[row * image.width + col] = cell_value(meta, image.shade[i], image.opaque[i]);
         }
     }
     Grid::new(
@@ -201,12 +217,12 @@ fn cell_value(meta: &MapMetadata, shade: u8, opaque: bool) -> i8 {
     }
 }
 
-fn read_image(path: &Path) -> Result<Image, GridError> {
-    let bytes = std::fs::read(path).map_err(|e| GridError::io(path, e))?;
+/// The image in `bytes` (PGM or PNG, told by its magic number); `path` names it in errors.
+fn decode_image(path: &Path, bytes: &[u8]) -> Result<Image, GridError> {
     if bytes.starts_with(b"P5") || bytes.starts_with(b"P2") {
-        read_pgm(path, &bytes)
+        read_pgm(path, bytes)
     } else if bytes.starts_with(b"\x89PNG") {
-        read_png(path, &bytes)
+        read_png(path, bytes)
     } else {
         Err(GridError::format(
             path,
@@ -320,6 +336,19 @@ fn read_png(path: &Path, bytes: &[u8]) -> Result<Image, GridError> {
     let mut decoder = png::Decoder::new(std::io::Cursor::new(bytes));
     decoder.set_transformations(png::Transformations::normalize_to_color8());
     let mut reader = decoder.read_info().map_err(|e| bad(&e))?;
+    // The header's size is untrusted and the pixels are compressed, so the file's length bounds
+    // nothing: refuse what no grid may hold before allocating a buffer for it.
+    let (w, h) = reader.info().size();
+    if u64::from(w) * u64::from(h) > crate::MAX_CELLS as u64 {
+        return Err(GridError::format(
+            path,
+            "png",
+            format!(
+                "{w}x{h} pixels, more than the {} cells a grid may hold",
+                crate::MAX_CELLS
+            ),
+        ));
+    }
     let size = reader
         .output_buffer_size()
         .ok_or_else(|| GridError::format(path, "png", "image too large"))?;
@@ -521,6 +550,39 @@ mod tests {
             let err = load(&y).unwrap_err().to_string();
             assert!(err.contains("h.pgm") && err.contains("too large"), "{err}");
         }
+    }
+
+    #[test]
+    fn a_png_claiming_more_cells_than_a_grid_may_hold_is_refused_before_decoding() {
+        // A real header for 100000 x 100000 pixels (10^10 cells) and an empty IDAT: a few dozen
+        // bytes that would otherwise ask for a 10 GB buffer.
+        let mut bytes = Vec::new();
+        {
+            let mut enc = png::Encoder::new(&mut bytes, 100_000, 100_000);
+            enc.set_color(png::ColorType::Grayscale);
+            enc.set_depth(png::BitDepth::Eight);
+            let mut writer = enc.write_header().unwrap();
+            writer.write_chunk(png::chunk::IDAT, &[]).unwrap();
+        }
+        let yaml = YAML.replace("m.pgm", "big.png");
+        let err = from_bytes(Path::new("big.yaml"), &yaml, &bytes)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("big.png") && err.contains("100000x100000") && err.contains("cells"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn from_bytes_reads_as_load_does() {
+        let dir = tempfile::tempdir().unwrap();
+        let pgm = b"P5\n2 2\n255\n\x00\xff\xcd\x80";
+        write(dir.path(), "m.pgm", pgm);
+        let y = write(dir.path(), "m.yaml", YAML.as_bytes());
+        assert_eq!(from_bytes(&y, YAML, pgm).unwrap(), load(&y).unwrap());
+        let err = from_bytes(&y, YAML, b"GIF89a").unwrap_err().to_string();
+        assert!(err.contains("m.pgm"), "{err}");
     }
 
     #[test]
