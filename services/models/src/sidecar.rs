@@ -108,7 +108,13 @@ impl Sidecar {
             path: path.to_path_buf(),
             source,
         })?;
-        let sidecar: Sidecar = serde_json::from_str(&text).map_err(|e| ModelError::BadSidecar {
+        Self::parse(path, &text, task)
+    }
+
+    /// Parses and checks the text of a sidecar for `task`, as [`Sidecar::load`] does; `path` names it
+    /// in errors.
+    pub fn parse(path: &Path, text: &str, task: Task) -> Result<Self, ModelError> {
+        let sidecar: Sidecar = serde_json::from_str(text).map_err(|e| ModelError::BadSidecar {
             path: path.to_path_buf(),
             message: e.to_string(),
         })?;
