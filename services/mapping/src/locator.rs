@@ -16,6 +16,14 @@ use crate::{Config, MapLayers};
 pub const MAP_FRAME: &str = "map";
 /// Samples older than this behind the newest are dropped rather than filtered, s.
 pub const MAX_REORDER_S: f64 = 0.1;
+/// The largest coordinate of a pose or a tag taken, m: far past any building, and small enough that
+/// the person's filter squares it without overflow.
+pub const MAX_COORDINATE_M: f64 = 1e6;
+/// The fastest speed and yaw rate taken from a sensor, m/s and rad/s: far past any walker or legged
+/// robot, so only a broken or forged reading is refused.
+pub const MAX_RATE: f64 = 100.0;
+/// The longest leash reading taken, m.
+pub const MAX_LEASH_M: f64 = 20.0;
 
 /// Why an input was not used.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -50,6 +58,27 @@ pub enum Rejected {
         /// The message type.
         message: &'static str,
     },
+    /// A finite field outside what any real sensor reports.
+    #[error("{message}: field {field} = {value} is outside [{min}, {max}]")]
+    OutOfRange {
+        /// The message type.
+        message: &'static str,
+        /// The field.
+        field: &'static str,
+        /// Its value.
+        value: f64,
+        /// The least value taken.
+        min: f64,
+        /// The greatest value taken.
+        max: f64,
+    },
+    /// The person's filter left the finite numbers (a defect, or readings that agree with no
+    /// motion): it starts afresh from the next fix instead of publishing them.
+    #[error("{message}: the person's filter diverged and was reset")]
+    Diverged {
+        /// The message type.
+        message: &'static str,
+    },
     /// Nothing has placed the person yet (the leash slack, no torso tag): no state to publish.
     #[error("{message}: the person is not located yet (slack leash and no torso tag so far)")]
     NotLocated {
@@ -61,6 +90,24 @@ pub enum Rejected {
 fn finite(message: &'static str, fields: &[(&'static str, f64)]) -> Result<(), Rejected> {
     match fields.iter().find(|(_, v)| !v.is_finite()) {
         Some((field, _)) => Err(Rejected::NonFinite { message, field }),
+        None => Ok(()),
+    }
+}
+
+/// Refuses the first of `fields` outside `[min, max]` (after [`finite`]).
+fn within(
+    message: &'static str,
+    (min, max): (f64, f64),
+    fields: &[(&'static str, f64)],
+) -> Result<(), Rejected> {
+    match fields.iter().find(|(_, v)| !(min..=max).contains(v)) {
+        Some(&(field, value)) => Err(Rejected::OutOfRange {
+            message,
+            field,
+            value,
+            min,
+            max,
+        }),
         None => Ok(()),
     }
 }
@@ -113,6 +160,17 @@ impl Locator {
                 ("twist.wz", twist.wz),
             ],
         )?;
+        let far = (-MAX_COORDINATE_M, MAX_COORDINATE_M);
+        within(M, far, &[("pose.x", pose.x), ("pose.y", pose.y)])?;
+        within(
+            M,
+            (-MAX_RATE, MAX_RATE),
+            &[
+                ("twist.vx", twist.vx),
+                ("twist.vy", twist.vy),
+                ("twist.wz", twist.wz),
+            ],
+        )?;
         self.robot = Some((
             person::Pose {
                 x: pose.x,
@@ -143,7 +201,7 @@ impl Locator {
     /// Advances the person's filter to `stamp_ns`; false when the stamp is too old to use.
     fn advance_to(&mut self, stamp_ns: u64) -> bool {
         match self.filter_stamp_ns {
-            Some(last) if stamp_ns + (MAX_REORDER_S * 1e9) as u64 <= last => false,
+            Some(last) if stamp_ns.saturating_add((MAX_REORDER_S * 1e9) as u64) <= last => false,
             Some(last) if stamp_ns > last => {
                 self.filter.predict((stamp_ns - last) as f64 * 1e-9);
                 self.filter_stamp_ns = Some(stamp_ns);
@@ -185,6 +243,17 @@ impl Locator {
                 ("length_m", leash.length_m),
                 ("yaw_rad", leash.yaw_rad),
                 ("pitch_rad", leash.pitch_rad),
+                ("length_rate_mps", leash.length_rate_mps),
+                ("direction_yaw_rate_radps", leash.direction_yaw_rate_radps),
+            ],
+        )?;
+        within(M, (0.0, MAX_LEASH_M), &[("length_m", leash.length_m)])?;
+        within(
+            M,
+            (-MAX_RATE, MAX_RATE),
+            &[
+                ("length_rate_mps", leash.length_rate_mps),
+                ("direction_yaw_rate_radps", leash.direction_yaw_rate_radps),
             ],
         )?;
         let (robot, twist) = self.robot_at(M, header.stamp_ns)?;
@@ -197,6 +266,7 @@ impl Locator {
             &reading,
             &self.config.noise,
         );
+        self.check_filter(M)?;
         if !self.filter.is_initialised() {
             return Err(Rejected::NotLocated { message: M });
         }
@@ -229,6 +299,12 @@ impl Locator {
                 ("sigma_m", torso.sigma_m),
             ],
         )?;
+        let far = (-MAX_COORDINATE_M, MAX_COORDINATE_M);
+        within(M, far, &[("position.x", p.x), ("position.y", p.y)])?;
+        // 0 (or less) asks for the configured noise; a given one must be a real camera's.
+        if torso.sigma_m > 0.0 {
+            within(M, (1e-4, 1e3), &[("sigma_m", torso.sigma_m)])?;
+        }
         let (robot, _) = self.robot_at(M, header.stamp_ns)?;
         let mut noise = self.config.noise;
         if torso.sigma_m > 0.0 {
@@ -237,7 +313,30 @@ impl Locator {
         if let Some(fix) = person::fix_from_tag(&robot, (p.x, p.y), &noise) {
             self.filter.update(&fix);
         }
-        Ok(())
+        self.check_filter(M)
+    }
+
+    /// Resets the person's filter when it left the finite numbers, so that it never publishes them.
+    fn check_filter(&mut self, message: &'static str) -> Result<(), Rejected> {
+        let p = self.filter.position();
+        let v = self.filter.velocity();
+        let finite = [p.x, p.y, v.x, v.y].iter().all(|x| x.is_finite())
+            && self
+                .filter
+                .position_covariance()
+                .iter()
+                .all(|x| x.is_finite())
+            && self
+                .filter
+                .velocity_covariance()
+                .iter()
+                .all(|x| x.is_finite());
+        if finite {
+            return Ok(());
+        }
+        self.filter = PersonFilter::new(self.config.person_accel_psd);
+        self.filter_stamp_ns = None;
+        Err(Rejected::Diverged { message })
     }
 
     fn human_state(&self, header: msgs::Header, source: HumanSource) -> msgs::HumanState {
@@ -371,5 +470,70 @@ mod tests {
             loc.on_leash(&leash(800_000_000, false)),
             Err(Rejected::Stale { .. })
         ));
+    }
+
+    /// Finite but impossible readings (found by the fuzzer: a pose of 1e308 m, a leash rate of
+    /// NaN) are refused by name, and the person's state stays finite whatever comes.
+    #[test]
+    fn impossible_readings_are_refused_and_the_state_stays_finite() {
+        let mut loc = Locator::new(Config::default(), None, "guide1");
+        let far = odom(1, f64::MAX);
+        let err = loc.on_odometry(&far).unwrap_err();
+        assert!(
+            matches!(
+                err,
+                Rejected::OutOfRange {
+                    field: "pose.x",
+                    ..
+                }
+            ),
+            "{err}"
+        );
+        let mut fast = odom(1, 0.0);
+        fast.twist.as_mut().unwrap().wz = 1e18;
+        assert!(
+            loc.on_odometry(&fast)
+                .unwrap_err()
+                .to_string()
+                .contains("twist.wz")
+        );
+        loc.on_odometry(&odom(1_000_000_000, 0.0)).unwrap();
+        let mut long = leash(1_000_000_000, false);
+        long.length_m = 1e18;
+        assert!(matches!(
+            loc.on_leash(&long).unwrap_err(),
+            Rejected::OutOfRange {
+                field: "length_m",
+                ..
+            }
+        ));
+        let mut rate = leash(1_000_000_000, false);
+        rate.length_rate_mps = f64::NAN;
+        assert!(matches!(
+            loc.on_leash(&rate).unwrap_err(),
+            Rejected::NonFinite {
+                field: "length_rate_mps",
+                ..
+            }
+        ));
+        let tag = |sigma_m: f64, x: f64| msgs::TorsoDetection {
+            header: header(1_000_000_000),
+            position: Some(msgs::Vec2 { x, y: 0.0 }),
+            sigma_m,
+        };
+        assert!(loc.on_torso(&tag(5e-324, -1.5)).is_err());
+        assert!(loc.on_torso(&tag(0.1, 1e300)).is_err());
+        // A stamp at the end of the clock neither wraps the reorder window nor poisons the state.
+        let mut last = leash(u64::MAX, false);
+        last.header.as_mut().unwrap().stamp_ns = u64::MAX;
+        let _ = loc.on_leash(&last);
+        for k in 0..50u64 {
+            let t = 1_000_000_000 + k * 20_000_000;
+            let _ = loc.on_odometry(&odom(t, 0.01 * k as f64));
+            if let Ok(h) = loc.on_leash(&leash(t, false)) {
+                let p = h.position.unwrap();
+                assert!(p.x.is_finite() && p.y.is_finite(), "{h:?}");
+            }
+        }
     }
 }
