@@ -1,10 +1,11 @@
 //! The pure parts of the `bvip` tools, no Zenoh here: turning any bvip payload into JSON and JSON into a
 //! payload, by the message's full name, with the contract's runtime descriptors (this file), and the
-//! metrics of a guided run ([`run_metrics`]), MCAP recordings ([`recording`]) and their figures ([`plot`]), and the exit statuses
-//! ([`exit`]).
+//! metrics of a guided run ([`run_metrics`]), MCAP recordings ([`recording`]) and their figures ([`plot`]), the exit statuses
+//! ([`exit`]) and the fuzzer of every parser and decoder ([`fuzz`]).
 
 pub mod eval;
 pub mod exit;
+pub mod fuzz;
 pub mod plot;
 pub mod recording;
 pub mod run_metrics;

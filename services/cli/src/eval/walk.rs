@@ -249,8 +249,38 @@ enum Guiding {
     Follower(Box<Follower>),
 }
 
+/// A message of a walk as a service receives it, for [`run_tapped`].
+#[derive(Debug, Clone, Copy)]
+pub enum Tapped<'a> {
+    /// `state/robot/odom`, to the mapping service.
+    Odometry(&'a msgs::RobotState),
+    /// `state/leash`, to the mapping service, the predictor, the planner and the MPC.
+    Leash(&'a msgs::LeashState),
+    /// `sensor/torso`, to the mapping service.
+    Torso(&'a msgs::TorsoDetection),
+    /// `state/robot`, to the predictor, the planner and the MPC.
+    Robot(&'a msgs::RobotState),
+    /// `state/human`, to the predictor, the planner and the MPC.
+    Human(&'a msgs::HumanState),
+    /// `forecast/human`, to the planner.
+    Forecast(&'a msgs::HumanForecast),
+    /// `plan/waypoints`, to the MPC.
+    Waypoints(&'a msgs::Waypoints),
+    /// `cmd/velocity`, `cmd/leash`, to the gateway (and the velocity to the predictor).
+    Command(&'a Incoming),
+}
+
 /// Runs one walk to the goal or to its time limit.
 pub fn run(spec: &WalkSpec) -> Result<WalkResult, WalkError> {
+    run_tapped(spec, &mut |_, _| {})
+}
+
+/// [`run`], showing `tap` every message a service receives, as it receives it, with the simulated
+/// time then, ns (the fuzzer's seeds and the stream it injects into are real messages this way).
+pub fn run_tapped(
+    spec: &WalkSpec,
+    tap: &mut dyn FnMut(u64, Tapped<'_>),
+) -> Result<WalkResult, WalkError> {
     let rates = Rates::default();
     let tick_ns = (rates.tick_s * 1e9).round() as u64;
     let sim = bvip_gateway::SimSettings {
@@ -405,6 +435,7 @@ pub fn run(spec: &WalkSpec) -> Result<WalkResult, WalkError> {
             let Some((_, c)) = commands.pop_front() else {
                 break;
             };
+            tap(now_ns, Tapped::Command(&c));
             if let Incoming::Velocity(v) = &c
                 && predictor.on_command(v, now_s).is_err()
             {
@@ -417,6 +448,8 @@ pub fn run(spec: &WalkSpec) -> Result<WalkResult, WalkError> {
             match m {
                 Outgoing::Odometry(odom) => match locator.on_odometry(&odom) {
                     Ok(state) => {
+                        tap(now_ns, Tapped::Odometry(&odom));
+                        tap(now_ns, Tapped::Robot(&state));
                         if predictor.on_robot(&state, now_s).is_err() {
                             refuse("predictor: state/robot");
                         }
@@ -435,6 +468,7 @@ pub fn run(spec: &WalkSpec) -> Result<WalkResult, WalkError> {
                     Err(_) => refuse("mapping: state/robot/odom"),
                 },
                 Outgoing::Leash(leash) => {
+                    tap(now_ns, Tapped::Leash(&leash));
                     measured_tension_n = leash.tension_n;
                     metrics.on_leash(&leash);
                     if predictor.on_leash(&leash, now_s).is_err() {
@@ -460,6 +494,7 @@ pub fn run(spec: &WalkSpec) -> Result<WalkResult, WalkError> {
                         refuse(&format!("mapping: state/leash ({e})"));
                     }
                     if let Ok(human) = located {
+                        tap(now_ns, Tapped::Human(&human));
                         if predictor.on_human(&human, now_s).is_err() {
                             refuse("predictor: state/human");
                         }
@@ -474,6 +509,7 @@ pub fn run(spec: &WalkSpec) -> Result<WalkResult, WalkError> {
                     }
                 }
                 Outgoing::Torso(torso) => {
+                    tap(now_ns, Tapped::Torso(&torso));
                     // As the mapping service: a detection it cannot use is skipped.
                     let _ = locator.on_torso(&torso);
                 }
@@ -517,10 +553,11 @@ pub fn run(spec: &WalkSpec) -> Result<WalkResult, WalkError> {
                             f.header = Some(header);
                             metrics.on_robot_forecast(&f);
                         }
-                        if let Some(f) = forecasts.human
-                            && planner.on_forecast(&f, now_s).is_err()
-                        {
-                            refuse("planner: forecast/human");
+                        if let Some(f) = forecasts.human {
+                            tap(now_ns, Tapped::Forecast(&f));
+                            if planner.on_forecast(&f, now_s).is_err() {
+                                refuse("planner: forecast/human");
+                            }
                         }
                     }
                     Err(_) => refuse("predictor: tick"),
@@ -545,6 +582,7 @@ pub fn run(spec: &WalkSpec) -> Result<WalkResult, WalkError> {
                     if let Some(p) = at(w.waypoints.last()) {
                         horizon_end_m = Some(p);
                     }
+                    tap(now_ns, Tapped::Waypoints(&w));
                     if let Guiding::Mpc(core) = &mut guide
                         && core.on_waypoints(&w, now_s).is_err()
                     {
