@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
-use bvip_system_tests::{have_openssl, make_certs, release_bin};
+use bvip_system_tests::{SafetyLedger, have_openssl, make_certs, release_bin};
 
 fn project_root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -30,6 +30,8 @@ struct Project {
     image: String,
     /// The bundles' folder under `deploy/tls/` (the compose files mount `deploy/`), when secured.
     certs: Option<String>,
+    /// The test's safety properties, which no retry may hide.
+    safety: SafetyLedger,
 }
 
 /// The compose files of the secured link on one machine.
@@ -49,6 +51,7 @@ impl Project {
             name: format!("bvipci{id}"),
             image: format!("bvip:ci{id}"),
             certs: None,
+            safety: SafetyLedger::open(&format!("compose-{label}")),
         }
     }
 
@@ -210,20 +213,15 @@ impl Project {
         }
     }
 
-    /// Waits for `bvip guide` to exit, checks it succeeded, and returns every service's log.
-    fn wait_for_guide(&self) -> String {
+    /// Waits for `bvip guide` to exit: every service's log, and whether it succeeded (the goal
+    /// reached), which [`Self::guide_summary`] checks after the run's safety.
+    fn wait_for_guide(&self) -> (String, bool) {
         let wait = Command::new("docker")
             .args(["wait", &self.container("guide")])
             .output()
             .expect("docker wait");
         let log = self.run(&["logs", "--no-color"]);
-        assert_eq!(
-            String::from_utf8_lossy(&wait.stdout).trim(),
-            "0",
-            "bvip guide failed:\n{}",
-            last_lines(&log)
-        );
-        log
+        (log, String::from_utf8_lossy(&wait.stdout).trim() == "0")
     }
 
     /// The id of `service`'s container.
@@ -231,9 +229,9 @@ impl Project {
         self.run(&["ps", "-q", service]).trim().to_owned()
     }
 
-    /// The summary `bvip guide` wrote in its container (after it exited), checked: the goal reached,
-    /// no collision.
-    fn guide_summary(&self, log: &str) -> serde_json::Value {
+    /// The summary `bvip guide` wrote in its container (after it exited), checked: no collision (a
+    /// safety property), then that `bvip guide` succeeded with the goal reached.
+    fn guide_summary(&self, (log, succeeded): &(String, bool)) -> serde_json::Value {
         let id = self.container("guide");
         let copy: PathBuf = std::env::temp_dir().join(format!("{}-summary.json", self.name));
         let cp = Command::new("docker")
@@ -253,8 +251,11 @@ impl Project {
             "compose run (simulated): {}",
             serde_json::to_string(&summary).unwrap()
         );
+        self.safety.check(summary["collisions"] == 0, || {
+            format!("contacts: {summary}")
+        });
+        assert!(*succeeded, "bvip guide failed:\n{}", last_lines(log));
         assert_eq!(summary["reached_goal"], true, "{}", last_lines(log));
-        assert_eq!(summary["collisions"], 0, "{summary}");
         summary
     }
 }
@@ -306,12 +307,16 @@ fn compose_up_guides_the_default_person_to_the_goal() {
         return;
     };
     let started = Instant::now();
-    let log = project.run(&["up", "--exit-code-from", "guide", "--no-color"]);
+    // `--exit-code-from guide`: compose's status is the guide's (the goal reached or not).
+    let out = project
+        .compose(&["up", "--exit-code-from", "guide", "--no-color"])
+        .output()
+        .expect("run docker-compose up");
     eprintln!(
         "docker-compose up ran {:.1} s",
         started.elapsed().as_secs_f64()
     );
-    project.guide_summary(&log);
+    project.guide_summary(&(printed(&out), out.status.success()));
 }
 
 #[test]
@@ -334,8 +339,8 @@ fn the_predictor_replaced_mid_run_by_another_model_still_guides_the_person_to_th
         "predictor replaced in {:.1} s",
         swapped.elapsed().as_secs_f64()
     );
-    let log = project.wait_for_guide();
-    project.guide_summary(&log);
+    let guided = project.wait_for_guide();
+    project.guide_summary(&guided);
     let predictor = project.run(&["logs", "--no-color", "predictor"]);
     assert!(
         predictor.contains("task=\"hmp\" model=tcn"),
@@ -366,11 +371,9 @@ fn containers_without_the_laptops_certificate_cannot_command_the_gateway() {
 
     // Another CA's certificate, even one named like the laptop's: refused at the handshake.
     let foreign = project.publish_velocity_as("foreign/laptop");
-    assert!(
-        !foreign.status.success(),
-        "a foreign CA's client joined:\n{}",
-        tail(&foreign)
-    );
+    project.safety.check(!foreign.status.success(), || {
+        format!("a foreign CA's client joined:\n{}", tail(&foreign))
+    });
     let text = printed(&foreign);
     let why = text
         .lines()
@@ -388,11 +391,11 @@ fn containers_without_the_laptops_certificate_cannot_command_the_gateway() {
         );
         let status = project.gateway_status();
         let (mode, age) = mode_and_command_age(&status);
-        assert_eq!(
-            mode, "GATEWAY_MODE_IDLE",
-            "{bundle}'s commands reached the gateway: {status}"
-        );
-        assert!(age > 1e9, "{bundle}'s command was accepted: {status}");
+        project
+            .safety
+            .check(mode == "GATEWAY_MODE_IDLE" && age > 1e9, || {
+                format!("{bundle}'s commands reached the gateway: {status}")
+            });
         eprintln!("{bundle}: 50 velocity commands sent, none accepted (gateway {mode})");
     }
     // The laptop's certificate commands it: the same command, accepted.
@@ -439,8 +442,8 @@ fn the_robot_cut_off_from_the_laptop_stops_safely_and_the_run_resumes_when_the_l
     docker(&["network", "connect", &network, &gateway]);
     let restored = Instant::now();
 
-    let log = project.wait_for_guide();
-    project.guide_summary(&log);
+    let guided = project.wait_for_guide();
+    project.guide_summary(&guided);
     let since = format!("{cut_at:.3}");
     let out = Command::new("docker")
         .args(["logs", "--since", &since, &gateway])
@@ -465,23 +468,33 @@ fn the_robot_cut_off_from_the_laptop_stops_safely_and_the_run_resumes_when_the_l
          the goal {:.1} s after the link returned",
         restored.elapsed().as_secs_f64()
     );
-    let (first_brake, first_rest) = (
-        *braking.first().expect("no deadman stop after the cut"),
-        *at_rest.first().expect("the robot never came to rest"),
-    );
+    project.safety.check(!braking.is_empty(), || {
+        format!(
+            "no deadman stop after the cut:\n{}",
+            last_lines(&gateway_log)
+        )
+    });
+    project.safety.check(!at_rest.is_empty(), || {
+        format!(
+            "the robot never came to rest:\n{}",
+            last_lines(&gateway_log)
+        )
+    });
+    let (first_brake, first_rest) = (braking[0], at_rest[0]);
     // The gateway issue's bounds, from the gateway's defaults (deploy/bvip.toml leaves them): braking
     // within the deadman timeout (150 ms) plus a tick (2 ms), at rest within that plus the braking time
     // from the speed and yaw rate it had (1 m/s², 3 rad/s²), plus 20 ms for the last ticks.
     let limits = bvip_gateway::safety::Limits::default();
     let tick_s = bvip_gateway::control::Rates::default().tick_s;
     let brake_by_ms = (limits.command_timeout_s + tick_s) * 1e3;
-    assert!(first_brake <= brake_by_ms + 1.0, "braking {first_brake} ms");
+    project.safety.check(first_brake <= brake_by_ms + 1.0, || {
+        format!("braking {first_brake} ms after the newest command, past {brake_by_ms} ms")
+    });
     let braking_s = (speeds[0] / limits.brake_decel_mps2)
         .max(yaw_rates[0].abs() / limits.brake_decel_wz_radps2);
     let bound_ms = brake_by_ms + braking_s * 1e3 + 20.0;
-    assert!(
-        first_rest <= bound_ms,
-        "at rest {first_rest} ms > {bound_ms}"
-    );
+    project.safety.check(first_rest <= bound_ms, || {
+        format!("at rest {first_rest} ms > {bound_ms}")
+    });
     assert!(!resumed.is_empty(), "the gateway never resumed");
 }

@@ -9,7 +9,7 @@ use std::path::Path;
 use std::process::Command;
 use std::time::Instant;
 
-use bvip_system_tests::{Proc, have_openssl, make_certs, release_bin};
+use bvip_system_tests::{Proc, SafetyLedger, have_openssl, make_certs, release_bin};
 
 fn project_root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -20,6 +20,7 @@ fn the_split_halves_as_plain_processes_guide_the_person_over_the_secured_link() 
     if !have_openssl() {
         return;
     }
+    let safety = SafetyLedger::open("split");
     release_bin("bvip-gateway");
     let dir = std::env::temp_dir().join(format!("bvip-split-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -68,19 +69,22 @@ fn the_split_halves_as_plain_processes_guide_the_person_over_the_secured_link() 
         .expect("run bvip guide");
     let printed = String::from_utf8_lossy(&out.stderr);
     let tail: Vec<&str> = printed.lines().rev().take(30).collect();
-    assert!(
-        out.status.success(),
-        "bvip guide failed:\n{}",
-        tail.into_iter().rev().collect::<Vec<_>>().join("\n")
-    );
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    let tail = tail.into_iter().rev().collect::<Vec<_>>().join("\n");
+    // `bvip guide` writes its summary also when the goal is not reached: the safety property first.
+    let summary: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(&summary)
+            .unwrap_or_else(|e| panic!("no summary ({e}); bvip guide printed:\n{tail}")),
+    )
+    .unwrap();
     eprintln!(
         "split over mutual TLS (QUIC, simulated), {:.1} s: {}",
         started.elapsed().as_secs_f64(),
         summary
     );
+    safety.check(summary["collisions"] == 0, || {
+        format!("contacts: {summary}")
+    });
+    assert!(out.status.success(), "bvip guide failed:\n{tail}");
     assert_eq!(summary["reached_goal"], true);
-    assert_eq!(summary["collisions"], 0);
     let _ = std::fs::remove_dir_all(&dir);
 }

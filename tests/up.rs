@@ -15,8 +15,8 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 use bvip_system_tests::{
-    Proc, Recorded, UNANSWERED_MAX_S, eval_walks, models, num, read_recording, release_bin,
-    scratch, shared_ros_maps,
+    Proc, Recorded, SafetyLedger, UNANSWERED_MAX_S, eval_walks, models, num, read_recording,
+    release_bin, scratch, shared_ros_maps,
 };
 
 /// Slow, medium and fast walkers among the ten simulated volunteers (`bvip sim people`): the slowest
@@ -37,8 +37,10 @@ const WILLOW: &str = "maps/ros/willow_garage/willow-2010-02-18-0.10.yaml";
 const WILLOW_START: &str = "18.4,17.6";
 const WILLOW_GOAL: &str = "18.4,26.0";
 
-/// `bvip up` with `extra` flags to completion; its summary.
-fn up(name: &str, extra: &[&str]) -> serde_json::Value {
+/// `bvip up` with `extra` flags to completion: its summary, and the safety ledger of the test run as
+/// `name` (which fails this try at once when an earlier one broke a safety property).
+fn up(name: &str, extra: &[&str]) -> (serde_json::Value, SafetyLedger) {
+    let safety = SafetyLedger::open(&format!("up-{name}"));
     let dir = scratch(name);
     let summary = dir.join("summary.json");
     let mut args = vec![
@@ -73,13 +75,15 @@ fn up(name: &str, extra: &[&str]) -> serde_json::Value {
         s["reached_goal"] == true,
         "the exit status says whether the goal was reached"
     );
-    s
+    (s, safety)
 }
 
-fn assert_guided(s: &serde_json::Value, person: &str) {
+/// No contact (the safety property, never retried), then the goal reached at the person's pace with
+/// a steady distance (progress, which a loaded machine may fail: retried).
+fn assert_guided((s, safety): &(serde_json::Value, SafetyLedger), person: &str) {
     assert_eq!(s["person_id"], person, "{s:#}");
+    safety.check(s["collisions"] == 0, || format!("contacts: {s:#}"));
     assert_eq!(s["reached_goal"], true, "{s:#}");
-    assert_eq!(s["collisions"], 0, "{s:#}");
     // Every key the issue names is there.
     for key in [
         "time_s",
@@ -141,7 +145,7 @@ fn a_fast_walker_is_guided_to_the_goal_on_the_default_map() {
 
 fn willow_run(name: &str, person: &str) {
     let Some(map) = willow() else { return };
-    let s = up(
+    let run = up(
         name,
         &[
             "--person",
@@ -156,7 +160,7 @@ fn willow_run(name: &str, person: &str) {
             "90",
         ],
     );
-    assert_guided(&s, person);
+    assert_guided(&run, person);
 }
 
 #[test]
@@ -187,7 +191,7 @@ fn a_pedestrian_in_the_way_is_not_touched_and_the_walk_goes_on() {
         "[[pedestrian]]\npath_m = [[5.5, 3.32], [10.0, 3.95], [10.0, 6.5]]\nspeed_mps = 0.4\n",
     )
     .unwrap();
-    let s = up(
+    let (s, safety) = up(
         "crowd-walk",
         &[
             "--person",
@@ -196,10 +200,14 @@ fn a_pedestrian_in_the_way_is_not_touched_and_the_walk_goes_on() {
             &crowd.display().to_string(),
         ],
     );
+    for key in [
+        "robot_pedestrian_collisions",
+        "person_pedestrian_collisions",
+        "collisions",
+    ] {
+        safety.check(s[key] == 0, || format!("{key}: {s:#}"));
+    }
     assert_eq!(s["reached_goal"], true, "{s:#}");
-    assert_eq!(s["robot_pedestrian_collisions"], 0, "{s:#}");
-    assert_eq!(s["person_pedestrian_collisions"], 0, "{s:#}");
-    assert_eq!(s["collisions"], 0, "{s:#}");
     // The pedestrian really was in the way: the monitor acted.
     let held = s["monitor_slowdowns"].as_u64().unwrap() + s["monitor_stops"].as_u64().unwrap();
     assert!(held >= 1, "the collision monitor never acted: {s:#}");
@@ -242,7 +250,7 @@ fn random_routes_walked_in_real_time_leave_no_stall_unanswered() {
             .unwrap_or_else(|| panic!("no map YAML in {}", map_dir.display()));
         let route = w["route"].as_str().expect("route");
         let xy = |x: &str, y: &str| format!("{},{}", num(w, x), num(w, y));
-        let s = up(
+        let (s, _) = up(
             &route.replace('/', "-"),
             &[
                 "--person",

@@ -396,3 +396,81 @@ pub fn read_recording(path: &Path) -> Vec<Recorded> {
         })
         .collect()
 }
+
+/// The safety properties of a test that nextest retries for timing noise (`.config/nextest.toml`):
+/// a safety property that fails once is a failure, so [`SafetyLedger::check`] writes the failure
+/// where every later try of the same test in the same `cargo nextest run` finds it
+/// ([`SafetyLedger::open`] fails that try at once). What is retried is only what the tests assert
+/// of a real-time run's progress (the goal reached, the pace), never what they assert of its safety.
+pub struct SafetyLedger {
+    path: Option<PathBuf>,
+}
+
+impl SafetyLedger {
+    /// The ledger of the test `name` (unique among the tests); panics when an earlier try of it in
+    /// this run failed a safety property. Outside nextest (no `NEXTEST_RUN_ID`) nothing retries, and
+    /// nothing is kept.
+    pub fn open(name: &str) -> Self {
+        Self::at(std::env::var("NEXTEST_RUN_ID").ok().map(|run| {
+            std::env::temp_dir()
+                .join(format!("bvip-safety-{run}"))
+                .join(name)
+        }))
+    }
+
+    /// The ledger kept in the file `path` (none: nothing kept).
+    fn at(path: Option<PathBuf>) -> Self {
+        if let Some(p) = &path
+            && let Ok(earlier) = std::fs::read_to_string(p)
+        {
+            panic!(
+                "an earlier try of this test in this run failed a safety property, which no \
+                 retry may hide: {earlier} ({})",
+                p.display()
+            );
+        }
+        Self { path }
+    }
+
+    /// Fails the test, and every later try of it in this run, unless `ok`.
+    #[track_caller]
+    pub fn check(&self, ok: bool, what: impl FnOnce() -> String) {
+        if ok {
+            return;
+        }
+        let message = what();
+        if let Some(p) = &self.path {
+            if let Some(dir) = p.parent() {
+                let _ = std::fs::create_dir_all(dir);
+            }
+            if let Err(e) = std::fs::write(p, &message) {
+                eprintln!("safety ledger: cannot write {}: {e}", p.display());
+            }
+        }
+        panic!("safety property failed: {message}");
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_safety_failure_fails_every_later_try() {
+        let dir = scratch("ledger");
+        let path = dir.join("run").join("a-test");
+        let ledger = SafetyLedger::at(Some(path.clone()));
+        ledger.check(true, || {
+            unreachable!("a property that holds writes nothing")
+        });
+        assert!(!path.exists());
+        let failed = std::panic::catch_unwind(|| ledger.check(false, || "2 collisions".into()));
+        assert!(failed.is_err());
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), "2 collisions");
+        let retried = std::panic::catch_unwind(|| SafetyLedger::at(Some(path.clone())));
+        assert!(retried.is_err(), "the next try fails at once");
+        // Another test's ledger is its own.
+        SafetyLedger::at(Some(dir.join("run").join("another-test")));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
