@@ -22,7 +22,7 @@ pub const MAX_COORDINATE_M: f64 = 1e6;
 /// The fastest speed and yaw rate taken from a sensor, m/s and rad/s: far past any walker or legged
 /// robot, so only a broken or forged reading is refused.
 pub const MAX_RATE: f64 = 100.0;
-/// The longest leash reading taken, m.
+/// The longest leash reading taken (either way from zero), m.
 pub const MAX_LEASH_M: f64 = 20.0;
 
 /// Why an input was not used.
@@ -247,7 +247,13 @@ impl Locator {
                 ("direction_yaw_rate_radps", leash.direction_yaw_rate_radps),
             ],
         )?;
-        within(M, (0.0, MAX_LEASH_M), &[("length_m", leash.length_m)])?;
+        // A noisy encoder near zero may read just below it: that is no fix (the person predicted),
+        // not a broken reading.
+        within(
+            M,
+            (-MAX_LEASH_M, MAX_LEASH_M),
+            &[("length_m", leash.length_m)],
+        )?;
         within(
             M,
             (-MAX_RATE, MAX_RATE),
