@@ -9,12 +9,14 @@
 //! - [`tension`]: the leash motor's PI tension loop with feed-forward and anti-windup.
 //! - [`driver`]: the quadruped and leash drivers as traits: all the control loop knows of hardware.
 //! - [`control`]: the control loop, one tick from commands to drivers to outgoing messages.
+//! - [`mailbox`]: the bounded hand-over of commands from the bus to the control thread.
 //! - `sim` (feature `sim`): the simulation backend behind the driver traits.
 
 pub mod collision;
 pub mod control;
 pub mod driver;
 pub mod leash_guard;
+pub mod mailbox;
 pub mod odometry_watch;
 pub mod safety;
 #[cfg(feature = "sim")]

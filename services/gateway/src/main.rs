@@ -8,6 +8,7 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use bvip_bus::topics;
 use bvip_gateway::control::{ControlLoop, Incoming, Outgoing, Rates, SafetyEvent};
+use bvip_gateway::mailbox::{Mailbox, Posted};
 use bvip_gateway::sim::SimBackend;
 use bvip_gateway::{Config, SERVICE};
 use bvip_msgs::{self as msgs, clock::monotonic_ns};
@@ -35,16 +36,32 @@ struct Outputs {
     sim_status: Output<msgs::SimStatus>,
 }
 
+/// Messages the control thread may have waiting for the bus: two seconds of its output. Past it, the
+/// bus is stalled (a lost link, say) and the newest messages are dropped and counted: the control loop
+/// never waits for the bus, and the process does not grow with the stall.
+const OUTGOING_CAPACITY: usize = 4096;
+
 /// Hands commands to the control thread, each stamped with its arrival time.
 fn to_control<M: 'static>(
-    commands: &std::sync::mpsc::Sender<(Incoming, u64)>,
+    mailbox: &Arc<Mailbox>,
     wrap: fn(M) -> Incoming,
 ) -> impl Fn(M) -> anyhow::Result<()> + Send + Sync + 'static {
-    let commands = commands.clone();
+    let mailbox = mailbox.clone();
     move |c| {
-        commands
-            .send((wrap(c), monotonic_ns()))
-            .map_err(|_| anyhow::anyhow!("the control thread stopped"))
+        match mailbox.post(wrap(c), monotonic_ns()) {
+            Posted::Queued | Posted::Superseded => {}
+            Posted::EngageOverflowed => {
+                tracing::warn!(
+                    "e-stops arrive faster than the control loop takes them: engaging once for them"
+                )
+            }
+            Posted::ResetDropped => {
+                tracing::warn!(
+                    "e-stop reset dropped: e-stops arrive faster than the control loop takes them"
+                )
+            }
+        }
+        Ok(())
     }
 }
 
@@ -99,18 +116,17 @@ async fn main() -> anyhow::Result<()> {
         truth_human: rt.output(topics::SIM_TRUTH_HUMAN).await?,
         sim_status: rt.output(topics::SIM_STATUS).await?,
     };
-    let (cmd_tx, cmd_rx) = std::sync::mpsc::channel::<(Incoming, u64)>();
+    let mailbox = Arc::new(Mailbox::default());
     rt.forward(
         topics::VELOCITY_COMMAND,
-        to_control(&cmd_tx, Incoming::Velocity),
+        to_control(&mailbox, Incoming::Velocity),
     )
     .await?;
-    rt.forward(topics::LEASH_COMMAND, to_control(&cmd_tx, Incoming::Leash))
+    rt.forward(topics::LEASH_COMMAND, to_control(&mailbox, Incoming::Leash))
         .await?;
-    rt.forward(topics::ESTOP, to_control(&cmd_tx, Incoming::EStop))
+    rt.forward(topics::ESTOP, to_control(&mailbox, Incoming::EStop))
         .await?;
-    drop(cmd_tx);
-    let (out_tx, out_rx) = tokio::sync::mpsc::unbounded_channel::<Outgoing>();
+    let (out_tx, out_rx) = tokio::sync::mpsc::channel::<Outgoing>(OUTGOING_CAPACITY);
     rt.on_channel(out_rx, |o: &mut Outputs, m, ctx| {
         match m {
             Outgoing::Odometry(x) => ctx.put(&o.odom, x),
@@ -129,7 +145,7 @@ async fn main() -> anyhow::Result<()> {
         let stop = stop.clone();
         std::thread::Builder::new()
             .name("gateway-control".into())
-            .spawn(move || run_loop(control, rates, cmd_rx, out_tx, stop, latch))
+            .spawn(move || run_loop(control, rates, &mailbox, out_tx, stop, latch))
             .context("gateway: cannot start the control thread")?
     };
     tracing::info!(backend = "sim", person = %settings.sim.person, "control loop running at 500 Hz");
@@ -147,14 +163,16 @@ async fn main() -> anyhow::Result<()> {
 fn run_loop(
     mut control: ControlLoop<SimBackend>,
     rates: Rates,
-    commands: std::sync::mpsc::Receiver<(Incoming, u64)>,
-    out: tokio::sync::mpsc::UnboundedSender<Outgoing>,
+    mailbox: &Mailbox,
+    out: tokio::sync::mpsc::Sender<Outgoing>,
     stop: Arc<AtomicBool>,
     latch: Option<std::path::PathBuf>,
 ) {
     let period = Duration::from_secs_f64(rates.tick_s);
     let mut next = Instant::now();
     let mut messages = Vec::new();
+    let mut commands = Vec::new();
+    let mut dropped: u64 = 0;
     while !stop.load(Ordering::Relaxed) {
         next += period;
         let now = Instant::now();
@@ -164,7 +182,8 @@ fn run_loop(
             // Far behind (the machine stalled): resynchronise instead of bursting ticks.
             next = now;
         }
-        while let Ok((incoming, at)) = commands.try_recv() {
+        mailbox.take(&mut commands);
+        for (incoming, at) in commands.drain(..) {
             let was = control.estop_latched();
             control.command(&incoming, at);
             if let Some(path) = &latch
@@ -179,10 +198,23 @@ fn run_loop(
             log_safety_event(&e);
         }
         for m in messages.drain(..) {
-            if out.send(m).is_err() {
-                // The publishing side is gone: the process is ending. Brake first.
-                brake_to_rest(&mut control, period);
-                return;
+            match out.try_send(m) {
+                Ok(()) => {}
+                Err(tokio::sync::mpsc::error::TrySendError::Full(_)) => {
+                    dropped += 1;
+                    // The first, then every thousandth: a stalled bus is one line a second or so.
+                    if dropped % 1000 == 1 {
+                        tracing::warn!(
+                            dropped,
+                            "the bus is not taking the gateway's messages: the newest are dropped"
+                        );
+                    }
+                }
+                Err(tokio::sync::mpsc::error::TrySendError::Closed(_)) => {
+                    // The publishing side is gone: the process is ending. Brake first.
+                    brake_to_rest(&mut control, period);
+                    return;
+                }
             }
         }
     }

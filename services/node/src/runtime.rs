@@ -251,8 +251,9 @@ impl<C: Send + 'static> Runtime<C> {
         Ok(())
     }
 
-    /// Every item of `channel` (a thread's output, say) goes to `handler`.
-    pub fn on_channel<T, F>(&mut self, mut channel: mpsc::UnboundedReceiver<T>, handler: F)
+    /// Every item of `channel` (a thread's output, say) goes to `handler`. The channel is bounded: a
+    /// sender that outpaces the core finds it full and decides what to drop.
+    pub fn on_channel<T, F>(&mut self, mut channel: mpsc::Receiver<T>, handler: F)
     where
         T: Send + 'static,
         F: Fn(&mut C, T, &mut Ctx<C>) -> anyhow::Result<()> + Send + Sync + 'static,

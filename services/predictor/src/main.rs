@@ -148,14 +148,15 @@ fn report_reload(answer: &msgs::ReloadModelsResponse) {
     }
 }
 
-/// SIGHUP, as daemons reload their configuration: one item per signal.
-fn hangups() -> anyhow::Result<tokio::sync::mpsc::UnboundedReceiver<()>> {
+/// SIGHUP, as daemons reload their configuration: one item per signal (or per burst of them).
+fn hangups() -> anyhow::Result<tokio::sync::mpsc::Receiver<()>> {
     let mut signal = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::hangup())
         .context("installing the SIGHUP handler")?;
-    let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
+    // One reload pending is enough: hangups while it waits are the same request.
+    let (tx, rx) = tokio::sync::mpsc::channel(1);
     tokio::spawn(async move {
         while signal.recv().await.is_some() {
-            if tx.send(()).is_err() {
+            if let Err(tokio::sync::mpsc::error::TrySendError::Closed(())) = tx.try_send(()) {
                 break;
             }
         }
