@@ -67,6 +67,13 @@ fn main() {
                     };
                     let report = fuzz::run(target.as_mut(), &options, &mut |n| bar.set_position(n));
                     bar.finish();
+                    // The bars draw on a terminal only: a line per target for logs and CI.
+                    if bars.is_hidden() {
+                        eprintln!(
+                            "fuzz {name}: {} inputs in {:.0} s, {} findings",
+                            report.inputs, report.elapsed_s, report.finding_count
+                        );
+                    }
                     reports.lock().expect("no panics").push(Ok(report));
                 }
             });
