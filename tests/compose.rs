@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
-use bvip_system_tests::{SafetyLedger, have_openssl, make_certs, release_bin};
+use bvip_system_tests::{SafetyLedger, ca_dir, have_openssl, make_certs, release_bin};
 
 fn project_root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -267,7 +267,10 @@ impl Drop for Project {
             .output();
         let _ = Command::new("docker").args(["rmi", &self.image]).output();
         if let Some(certs) = &self.certs {
-            let _ = std::fs::remove_dir_all(project_root().join("deploy/tls").join(certs));
+            let out = project_root().join("deploy/tls").join(certs);
+            let _ = std::fs::remove_dir_all(ca_dir(&out));
+            let _ = std::fs::remove_dir_all(ca_dir(&out.join("foreign")));
+            let _ = std::fs::remove_dir_all(out);
         }
     }
 }

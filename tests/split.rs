@@ -9,7 +9,7 @@ use std::path::Path;
 use std::process::Command;
 use std::time::Instant;
 
-use bvip_system_tests::{Proc, SafetyLedger, have_openssl, make_certs, release_bin};
+use bvip_system_tests::{Proc, SafetyLedger, ca_dir, have_openssl, make_certs, release_bin};
 
 fn project_root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -86,5 +86,6 @@ fn the_split_halves_as_plain_processes_guide_the_person_over_the_secured_link() 
     });
     assert!(out.status.success(), "bvip guide failed:\n{tail}");
     assert_eq!(summary["reached_goal"], true);
+    let _ = std::fs::remove_dir_all(ca_dir(&certs));
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -6,8 +6,8 @@
 #   deploy/tls/make-certs.sh --router-names laptop.local,192.168.1.10
 #   deploy/tls/make-certs.sh --identity laptop2:bvip-laptop   # one more bundle signed by the same CA
 #
-# Copy certs/robot/ to the robot and certs/router/ + certs/laptop/ to the laptop; certs/ca/ca.key signs new
-# bundles and stays off both. The router's certificate names every host name or address clients connect to
+# Copy certs/robot/ to the robot and certs/router/ + certs/laptop/ to the laptop. The CA's key, which signs
+# new bundles, is kept outside the project (--ca-dir): every container mounts deploy/, and none may read it. The router's certificate names every host name or address clients connect to
 # (--router-names; a client refuses a router whose certificate does not name the host it dialled). The
 # identities (certificate common names) are what the router's access control knows: bvip-laptop may
 # command, bvip-robot may publish sensors (bus.access_control).
@@ -17,6 +17,9 @@
 #   --router-names LIST     extra DNS names or IP addresses of the router, comma separated
 #                           (always: router, localhost, 127.0.0.1, host.docker.internal, this host's name)
 #   --identity NAME:CN      only add bundle NAME with common name CN (the CA must exist)
+#   --ca-dir DIR            the CA's key and certificate [$BVIP_CA_DIR, else one folder per --out under
+#                           ${XDG_DATA_HOME:-~/.local/share}/bvip/ca/]; a CA key left in OUT/ca by an
+#                           earlier version is moved there
 #   --owner UID[:GID]       chown the bundles (10001:10001: the containers' user; needs root; or run the
 #                           containers as yourself: BVIP_USER=$(id -u):$(id -g))
 #   --days N                validity [825]
@@ -27,6 +30,7 @@ here="$(cd "$(dirname "$0")" && pwd)"
 out="$here/certs"
 router_names=""
 identity=""
+ca_dir="${BVIP_CA_DIR:-}"
 owner=""
 days=825
 
@@ -35,6 +39,7 @@ while [ $# -gt 0 ]; do
         --out) out="$2"; shift 2 ;;
         --router-names) router_names="$2"; shift 2 ;;
         --identity) identity="$2"; shift 2 ;;
+        --ca-dir) ca_dir="$2"; shift 2 ;;
         --owner) owner="$2"; shift 2 ;;
         --days) days="$2"; shift 2 ;;
         -h|--help) sed -n '2,/^set -euo/p' "$0" | sed '$d; s/^# \{0,1\}//'; exit 0 ;;
@@ -43,21 +48,38 @@ while [ $# -gt 0 ]; do
 done
 command -v openssl >/dev/null || { echo "make-certs.sh: needs openssl" >&2; exit 1; }
 umask 077
-mkdir -p "$out/ca"
+mkdir -p "$out"
+out="$(cd "$out" && pwd)"
+if [ -z "$ca_dir" ]; then
+    # One CA per output folder, as before, but out of the tree the containers mount.
+    id="$(printf '%s' "$out" | sha256sum | cut -c1-16)"
+    ca_dir="${XDG_DATA_HOME:-$HOME/.local/share}/bvip/ca/$id"
+fi
+mkdir -p "$ca_dir"
+ca_dir="$(cd "$ca_dir" && pwd)"
+case "$ca_dir/" in
+    "$(cd "$here/.." && pwd)"/*) echo "make-certs.sh: warning: $ca_dir is under deploy/, which every container mounts: keep the CA key elsewhere (--ca-dir)" >&2 ;;
+esac
 work="$(mktemp -d)"
 trap 'rm -rf "$work"' EXIT
 
 new_key() { openssl genpkey -algorithm EC -pkeyopt ec_paramgen_curve:P-256 -out "$1" 2>/dev/null; }
 
-ca_key="$out/ca/ca.key"
-ca_pem="$out/ca/ca.pem"
+ca_key="$ca_dir/ca.key"
+ca_pem="$ca_dir/ca.pem"
+if [ ! -f "$ca_key" ] && [ -f "$out/ca/ca.key" ]; then
+    mv "$out/ca/ca.key" "$ca_key"
+    mv "$out/ca/ca.pem" "$ca_pem"
+    rmdir "$out/ca" 2>/dev/null || true
+    echo "CA: moved out of $out/ca to $ca_dir (containers mount deploy/)"
+fi
 if [ ! -f "$ca_key" ]; then
-    [ -z "$identity" ] || { echo "make-certs.sh: no CA in $out/ca to sign $identity" >&2; exit 1; }
+    [ -z "$identity" ] || { echo "make-certs.sh: no CA in $ca_dir to sign $identity" >&2; exit 1; }
     new_key "$ca_key"
     openssl req -x509 -new -key "$ca_key" -sha256 -days "$days" -subj "/CN=bvip-ca" \
         -addext "basicConstraints=critical,CA:TRUE" -addext "keyUsage=critical,keyCertSign,cRLSign" \
         -out "$ca_pem" 2>/dev/null
-    echo "CA: $ca_pem"
+    echo "CA: $ca_pem (its key beside it: keep it off the robot and out of the containers)"
 fi
 
 # bundle NAME CN [SAN]: key, CSR, certificate signed by the CA, and the CA's certificate, in $out/NAME.

@@ -287,6 +287,8 @@ pub fn make_certs(out: &std::path::Path, extra: &[&str]) {
     let made = Command::new(script)
         .arg("--out")
         .arg(out)
+        .arg("--ca-dir")
+        .arg(ca_dir(out))
         .args(extra)
         .output()
         .expect("run deploy/tls/make-certs.sh");
@@ -295,6 +297,18 @@ pub fn make_certs(out: &std::path::Path, extra: &[&str]) {
         "make-certs.sh {extra:?}: {}",
         String::from_utf8_lossy(&made.stderr)
     );
+}
+
+/// Where [`make_certs`] keeps the CA of the bundles in `out`: under the system temp dir, out of the
+/// project (as the script keeps a user's out of the tree the containers mount); the caller removes it.
+pub fn ca_dir(out: &std::path::Path) -> PathBuf {
+    let name: String = out
+        .display()
+        .to_string()
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
+        .collect();
+    std::env::temp_dir().join(format!("bvip-ca{name}"))
 }
 
 /// A number field of a `walks.json` row (or of a trace sample); panics naming it when absent.

@@ -37,10 +37,27 @@ impl Certs {
                 String::from_utf8_lossy(&out.stderr)
             );
         };
+        // The CAs beside the bundles, in this test's own folder (the script's default is the user's
+        // data folder).
         let out = dir.to_str().unwrap();
-        run(&["--out", out]);
-        run(&["--out", out, "--identity", "intruder:bvip-intruder"]);
-        run(&["--out", dir.join("foreign").to_str().unwrap()]);
+        let ca = dir.join("ca-key");
+        let ca = ca.to_str().unwrap();
+        run(&["--out", out, "--ca-dir", ca]);
+        run(&[
+            "--out",
+            out,
+            "--ca-dir",
+            ca,
+            "--identity",
+            "intruder:bvip-intruder",
+        ]);
+        let foreign_ca = dir.join("foreign-ca-key");
+        run(&[
+            "--out",
+            dir.join("foreign").to_str().unwrap(),
+            "--ca-dir",
+            foreign_ca.to_str().unwrap(),
+        ]);
         Some(Self { dir })
     }
 
