@@ -631,11 +631,6 @@ impl Replay {
         }
         due
     }
-
-    /// The fuzzed input's `(index, raw, payload)`.
-    fn split<'a>(&self, input: &'a [u8]) -> Option<(usize, bool, &'a [u8])> {
-        split(input, self.kinds.len())
-    }
 }
 
 fn stamped_header(stamp_ns: u64) -> msgs::Header {
@@ -997,10 +992,12 @@ fn judged(delivered: Option<Delivered>) -> Result<Verdict, String> {
 }
 
 /// Feeds the replay's due messages (their own stamps) and then the fuzzed input (stamped now unless
-/// raw) through `deliver`: the verdict on the fuzzed one.
+/// raw) through `deliver`: the verdict on the fuzzed one. The fuzzed input may also choose `extra`
+/// kinds past the replayed ones (the map, an e-stop: what the walk does not stream).
 fn replay_and_inject<T>(
     target: &mut T,
     input: &[u8],
+    extra: usize,
     replay: impl Fn(&mut T) -> &mut Replay,
     deliver: impl Fn(&mut T, usize, bool, &[u8], u64) -> Delivered,
 ) -> Result<Verdict, String> {
@@ -1011,7 +1008,7 @@ fn replay_and_inject<T>(
         // panics or publishes a non-finite number, which `deliver` reports.
         deliver(target, i, true, payload, now)?;
     }
-    let fuzzed = replay(target).split(input);
+    let fuzzed = split(input, replay(target).kinds.len() + extra);
     judged(fuzzed.map(|(i, raw, payload)| deliver(target, i, raw, payload, now)))
 }
 
@@ -1125,15 +1122,8 @@ impl Target for GatewayTarget {
     }
     fn run(&mut self, input: &[u8]) -> Result<Verdict, String> {
         // The e-stop is past the replayed kinds: a third index.
-        let due = self.replay.tick();
+        let verdict = replay_and_inject(self, input, 1, |t| &mut t.replay, Self::deliver)?;
         let now = self.replay.now_ns;
-        for (i, payload) in due {
-            self.deliver(i, true, payload, now)?;
-        }
-        let verdict = judged(
-            split(input, GATEWAY_KINDS.len() + 1)
-                .map(|(i, raw, payload)| self.deliver(i, raw, payload, now)),
-        )?;
         let control = self.control.as_mut().ok_or("no control loop")?;
         let latched = control.estop_latched();
         let speed_before = control.backend().last.map_or(0.0, |t| t.vx.hypot(t.vy));
@@ -1225,7 +1215,7 @@ impl Target for MappingTarget {
         self.replay.restart();
     }
     fn run(&mut self, input: &[u8]) -> Result<Verdict, String> {
-        replay_and_inject(self, input, |t| &mut t.replay, Self::deliver)
+        replay_and_inject(self, input, 0, |t| &mut t.replay, Self::deliver)
     }
 }
 
@@ -1313,15 +1303,8 @@ impl Target for PlannerTarget {
         self.fed = 0;
     }
     fn run(&mut self, input: &[u8]) -> Result<Verdict, String> {
-        let due = self.replay.tick();
+        let verdict = replay_and_inject(self, input, 3, |t| &mut t.replay, Self::deliver)?;
         let now = self.replay.now_ns;
-        for (i, payload) in due {
-            self.deliver(i, true, payload, now)?;
-        }
-        let verdict = judged(
-            split(input, PLANNER_KINDS.len() + 3)
-                .map(|(i, raw, payload)| self.deliver(i, raw, payload, now)),
-        )?;
         self.fed += 1;
         if self.fed.is_multiple_of(10) {
             let now_s = now as f64 * 1e-9;
@@ -1415,7 +1398,7 @@ impl Target for PredictorTarget {
         self.fed = 0;
     }
     fn run(&mut self, input: &[u8]) -> Result<Verdict, String> {
-        let verdict = replay_and_inject(self, input, |t| &mut t.replay, Self::deliver)?;
+        let verdict = replay_and_inject(self, input, 0, |t| &mut t.replay, Self::deliver)?;
         self.fed += 1;
         if self.fed.is_multiple_of(10) {
             let now_s = self.replay.now_ns as f64 * 1e-9;
@@ -1515,15 +1498,8 @@ impl Target for MpcTarget {
         self.fed = 0;
     }
     fn run(&mut self, input: &[u8]) -> Result<Verdict, String> {
-        let due = self.replay.tick();
+        let verdict = replay_and_inject(self, input, 1, |t| &mut t.replay, Self::deliver)?;
         let now = self.replay.now_ns;
-        for (i, payload) in due {
-            self.deliver(i, true, payload, now)?;
-        }
-        let verdict = judged(
-            split(input, MPC_KINDS.len() + 1)
-                .map(|(i, raw, payload)| self.deliver(i, raw, payload, now)),
-        )?;
         self.fed += 1;
         if self.fed.is_multiple_of(10) {
             let now_s = now as f64 * 1e-9;
