@@ -43,6 +43,12 @@ pub struct RobotParams {
     pub gait_hz: f64,
     /// Process noise on each velocity component, standard deviation per √s, m/s/√s. 0.02.
     pub process_noise: f64,
+    /// A robot standing (a zero command held for [`STANCE_SETTLE_S`](crate::robot::STANCE_SETTLE_S)
+    /// with its controller at rest) holds its place against a pull below this, N: the pull's speed
+    /// losses above are a walking gait's, and a standing quadruped's stance resists a leash's hold
+    /// tension. 30: well under the friction of a 12 kg robot's feet (μ ≈ 0.6 gives ≈ 70 N), well above
+    /// the tension loop's hold. Chosen, not measured.
+    pub stand_hold_n: f64,
 }
 
 impl Default for RobotParams {
@@ -64,6 +70,7 @@ impl Default for RobotParams {
             gait_ripple_mps: 0.03,
             gait_hz: 2.0,
             process_noise: 0.02,
+            stand_hold_n: 30.0,
         }
     }
 }
@@ -333,6 +340,7 @@ impl SimParams {
             ("robot.gait_ripple_mps", r.gait_ripple_mps, 0.0, 0.5),
             ("robot.gait_hz", r.gait_hz, 0.0, 10.0),
             ("robot.process_noise", r.process_noise, 0.0, 1.0),
+            ("robot.stand_hold_n", r.stand_hold_n, 0.0, 1000.0),
         ] {
             check(name, v, lo, hi)?;
         }

@@ -1,9 +1,17 @@
 //! The quadruped: a locomotion controller tracking the commanded body twist, slowed by the leash's pull
-//! in a history-, direction- and magnitude-dependent way, with gait ripple and process noise.
+//! in a history-, direction- and magnitude-dependent way, with gait ripple and process noise. Standing
+//! (a zero command held, the controller at rest), its stance holds its place against a moderate pull.
 
 use crate::noise::Noise;
 use crate::params::RobotParams;
 use crate::{Twist, rate_limit, wrap_angle};
+
+/// How long a zero command must be held, with the controller at rest, before the robot stands in its
+/// stance (and no longer walks in place), s: about a gait cycle at 2 Hz.
+pub const STANCE_SETTLE_S: f64 = 0.5;
+
+/// Below this the controller's twist is at rest, m/s and rad/s.
+const AT_REST: f64 = 1e-3;
 
 /// What the robot's body does from step to step (the simulator's truth).
 #[derive(Debug, Clone, Default)]
@@ -16,6 +24,8 @@ pub struct Robot {
     noise: Twist,
     /// Gait phase, rad.
     gait_phase: f64,
+    /// How long the command has been zero, s.
+    zero_command_s: f64,
     /// The twist the body actually moves with, body frame (m/s, rad/s).
     pub twist: Twist,
 }
@@ -68,10 +78,63 @@ impl Robot {
         self.noise.vy += -self.noise.vy * decay + kick * noise.gauss();
         self.noise.wz += -self.noise.wz * decay + kick * noise.gauss();
 
-        self.twist = Twist {
-            vx: c.vx + dvx + ripple * (c.vx.abs() > 0.05) as u8 as f64 + self.noise.vx,
-            vy: c.vy + dvy + sway * (c.vx.abs() > 0.05) as u8 as f64 + self.noise.vy,
-            wz: c.wz + dwz + self.noise.wz,
+        let zero = target.vx == 0.0 && target.vy == 0.0 && target.wz == 0.0;
+        self.zero_command_s = if zero {
+            self.zero_command_s + dt_s
+        } else {
+            0.0
         };
+        let standing = self.zero_command_s >= STANCE_SETTLE_S
+            && c.vx.abs().max(c.vy.abs()).max(c.wz.abs()) < AT_REST
+            && fx.hypot(fy) < p.stand_hold_n;
+        // The noise is drawn all the same, so that a run's random sequence does not depend on it.
+        self.twist = if standing {
+            Twist::default()
+        } else {
+            Twist {
+                vx: c.vx + dvx + ripple * (c.vx.abs() > 0.05) as u8 as f64 + self.noise.vx,
+                vy: c.vy + dvy + sway * (c.vx.abs() > 0.05) as u8 as f64 + self.noise.vy,
+                wz: c.wz + dwz + self.noise.wz,
+            }
+        };
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// How far the body moves forward (body x) in `seconds` under `command` and `pull_n` along x.
+    fn drift_m(command: Twist, pull_n: f64, seconds: f64) -> f64 {
+        let p = RobotParams::default();
+        let mut robot = Robot::default();
+        let mut noise = Noise::new(7);
+        let dt_s = 0.02;
+        let mut x = 0.0;
+        for _ in 0..(seconds / dt_s) as usize {
+            robot.step(&p, dt_s, command, (pull_n, 0.0), &mut noise);
+            x += robot.twist.vx * dt_s;
+        }
+        x
+    }
+
+    #[test]
+    fn a_standing_robot_holds_its_place_against_the_hold_tension_but_not_a_hard_drag() {
+        let stand = Twist::default();
+        // The tension loop's hold, 1-2 N from behind, for 20 s: not a centimetre.
+        for pull_n in [-1.0, -2.0] {
+            let d = drift_m(stand, pull_n, 20.0);
+            assert!(d.abs() < 0.01, "{pull_n} N: {d} m");
+        }
+        // A drag past the stance's hold moves it.
+        let d = drift_m(stand, -40.0, 5.0);
+        assert!(d < -0.5, "{d} m");
+        // Walking, the pull slows it as the RDM learns: 20 N from behind costs speed.
+        let walk = Twist {
+            vx: 0.8,
+            ..Twist::default()
+        };
+        let (free, held) = (drift_m(walk, 0.0, 10.0), drift_m(walk, -20.0, 10.0));
+        assert!(held < free - 0.5, "{held} m against {free} m");
     }
 }
