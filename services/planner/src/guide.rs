@@ -9,8 +9,9 @@
 //! close in front of them) — each given `stall_after_s` without progress, and as the last resort
 //! stops and says why. A person ahead of the robot along the path is not waited for: the robot no
 //! longer leads, so the ladder begins at re-lead. Once the pair has made `recovered_m` since the
-//! recovery began, the ladder starts again from the bottom. Pure: the planner core feeds it and does
-//! what it says.
+//! recovery began, the ladder starts again from the bottom. While the robot is out of reach (its link
+//! down) the watch holds: an outage is nobody's stall. Pure: the planner core feeds it and does what it
+//! says.
 
 use bvip_msgs as msgs;
 use bvip_types::InvalidSetting;
@@ -37,6 +38,10 @@ pub struct GuideConfig {
     /// The person is ahead of the robot when the robot's projection on the path is this far behind
     /// theirs, m.
     pub person_ahead_m: f64,
+    /// No leash reading from the robot for this long means the robot is out of reach (its link is
+    /// down): its deadman holds it, nobody can guide the pair, and the watch's clocks stand still
+    /// until it is heard again, s.
+    pub robot_silent_s: f64,
 }
 
 impl Default for GuideConfig {
@@ -56,6 +61,9 @@ impl Default for GuideConfig {
             blocked_tension_n: bvip_msgs::defaults::STRONG_PULL_N,
             still_speed_mps: bvip_msgs::defaults::STILL_SPEED_MPS,
             person_ahead_m: 0.2,
+            // The gateway publishes the leash at its sensor rate (50 Hz) and brakes after 150 ms
+            // without commands: half a second of silence is a link down, not jitter.
+            robot_silent_s: 0.5,
         }
     }
 }
@@ -69,6 +77,7 @@ impl GuideConfig {
             ("planner.guide.recovered_m", self.recovered_m),
             ("planner.guide.blocked_tension_n", self.blocked_tension_n),
             ("planner.guide.still_speed_mps", self.still_speed_mps),
+            ("planner.guide.robot_silent_s", self.robot_silent_s),
         ];
         let non_negative = [
             ("planner.guide.wait_s", self.wait_s),
@@ -208,6 +217,8 @@ pub struct GuideWatch {
     tried: Vec<Recovery>,
     now_s: f64,
     remaining_m: f64,
+    /// The last tick held (the robot out of reach).
+    held: bool,
 }
 
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -233,6 +244,7 @@ impl GuideWatch {
             tried: Vec::new(),
             now_s: 0.0,
             remaining_m: 0.0,
+            held: false,
         }
     }
 
@@ -296,10 +308,24 @@ impl GuideWatch {
         }
     }
 
+    /// A tick with the robot out of reach (no word from it for `robot_silent_s`): the pair cannot be
+    /// guided, so the time passes without counting against it — neither toward a stall nor out of a
+    /// recovery's (or a wait's) time — until the next [`Self::update`].
+    pub fn hold(&mut self, now_s: f64) {
+        let dt = (now_s - self.now_s).max(0.0);
+        self.now_s = now_s;
+        self.held = true;
+        self.progress_at_s += dt;
+        if let Some((_, _, since, _)) = &mut self.recovery {
+            *since += dt;
+        }
+    }
+
     /// One tick: the pair's state in, what to do out.
     pub fn update(&mut self, pair: &PairNow) -> Action {
         let c = self.config;
         self.now_s = pair.now_s;
+        self.held = false;
         self.remaining_m = pair.remaining_m;
         if self.arrived || self.stopped() {
             return Action::Guide;
@@ -433,6 +459,14 @@ impl GuideWatch {
                 None => msgs::GuideState::Guiding,
             }
         };
+        if self.held && state != msgs::GuideState::Stopped {
+            let held = "the robot is out of reach (no leash reading): the watch holds";
+            s.detail = if s.detail.is_empty() {
+                held.to_owned()
+            } else {
+                format!("{}; {held}", s.detail)
+            };
+        }
         s.set_state(state);
         s
     }
@@ -474,6 +508,59 @@ mod tests {
             }
         }
         begun
+    }
+
+    #[test]
+    fn an_outage_is_nobodys_stall_and_a_recovery_keeps_its_time_through_one() {
+        let mut w = GuideWatch::new(GuideConfig::default());
+        // Walking for 10 s, then the link down for 60 s (the robot held by its deadman, the person
+        // still), then walking again: never a stall.
+        let mut begun = run(&mut w, 0.0, 10.0, |t| pair(t, 40.0 - 0.5 * t));
+        for k in 0..3000 {
+            w.hold(10.0 + k as f64 * 0.02);
+        }
+        begun.extend(run(&mut w, 70.0, 80.0, |t| {
+            pair(t, 35.0 - 0.5 * (t - 70.0))
+        }));
+        assert!(begun.is_empty(), "{begun:?}");
+        assert_eq!(w.status().stalls, 0);
+        w.hold(80.1);
+        assert!(
+            w.status().detail.contains("out of reach"),
+            "{:?}",
+            w.status()
+        );
+
+        // A stall, then an outage in the middle of its wait: the wait resumes where it was (its 2 s
+        // counted on the pair's time only) and the ladder goes on from there, not from the outage.
+        let mut w = GuideWatch::new(GuideConfig::default());
+        let begun = run(&mut w, 0.0, 5.5, |t| pair(t, 40.0));
+        assert_eq!(
+            begun.iter().map(|b| b.1).collect::<Vec<_>>(),
+            [Recovery::Wait]
+        );
+        let waited_from = begun[0].0;
+        // 1 s of the wait, 30 s out of reach, then the rest.
+        run(&mut w, 5.5, waited_from + 1.0, |t| pair(t, 40.0));
+        assert!(w.waiting());
+        for k in 0..1500 {
+            w.hold(waited_from + 1.0 + k as f64 * 0.02);
+        }
+        let begun = run(&mut w, waited_from + 31.0, waited_from + 40.0, |t| {
+            pair(t, 40.0)
+        });
+        assert!(w.waiting() || !begun.is_empty());
+        // The next recovery (the replan) comes 5 s of the pair's time after the wait began, i.e. 35 s
+        // of wall time with the 30 s outage.
+        let replan = begun
+            .iter()
+            .find(|b| b.1 == Recovery::Replan)
+            .expect("the ladder went on");
+        assert!(
+            (replan.0 - (waited_from + 35.0)).abs() < 0.05,
+            "replan at {} s, the wait began at {waited_from} s",
+            replan.0
+        );
     }
 
     #[test]

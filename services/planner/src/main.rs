@@ -64,8 +64,8 @@ async fn main() -> anyhow::Result<()> {
         Ok(p.core.on_robot(&robot)?)
     })
     .await?;
-    rt.on(topics::LEASH_STATE, |p: &mut Planner, leash, _| {
-        Ok(p.core.on_leash(&leash)?)
+    rt.on(topics::LEASH_STATE, |p: &mut Planner, leash, ctx| {
+        Ok(p.core.on_leash(&leash, ctx.now_s())?)
     })
     .await?;
     rt.on(topics::HUMAN_FORECAST, |p: &mut Planner, forecast, ctx| {

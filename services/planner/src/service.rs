@@ -102,6 +102,8 @@ pub struct PlannerCore {
     robot_m: Option<(f64, f64)>,
     /// The measured leash tension, N.
     tension_n: Option<f64>,
+    /// When the robot's leash reading last arrived, s (the planner's clock): the robot is in reach.
+    robot_heard_s: Option<f64>,
 }
 
 fn finite_xy(v: Option<msgs::Vec2>, what: &str) -> Result<(f64, f64), CoreError> {
@@ -136,6 +138,7 @@ impl PlannerCore {
             watch,
             robot_m: None,
             tension_n: None,
+            robot_heard_s: None,
         }
     }
 
@@ -176,8 +179,9 @@ impl PlannerCore {
         }
     }
 
-    /// The leash (`state/leash`): a strong pull on a person who does not move is a blocked pull.
-    pub fn on_leash(&mut self, state: &msgs::LeashState) -> Result<(), CoreError> {
+    /// The leash (`state/leash`) at `now_s`: a strong pull on a person who does not move is a blocked
+    /// pull, and a robot that sends no reading for `guide.robot_silent_s` is out of reach.
+    pub fn on_leash(&mut self, state: &msgs::LeashState, now_s: f64) -> Result<(), CoreError> {
         if !state.tension_n.is_finite() {
             return Err(CoreError::BadInput(format!(
                 "leash tension {} N is not finite",
@@ -185,7 +189,16 @@ impl PlannerCore {
             )));
         }
         self.tension_n = Some(state.tension_n);
+        self.robot_heard_s = Some(now_s);
         Ok(())
+    }
+
+    /// Whether the robot is in reach at `now_s`: not silent for `guide.robot_silent_s` since its last
+    /// leash reading. Before the first one it counts as in reach: the person, located from the leash,
+    /// is what gates the guide then.
+    pub fn robot_in_reach(&self, now_s: f64) -> bool {
+        self.robot_heard_s
+            .is_none_or(|t| now_s - t <= self.config.guide.robot_silent_s)
     }
 
     /// The person's latest state (position and velocity from the mapping service).
@@ -374,7 +387,10 @@ impl PlannerCore {
                 .selector
                 .select(&plan.spline, person.position_m, &speeds, step_s);
         }
-        if let Ok(s) = &selection
+        // With the robot out of reach the pair is not being guided: the watch holds.
+        if !self.robot_in_reach(now_s) {
+            self.watch.hold(now_s);
+        } else if let Ok(s) = &selection
             && self.watch_pair(now_s, person, s)
             && !self.watch.stopped()
         {
@@ -759,10 +775,13 @@ mod tests {
                 .contains("robot position")
         );
         assert!(
-            core.on_leash(&msgs::LeashState {
-                tension_n: f64::INFINITY,
-                ..Default::default()
-            })
+            core.on_leash(
+                &msgs::LeashState {
+                    tension_n: f64::INFINITY,
+                    ..Default::default()
+                },
+                t
+            )
             .is_err()
         );
         core.on_person(&person_at(3.9, 1.05)).unwrap();

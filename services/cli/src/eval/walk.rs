@@ -474,7 +474,7 @@ pub fn run_tapped(
                     if predictor.on_leash(&leash, now_s).is_err() {
                         refuse("predictor: state/leash");
                     }
-                    if planner.on_leash(&leash).is_err() {
+                    if planner.on_leash(&leash, now_s).is_err() {
                         refuse("planner: state/leash");
                     }
                     match &mut guide {

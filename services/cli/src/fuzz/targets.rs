@@ -1265,7 +1265,9 @@ impl PlannerTarget {
         let c = &mut self.core;
         Ok(match kind {
             0 => decode::<msgs::RobotState>(payload, raw, now).map(|m| c.on_robot(&m).is_ok()),
-            1 => decode::<msgs::LeashState>(payload, raw, now).map(|m| c.on_leash(&m).is_ok()),
+            1 => {
+                decode::<msgs::LeashState>(payload, raw, now).map(|m| c.on_leash(&m, now_s).is_ok())
+            }
             2 => decode::<msgs::HumanState>(payload, raw, now).map(|m| c.on_person(&m).is_ok()),
             3 => decode::<msgs::HumanForecast>(payload, raw, now)
                 .map(|m| c.on_forecast(&m, now_s).is_ok()),
