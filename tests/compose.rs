@@ -28,8 +28,8 @@ fn docker_engine_answers() -> bool {
 struct Project {
     name: String,
     image: String,
-    /// The bundles' folder under `deploy/tls/` (the compose files mount `deploy/`), when secured.
-    certs: Option<String>,
+    /// The bundles' folder (`BVIP_CERTS`: each container is given its own bundle from it), when secured.
+    certs: Option<PathBuf>,
     /// The test's safety properties, which no retry may hide.
     safety: SafetyLedger,
 }
@@ -59,7 +59,7 @@ impl Project {
         let mut c = Command::new("docker-compose");
         c.current_dir(project_root());
         if let Some(certs) = &self.certs {
-            c.args(SECURED).env("BVIP_CERTS_DIR", certs);
+            c.args(SECURED).env("BVIP_CERTS", certs);
             if !running_as_root() {
                 // The keys are the test user's, mode 0600: the containers run as that user.
                 c.env("BVIP_USER", format!("{}:{}", id("-u"), id("-g")));
@@ -103,16 +103,17 @@ impl Project {
     }
 
     /// [`Self::with_image`] on the secured link: the project's own bundles made by
-    /// `deploy/tls/make-certs.sh` (router, laptop, robot), a stranger signed by the same CA (`intruder`)
-    /// and a laptop-named bundle of another CA (`foreign/laptop`).
+    /// `deploy/tls/make-certs.sh` (the router's and one per role), a stranger signed by the same CA
+    /// (`intruder`) and another CA's bundles named like ours (`foreign/`).
     fn secured(label: &str) -> Option<Self> {
         if !have_openssl() {
             return None;
         }
         let mut project = Self::with_image(label)?;
-        let certs = format!("certs-{}", project.name);
-        let out = project_root().join("deploy/tls").join(&certs);
-        project.certs = Some(certs);
+        // One level under the temp dir: make-certs.sh opens the folder it makes to the containers' user,
+        // not the parents it would make on the way.
+        let out = std::env::temp_dir().join(format!("bvip-certs-{}", project.name));
+        project.certs = Some(out.clone());
         let owner: &[&str] = if running_as_root() {
             &["--owner", "10001:10001"]
         } else {
@@ -134,12 +135,12 @@ impl Project {
             .to_owned()
     }
 
-    /// `bvip` on the host as a laptop-side client of the project's secured router.
-    fn laptop_tool(&self) -> Command {
+    /// `bvip` on the host as the operator's client of the project's secured router.
+    fn operator_tool(&self) -> Command {
         let certs = self.certs.as_ref().expect("a secured project");
         let mut c = Command::new(release_bin("bvip"));
         c.arg("--tls")
-            .arg(project_root().join("deploy/tls").join(certs).join("laptop"))
+            .arg(certs.join("operator"))
             .args(["--mode", "client", "--connect"])
             .arg(format!("quic/{}", self.router_address()));
         for (k, _) in std::env::vars().filter(|(k, _)| k.starts_with("BVIP_")) {
@@ -148,10 +149,10 @@ impl Project {
         c
     }
 
-    /// The gateway's status, read on the host through the secured router with the laptop's bundle.
+    /// The gateway's status, read on the host through the secured router with the operator's bundle.
     fn gateway_status(&self) -> serde_json::Value {
         let out = self
-            .laptop_tool()
+            .operator_tool()
             .args(["echo", "status/gateway", "-n", "1", "--duration", "10"])
             .output()
             .expect("run bvip echo");
@@ -160,13 +161,14 @@ impl Project {
             .unwrap_or_else(|e| panic!("no gateway status ({e}):\n{}", tail(&out)))
     }
 
-    /// `bvip pub` of a velocity command from a container of the laptop's image with the bundle `bundle`
-    /// (a folder under the project's certificates) in place of the laptop's.
-    fn publish_velocity_as(&self, bundle: &str) -> Output {
+    /// `bvip pub` of 50 `command`s from a container of the laptop's image with the bundle `bundle` (a
+    /// folder under the project's certificates) in place of the operator's.
+    fn publish_as(&self, bundle: &str, command: Publication) -> Output {
         let certs = self.certs.as_ref().expect("a secured project");
-        let tls = format!("BVIP_BUS__TLS=/opt/bvip/deploy/tls/{certs}/{bundle}");
-        self.compose(&["run", "--rm", "--no-deps", "-e", &tls, "guide"])
-            .args(["bvip", "pub", "cmd/velocity", r#"{"twist": {"vx": 0.3}}"#])
+        let mount = format!("{}:/opt/bvip/as:ro", certs.join(bundle).display());
+        self.compose(&["run", "--rm", "--no-deps", "-v", &mount])
+            .args(["-e", "BVIP_BUS__TLS=/opt/bvip/as", "guide"])
+            .args(["bvip", "pub", command.topic, command.json])
             .args(["-n", "50", "--rate", "50", "--wait", "1"])
             .output()
             .expect("docker-compose run")
@@ -266,9 +268,8 @@ impl Drop for Project {
             .compose(&["down", "--volumes", "--remove-orphans", "--timeout", "10"])
             .output();
         let _ = Command::new("docker").args(["rmi", &self.image]).output();
-        if let Some(certs) = &self.certs {
-            let out = project_root().join("deploy/tls").join(certs);
-            let _ = std::fs::remove_dir_all(ca_dir(&out));
+        if let Some(out) = &self.certs {
+            let _ = std::fs::remove_dir_all(ca_dir(out));
             let _ = std::fs::remove_dir_all(ca_dir(&out.join("foreign")));
             let _ = std::fs::remove_dir_all(out);
         }
@@ -362,8 +363,38 @@ fn mode_and_command_age(status: &serde_json::Value) -> (String, f64) {
     )
 }
 
+/// A command a test publishes: its topic and its message as JSON.
+#[derive(Clone, Copy)]
+struct Publication {
+    topic: &'static str,
+    json: &'static str,
+}
+
+const VELOCITY: Publication = Publication {
+    topic: "cmd/velocity",
+    json: r#"{"twist": {"vx": 0.3}}"#,
+};
+const LEASH: Publication = Publication {
+    topic: "cmd/leash",
+    json: r#"{"target_tension_n": 3.0, "payout_limit_m": 2.0, "valid_for_s": 0.5}"#,
+};
+const ESTOP: Publication = Publication {
+    topic: "cmd/estop",
+    json: r#"{"engage": true, "reason": "test"}"#,
+};
+
+/// What the gateway has accepted, from its status: its mode, and whether it ever took a velocity and a
+/// leash command (their ages are huge until then).
+fn accepted(status: &serde_json::Value) -> (String, bool, bool) {
+    let (mode, velocity_age) = mode_and_command_age(status);
+    let leash_age = status["last_leash_command_age_s"]
+        .as_f64()
+        .unwrap_or(f64::NAN);
+    (mode, velocity_age < 1e9, leash_age < 1e9)
+}
+
 #[test]
-fn containers_without_the_laptops_certificate_cannot_command_the_gateway() {
+fn only_the_mpcs_certificate_commands_the_gateway_and_only_the_operators_stops_it() {
     let Some(project) = Project::secured("acl") else {
         return;
     };
@@ -372,8 +403,8 @@ fn containers_without_the_laptops_certificate_cannot_command_the_gateway() {
     let (mode, _) = mode_and_command_age(&project.gateway_status());
     assert_eq!(mode, "GATEWAY_MODE_IDLE", "never commanded yet");
 
-    // Another CA's certificate, even one named like the laptop's: refused at the handshake.
-    let foreign = project.publish_velocity_as("foreign/laptop");
+    // Another CA's certificate, even one named like the mpc's: refused at the handshake.
+    let foreign = project.publish_as("foreign/mpc", VELOCITY);
     project.safety.check(!foreign.status.success(), || {
         format!("a foreign CA's client joined:\n{}", tail(&foreign))
     });
@@ -384,34 +415,62 @@ fn containers_without_the_laptops_certificate_cannot_command_the_gateway() {
         .or_else(|| text.lines().find(|l| l.starts_with("Error:")))
         .unwrap_or("");
     eprintln!("foreign CA refused: {why}");
-    // The project's CA, but not the laptop's identity: connected, publishing, and never obeyed.
-    for bundle in ["intruder", "robot"] {
-        let out = project.publish_velocity_as(bundle);
-        assert!(
-            out.status.success(),
-            "{bundle} could not even join:\n{}",
-            tail(&out)
-        );
-        let status = project.gateway_status();
-        let (mode, age) = mode_and_command_age(&status);
-        project
-            .safety
-            .check(mode == "GATEWAY_MODE_IDLE" && age > 1e9, || {
-                format!("{bundle}'s commands reached the gateway: {status}")
-            });
-        eprintln!("{bundle}: 50 velocity commands sent, none accepted (gateway {mode})");
+    // The project's CA, but another role's identity (or none the router knows): connected, publishing,
+    // and never obeyed — counted at the gateway, which would report any command it took.
+    let wrong = [
+        (VELOCITY, ["intruder", "gateway", "operator", "predictor"]),
+        (LEASH, ["intruder", "gateway", "operator", "planner"]),
+        (ESTOP, ["intruder", "gateway", "mpc", "mapping"]),
+    ];
+    for (command, bundles) in wrong {
+        for bundle in bundles {
+            let out = project.publish_as(bundle, command);
+            assert!(
+                out.status.success(),
+                "{bundle} could not even join:\n{}",
+                tail(&out)
+            );
+            let status = project.gateway_status();
+            let (mode, velocity, leash) = accepted(&status);
+            project
+                .safety
+                .check(mode == "GATEWAY_MODE_IDLE" && !velocity && !leash, || {
+                    format!("{bundle}'s {} reached the gateway: {status}", command.topic)
+                });
+            eprintln!(
+                "{bundle}: 50 {} sent, none accepted (gateway {mode})",
+                command.topic
+            );
+        }
     }
-    // The laptop's certificate commands it: the same command, accepted.
-    let out = project.publish_velocity_as("laptop");
+    // The right identities: the mpc's commands are taken (each read back at once: the deadman forgets
+    // a velocity command once it has stopped the robot), the operator's e-stop stops the robot.
+    let out = project.publish_as("mpc", VELOCITY);
     assert!(out.status.success(), "{}", tail(&out));
     let status = project.gateway_status();
-    let (mode, age) = mode_and_command_age(&status);
-    assert_ne!(mode, "GATEWAY_MODE_IDLE", "the laptop's commands: {status}");
+    let (mode, velocity, _) = accepted(&status);
     assert!(
-        age < 10.0,
-        "the laptop's command was not accepted: {status}"
+        velocity,
+        "the mpc's velocity commands were not accepted: {status}"
     );
-    eprintln!("laptop: accepted (gateway {mode}, newest command {age:.2} s old)");
+    let out = project.publish_as("mpc", LEASH);
+    assert!(out.status.success(), "{}", tail(&out));
+    let status = project.gateway_status();
+    let (_, _, leash) = accepted(&status);
+    assert!(
+        leash,
+        "the mpc's leash commands were not accepted: {status}"
+    );
+    eprintln!("mpc: velocity commands accepted (gateway {mode}), then leash commands");
+    let out = project.publish_as("operator", ESTOP);
+    assert!(out.status.success(), "{}", tail(&out));
+    let status = project.gateway_status();
+    let (mode, _, _) = accepted(&status);
+    assert_eq!(
+        mode, "GATEWAY_MODE_ESTOP",
+        "the operator's e-stop: {status}"
+    );
+    eprintln!("operator: e-stop engaged");
 }
 
 /// `field=value` numbers of the log lines containing `message`.

@@ -1,7 +1,7 @@
 //! The split deployment as plain processes, as a user starts it on two machines (here both on this one):
 //! `deploy/laptop/run.sh` (router with access control, mapping, planner, predictor, mpc) and
 //! `deploy/robot/run.sh` (the gateway) over mutual TLS (QUIC) with bundles from `deploy/tls/make-certs.sh`, then
-//! `bvip guide` with the laptop's bundle: the simulated person reaches the goal. Every figure here is
+//! `bvip guide` with the operator's bundle: the simulated person reaches the goal. Every figure here is
 //! simulated. Runs the release binaries, alone (see `.config/nextest.toml`). Needs openssl; without it
 //! the test says so and skips.
 
@@ -53,7 +53,7 @@ fn the_split_halves_as_plain_processes_guide_the_person_over_the_secured_link() 
     let started = Instant::now();
     let out = Command::new(release_bin("bvip"))
         .arg("--tls")
-        .arg(certs.join("laptop"))
+        .arg(certs.join("operator"))
         .args(["--mode", "client", "--connect"])
         .arg(format!("quic/localhost:{port}"))
         .args([

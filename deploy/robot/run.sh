@@ -2,7 +2,7 @@
 # The robot's half as a plain process: the gateway (simulation backend, the default scenario), a Zenoh
 # client of the laptop's router at BVIP_LAPTOP (deploy/robot/.env, or the environment). Binaries from
 # PATH, else from target/release (under CARGO_TARGET_DIR when set). Every figure it reports is simulated. The link is mutual TLS (Zenoh's
-# QUIC transport, UDP) with the robot's bundle (BVIP_CERTS/robot, default deploy/tls/certs/robot, from
+# QUIC transport, UDP) with the gateway's bundle (BVIP_CERTS/gateway, default deploy/tls/certs/gateway, from
 # deploy/tls/make-certs.sh on the laptop); BVIP_LINK=tcp runs it unsecured (a closed network only).
 # BVIP_PORT: the router's port if not 7447.
 set -euo pipefail
@@ -29,11 +29,11 @@ certs="${BVIP_CERTS:-$deploy/tls/certs}"
 tls_args=()
 case "$link" in
   quic)
-    [ -f "$certs/robot/key.pem" ] || {
-      echo "run.sh: no robot bundle in $certs/robot: copy it from the laptop's make-certs.sh (or BVIP_LINK=tcp)" >&2
+    [ -f "$certs/gateway/key.pem" ] || {
+      echo "run.sh: no gateway bundle in $certs/gateway: copy it from the laptop's make-certs.sh (or BVIP_LINK=tcp)" >&2
       exit 1
     }
-    tls_args=(--tls "$certs/robot") ;;
+    tls_args=(--tls "$certs/gateway") ;;
   tcp) ;;
   *) echo "run.sh: BVIP_LINK is quic or tcp, not $link" >&2; exit 2 ;;
 esac

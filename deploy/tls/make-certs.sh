@@ -1,16 +1,20 @@
 #!/usr/bin/env bash
-# Certificates for the robot-laptop link: a CA, and one bundle per host (ca.pem, cert.pem, key.pem) for
-# `bus.tls` (BVIP_BUS__TLS=<bundle folder>). Nothing here is committed: the output folder is ignored by git.
+# Certificates for the robot-laptop link: a CA, and one bundle (ca.pem, cert.pem, key.pem) for the router
+# and for each role on the bus — gateway, mapping, planner, predictor, mpc and operator (the person at
+# the tools: `bvip guide`, `bvip estop`, `bvip call`) — for `bus.tls` (BVIP_BUS__TLS=<bundle folder>).
+# Nothing here is committed: the output folder is ignored by git.
 #
-#   deploy/tls/make-certs.sh                       # CA + router, laptop and robot bundles in deploy/tls/certs
+#   deploy/tls/make-certs.sh                       # CA + a bundle per role in deploy/tls/certs
 #   deploy/tls/make-certs.sh --router-names laptop.local,192.168.1.10
-#   deploy/tls/make-certs.sh --identity laptop2:bvip-laptop   # one more bundle signed by the same CA
+#   deploy/tls/make-certs.sh --identity tablet:bvip-tablet   # one more bundle signed by the same CA
 #
-# Copy certs/robot/ to the robot and certs/router/ + certs/laptop/ to the laptop. The CA's key, which signs
-# new bundles, is kept outside the project (--ca-dir): every container mounts deploy/, and none may read it. The router's certificate names every host name or address clients connect to
-# (--router-names; a client refuses a router whose certificate does not name the host it dialled). The
-# identities (certificate common names) are what the router's access control knows: bvip-laptop may
-# command, bvip-robot may publish sensors (bus.access_control).
+# Copy certs/gateway/ to the robot; the others stay on the laptop. The CA's key, which signs new bundles,
+# is kept outside the project (--ca-dir): every container mounts deploy/, and none may read it; the
+# secured compose files mount each container its own bundle only. The router's certificate names every
+# host name or address clients connect to (--router-names; a client refuses a router whose certificate
+# does not name the host it dialled). The certificates' common names, bvip-<role>, are the identities
+# the router's access control knows (bus.access_control.identities): only bvip-mpc may command motion and
+# the leash, only bvip-operator the goal and the e-stop, only bvip-gateway publish the robot's sensors.
 #
 # Options:
 #   --out DIR               output folder [deploy/tls/certs]
@@ -120,5 +124,6 @@ for n in "${extra[@]}"; do
     if [[ "$n" =~ ^[0-9.]+$ || "$n" == *:* ]]; then san="$san,IP:$n"; else san="$san,DNS:$n"; fi
 done
 bundle router bvip-router "$san"
-bundle laptop bvip-laptop
-bundle robot bvip-robot
+for role in gateway mapping planner predictor mpc operator; do
+    bundle "$role" "bvip-$role"
+done

@@ -15,7 +15,7 @@
 use std::time::{Duration, Instant};
 
 use bvip_bench::{Report, Summary, summarize};
-use bvip_bus::{Bus, BusConfig, Topic};
+use bvip_bus::{Bus, BusConfig, Role, Topic};
 use bvip_msgs::{LeashState, clock::monotonic_ns};
 use prost::Message;
 use zenoh::bytes::ZBytes;
@@ -26,8 +26,8 @@ const ENDPOINT_ENV: &str = "BUS_LATENCY_ENDPOINT";
 const EXPRESS_ENV: &str = "BUS_LATENCY_EXPRESS";
 const ROBOT: &str = "bench";
 
-const TYPED_PING: Topic<LeashState> = Topic::new("bench/typed/ping");
-const TYPED_PONG: Topic<LeashState> = Topic::new("bench/typed/pong");
+const TYPED_PING: Topic<LeashState> = Topic::new("bench/typed/ping", &[Role::Mpc]);
+const TYPED_PONG: Topic<LeashState> = Topic::new("bench/typed/pong", &[Role::Gateway]);
 const RAW_PING: &str = "bvip/bench/bench/raw/ping";
 const RAW_PONG: &str = "bvip/bench/bench/raw/pong";
 

@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use serde::{Deserialize, Serialize};
 
 use crate::BusError;
+use crate::keys::Role;
 
 /// Default robot id when none is configured.
 pub const DEFAULT_ROBOT_ID: &str = "guide1";
@@ -19,10 +20,10 @@ pub const TLS_CA_FILE: &str = "ca.pem";
 pub const TLS_CERT_FILE: &str = "cert.pem";
 /// In a TLS bundle folder: this host's private key (unencrypted PKCS#8 PEM).
 pub const TLS_KEY_FILE: &str = "key.pem";
-/// Common name of the laptop's certificate, as `deploy/tls/make-certs.sh` issues it.
-pub const DEFAULT_LAPTOP_IDENTITY: &str = "bvip-laptop";
-/// Common name of the robot's certificate, as `deploy/tls/make-certs.sh` issues it.
-pub const DEFAULT_ROBOT_IDENTITY: &str = "bvip-robot";
+/// The common name `deploy/tls/make-certs.sh` gives a role's certificate: `bvip-<role>`.
+pub fn default_identity(role: Role) -> String {
+    format!("bvip-{}", role.name())
+}
 
 /// The most batches Zenoh lets a link queue per priority ([`BusConfig::express_queue_batches`]).
 pub const EXPRESS_QUEUE_BATCHES_MAX: u8 = 16;
@@ -105,25 +106,83 @@ pub struct BusConfig {
 }
 
 /// Who may do what on a router's connections ([`crate::acl`]); identities are the common names of the
-/// hosts' TLS certificates, so it needs [`BusConfig::tls`].
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// roles' TLS certificates, so it needs [`BusConfig::tls`].
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct AccessControlConfig {
     /// Enforce it (router mode only); everything it does not allow is denied.
     pub enabled: bool,
-    /// Common names of the laptop's certificates.
-    pub laptop_names: Vec<String>,
-    /// Common names of the robot's certificates.
-    pub robot_names: Vec<String>,
+    /// The certificates' common names of each role.
+    pub identities: Identities,
 }
 
-impl Default for AccessControlConfig {
+/// The common names of each role's certificates (default: the one `bvip-<role>` that
+/// `deploy/tls/make-certs.sh` issues). A name belongs to one role at most.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Identities {
+    /// The gateway's.
+    pub gateway: Vec<String>,
+    /// The mapping service's.
+    pub mapping: Vec<String>,
+    /// The planner's.
+    pub planner: Vec<String>,
+    /// The predictor's.
+    pub predictor: Vec<String>,
+    /// The MPC's.
+    pub mpc: Vec<String>,
+    /// The operator's tools' (goal, e-stop and reset, queries).
+    pub operator: Vec<String>,
+}
+
+impl Default for Identities {
     fn default() -> Self {
+        let one = |role| vec![default_identity(role)];
         Self {
-            enabled: false,
-            laptop_names: vec![DEFAULT_LAPTOP_IDENTITY.to_owned()],
-            robot_names: vec![DEFAULT_ROBOT_IDENTITY.to_owned()],
+            gateway: one(Role::Gateway),
+            mapping: one(Role::Mapping),
+            planner: one(Role::Planner),
+            predictor: one(Role::Predictor),
+            mpc: one(Role::Mpc),
+            operator: one(Role::Operator),
         }
+    }
+}
+
+impl Identities {
+    /// The common names of `role`.
+    pub fn of(&self, role: Role) -> &[String] {
+        match role {
+            Role::Gateway => &self.gateway,
+            Role::Mapping => &self.mapping,
+            Role::Planner => &self.planner,
+            Role::Predictor => &self.predictor,
+            Role::Mpc => &self.mpc,
+            Role::Operator => &self.operator,
+        }
+    }
+
+    /// An error naming the first empty name or a name given to two roles (which would hold the rights
+    /// of both).
+    pub fn validate(&self) -> Result<(), BusError> {
+        let mut seen: Vec<(&str, Role)> = Vec::new();
+        for role in Role::ALL {
+            for name in self.of(role) {
+                if name.trim().is_empty() {
+                    return Err(BusError::Config(format!(
+                        "bus.access_control.identities.{role}: an empty common name"
+                    )));
+                }
+                if let Some((_, other)) = seen.iter().find(|(n, _)| *n == name) {
+                    return Err(BusError::Config(format!(
+                        "bus.access_control.identities: {name:?} is both {other}'s and {role}'s: \
+                         a certificate would hold the rights of both"
+                    )));
+                }
+                seen.push((name, role));
+            }
+        }
+        Ok(())
     }
 }
 
@@ -256,7 +315,7 @@ impl BusConfig {
                 ));
             }
             let keys = crate::Keys::new(&self.robot_id)?;
-            let acl = crate::acl::access_control(&keys, &self.access_control);
+            let acl = crate::acl::access_control(&keys, &self.access_control)?;
             set(&mut config, "access_control", &acl.to_string())?;
         }
         Ok(config)

@@ -29,16 +29,90 @@ pub enum TopicQos {
     Telemetry,
 }
 
-/// Which host's identity may publish a topic (or answer a service) when the router enforces access
-/// control ([`crate::acl`]): the robot publishes its sensors, the laptop plans and commands.
+/// Who does what on the bus: each service and the operator's tools. When the router enforces access
+/// control ([`crate::acl`]) each role has its own certificate, and a role may publish only the topics
+/// the catalog gives it, serve only its own services and ask only those it needs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Role {
+    /// The gateway, on the robot: its sensors, status and simulator truth.
+    Gateway,
+    /// The mapping service: the map and the localized robot and person.
+    Mapping,
+    /// The planner: the path, the waypoints, the guide's status.
+    Planner,
+    /// The predictor: the forecasts.
+    Predictor,
+    /// The MPC: the only role that commands the robot's motion and the leash.
+    Mpc,
+    /// A person at the tools (`bvip guide`, `bvip estop`, `bvip call`): the goal, the e-stop and its
+    /// reset, the services' queries.
+    Operator,
+}
+
+impl Role {
+    /// Every role, in declaration order.
+    pub const ALL: [Role; 6] = [
+        Role::Gateway,
+        Role::Mapping,
+        Role::Planner,
+        Role::Predictor,
+        Role::Mpc,
+        Role::Operator,
+    ];
+
+    /// Its name: the service's (its heartbeat instance and liveliness token), or `operator`.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Role::Gateway => "gateway",
+            Role::Mapping => "mapping",
+            Role::Planner => "planner",
+            Role::Predictor => "predictor",
+            Role::Mpc => "mpc",
+            Role::Operator => "operator",
+        }
+    }
+
+    /// The host it runs on.
+    pub const fn host(self) -> Host {
+        match self {
+            Role::Gateway => Host::Robot,
+            _ => Host::Laptop,
+        }
+    }
+}
+
+impl std::fmt::Display for Role {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// The two machines of a deployment.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Side {
-    /// Only the robot (the gateway): its sensors, status and simulator truth.
+pub enum Host {
+    /// The robot: the gateway only.
     Robot,
-    /// Only the laptop (mapping, planner, predictor, mpc, the `bvip` tools): states, plans, commands.
+    /// The laptop: the planning services and the tools.
     Laptop,
-    /// Either host, each under its own instance chunk (heartbeats).
-    Each,
+}
+
+/// Who may publish a topic.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Publishers {
+    /// These roles only.
+    Only(&'static [Role]),
+    /// Every role, each under its own instance chunk, its role's name (heartbeats).
+    EachUnderItsName,
+}
+
+impl Publishers {
+    /// Whether `role` may publish (under its own instance, for [`Publishers::EachUnderItsName`]).
+    pub fn includes(self, role: Role) -> bool {
+        match self {
+            Publishers::Only(roles) => roles.contains(&role),
+            Publishers::EachUnderItsName => true,
+        }
+    }
 }
 
 /// A pub/sub topic carrying messages of type `M`.
@@ -51,7 +125,7 @@ pub struct Topic<M> {
     /// Delivery class.
     pub qos: TopicQos,
     /// Who may publish it.
-    pub side: Side,
+    pub publishers: Publishers,
     _message: PhantomData<fn() -> M>,
 }
 
@@ -63,22 +137,14 @@ impl<M> Clone for Topic<M> {
 impl<M> Copy for Topic<M> {}
 
 impl<M> Topic<M> {
-    /// A control-class topic named `name`, published from the laptop.
-    pub const fn new(name: &'static str) -> Self {
+    /// A control-class topic named `name`, published by `publishers` only.
+    pub const fn new(name: &'static str, publishers: &'static [Role]) -> Self {
         Self {
             name,
             per_instance: false,
             qos: TopicQos::Control,
-            side: Side::Laptop,
+            publishers: Publishers::Only(publishers),
             _message: PhantomData,
-        }
-    }
-
-    /// The same topic, published by the robot.
-    pub const fn from_robot(self) -> Self {
-        Self {
-            side: Side::Robot,
-            ..self
         }
     }
 
@@ -106,21 +172,26 @@ impl<M> Topic<M> {
         }
     }
 
-    /// The same topic with one key chunk per publishing instance, published from either host.
+    /// The same topic with one key chunk per publishing instance, published by every role under its
+    /// own name.
     pub const fn per_instance(self) -> Self {
         Self {
             per_instance: true,
-            side: Side::Each,
+            publishers: Publishers::EachUnderItsName,
             ..self
         }
     }
 }
 
-/// A query service: requests of type `Req` answered with `Rep`, from the laptop (and asked only there).
+/// A query service: requests of type `Req` answered with `Rep`, served by one role and asked by others.
 #[derive(Debug)]
 pub struct Service<Req, Rep> {
     /// Service name under the robot prefix, e.g. `srv/map`.
     pub name: &'static str,
+    /// The role that answers it.
+    pub server: Role,
+    /// The roles that may ask it.
+    pub askers: &'static [Role],
     _types: PhantomData<fn(Req) -> Rep>,
 }
 
@@ -132,10 +203,12 @@ impl<Req, Rep> Clone for Service<Req, Rep> {
 impl<Req, Rep> Copy for Service<Req, Rep> {}
 
 impl<Req, Rep> Service<Req, Rep> {
-    /// A service named `name`.
-    pub const fn new(name: &'static str) -> Self {
+    /// A service named `name`, answered by `server`, asked by `askers`.
+    pub const fn new(name: &'static str, server: Role, askers: &'static [Role]) -> Self {
         Self {
             name,
+            server,
+            askers,
             _types: PhantomData,
         }
     }
@@ -144,13 +217,13 @@ impl<Req, Rep> Service<Req, Rep> {
 macro_rules! catalog {
     (
         topics { $( $(#[$tdoc:meta])* $tconst:ident : $tty:ty = $tval:expr ; )* }
-        services { $( $(#[$sdoc:meta])* $sconst:ident : $req:ty => $rep:ty = $sname:literal ; )* }
+        services { $( $(#[$sdoc:meta])* $sconst:ident : $req:ty => $rep:ty = $sval:expr ; )* }
     ) => {
         /// Every topic and query service of the system.
         pub mod topics {
             use super::*;
             $( $(#[$tdoc])* pub const $tconst: Topic<$tty> = $tval; )*
-            $( $(#[$sdoc])* pub const $sconst: Service<$req, $rep> = Service::new($sname); )*
+            $( $(#[$sdoc])* pub const $sconst: Service<$req, $rep> = $sval; )*
         }
 
         /// Every topic and service with its message types' full names, in declaration order.
@@ -160,15 +233,18 @@ macro_rules! catalog {
                     name: topics::$tconst.name,
                     kind: EntryKind::Topic { per_instance: topics::$tconst.per_instance },
                     qos: topics::$tconst.qos,
-                    side: topics::$tconst.side,
+                    access: Access::Topic(topics::$tconst.publishers),
                     message: <$tty as prost::Name>::full_name(),
                     reply: None,
                 }, )*
                 $( CatalogEntry {
-                    name: $sname,
+                    name: topics::$sconst.name,
                     kind: EntryKind::Service,
                     qos: TopicQos::Control,
-                    side: Side::Laptop,
+                    access: Access::Service {
+                        server: topics::$sconst.server,
+                        askers: topics::$sconst.askers,
+                    },
                     message: <$req as prost::Name>::full_name(),
                     reply: Some(<$rep as prost::Name>::full_name()),
                 }, )*
@@ -177,62 +253,73 @@ macro_rules! catalog {
     };
 }
 
+// Who publishes each topic, in the catalog's words.
+const GATEWAY: &[Role] = &[Role::Gateway];
+const MAPPING: &[Role] = &[Role::Mapping];
+const PLANNER: &[Role] = &[Role::Planner];
+const PREDICTOR: &[Role] = &[Role::Predictor];
+const MPC: &[Role] = &[Role::Mpc];
+const OPERATOR: &[Role] = &[Role::Operator];
+
 catalog! {
     topics {
         /// Raw odometry from the gateway (frame "odom"), at the sensor rate.
-        ROBOT_ODOM: msgs::RobotState = Topic::new("state/robot/odom").from_robot();
+        ROBOT_ODOM: msgs::RobotState = Topic::new("state/robot/odom", GATEWAY);
         /// The localized robot (frame "map"), from the mapping service.
-        ROBOT_STATE: msgs::RobotState = Topic::new("state/robot");
+        ROBOT_STATE: msgs::RobotState = Topic::new("state/robot", MAPPING);
         /// The located person (frame "map"), from the mapping service.
-        HUMAN_STATE: msgs::HumanState = Topic::new("state/human");
+        HUMAN_STATE: msgs::HumanState = Topic::new("state/human", MAPPING);
         /// The leash as measured on the robot, from the gateway.
-        LEASH_STATE: msgs::LeashState = Topic::new("state/leash").from_robot();
+        LEASH_STATE: msgs::LeashState = Topic::new("state/leash", GATEWAY);
         /// Planar laser scans, from the gateway.
-        LASER_SCAN: msgs::LaserScan = Topic::new("sensor/scan").bulk().from_robot();
+        LASER_SCAN: msgs::LaserScan = Topic::new("sensor/scan", GATEWAY).bulk();
         /// The person's torso tag as the robot's camera sees it, from the gateway.
-        TORSO_DETECTION: msgs::TorsoDetection = Topic::new("sensor/torso").from_robot();
+        TORSO_DETECTION: msgs::TorsoDetection = Topic::new("sensor/torso", GATEWAY);
         /// The occupancy map, published when it changes (late joiners query `srv/map`).
-        MAP: msgs::OccupancyGrid = Topic::new("map").bulk();
+        MAP: msgs::OccupancyGrid = Topic::new("map", MAPPING).bulk();
         /// Where to guide the person.
-        GOAL: msgs::Goal = Topic::new("goal");
+        GOAL: msgs::Goal = Topic::new("goal", OPERATOR);
         /// The global analytical path, published when it changes.
-        PATH: msgs::Path = Topic::new("plan/path").bulk();
+        PATH: msgs::Path = Topic::new("plan/path", PLANNER).bulk();
         /// The person's next targets, at the control rate.
-        WAYPOINTS: msgs::Waypoints = Topic::new("plan/waypoints");
+        WAYPOINTS: msgs::Waypoints = Topic::new("plan/waypoints", PLANNER);
         /// HMP forecast of the person's velocity.
-        HUMAN_FORECAST: msgs::HumanForecast = Topic::new("forecast/human");
+        HUMAN_FORECAST: msgs::HumanForecast = Topic::new("forecast/human", PREDICTOR);
         /// RDM forecast of the robot's twist.
-        ROBOT_FORECAST: msgs::RobotForecast = Topic::new("forecast/robot");
+        ROBOT_FORECAST: msgs::RobotForecast = Topic::new("forecast/robot", PREDICTOR);
         /// Body velocity commands to the gateway.
-        VELOCITY_COMMAND: msgs::VelocityCommand = Topic::new("cmd/velocity");
+        VELOCITY_COMMAND: msgs::VelocityCommand = Topic::new("cmd/velocity", MPC);
         /// Leash tension and length commands to the gateway.
-        LEASH_COMMAND: msgs::LeashCommand = Topic::new("cmd/leash");
+        LEASH_COMMAND: msgs::LeashCommand = Topic::new("cmd/leash", MPC);
         /// The plan behind the MPC's commands (its horizons), for tools, every few periods.
-        MPC_PLAN: msgs::MpcPlan = Topic::new("plan/mpc").telemetry();
+        MPC_PLAN: msgs::MpcPlan = Topic::new("plan/mpc", MPC).telemetry();
         /// Emergency stop and its reset.
-        ESTOP: msgs::EStop = Topic::new("cmd/estop").safety();
+        ESTOP: msgs::EStop = Topic::new("cmd/estop", OPERATOR).safety();
         /// The gateway's status, at 10 Hz.
-        GATEWAY_STATUS: msgs::GatewayStatus = Topic::new("status/gateway").from_robot();
+        GATEWAY_STATUS: msgs::GatewayStatus = Topic::new("status/gateway", GATEWAY);
         /// What the MPC did in each control period.
-        MPC_STATUS: msgs::MpcStatus = Topic::new("status/mpc");
+        MPC_STATUS: msgs::MpcStatus = Topic::new("status/mpc", MPC);
         /// What the guide does for the current goal (stalls, recoveries), with every waypoints message.
-        GUIDE_STATUS: msgs::GuideStatus = Topic::new("status/guide");
+        GUIDE_STATUS: msgs::GuideStatus = Topic::new("status/guide", PLANNER);
         /// One heartbeat per service and second: `heartbeat/<service>`.
-        HEARTBEAT: msgs::Heartbeat = Topic::new("heartbeat").per_instance();
+        HEARTBEAT: msgs::Heartbeat = Topic::new("heartbeat", &[]).per_instance();
         /// Simulator ground truth of the robot, for evaluation only (never an input of the loop).
-        SIM_TRUTH_ROBOT: msgs::RobotState = Topic::new("sim/truth/robot").from_robot();
+        SIM_TRUTH_ROBOT: msgs::RobotState = Topic::new("sim/truth/robot", GATEWAY);
         /// Simulator ground truth of the person, for evaluation only (never an input of the loop).
-        SIM_TRUTH_HUMAN: msgs::HumanState = Topic::new("sim/truth/human").from_robot();
+        SIM_TRUTH_HUMAN: msgs::HumanState = Topic::new("sim/truth/human", GATEWAY);
         /// The simulation backend's account (person, collisions, simulated time), for evaluation only.
-        SIM_STATUS: msgs::SimStatus = Topic::new("sim/status").from_robot();
+        SIM_STATUS: msgs::SimStatus = Topic::new("sim/status", GATEWAY);
     }
     services {
         /// The current map or one of its inflated layers.
-        MAP_SERVICE: msgs::MapRequest => msgs::OccupancyGrid = "srv/map";
+        MAP_SERVICE: msgs::MapRequest => msgs::OccupancyGrid =
+            Service::new("srv/map", Role::Mapping, &[Role::Planner, Role::Mpc, Role::Operator]);
         /// A global path between two points.
-        PLAN_SERVICE: msgs::PlanRequest => msgs::PlanResponse = "srv/plan";
+        PLAN_SERVICE: msgs::PlanRequest => msgs::PlanResponse =
+            Service::new("srv/plan", Role::Planner, OPERATOR);
         /// Reload the predictor's models from disk, optionally switching architecture.
-        RELOAD_MODELS_SERVICE: msgs::ReloadModelsRequest => msgs::ReloadModelsResponse = "srv/predictor/reload";
+        RELOAD_MODELS_SERVICE: msgs::ReloadModelsRequest => msgs::ReloadModelsResponse =
+            Service::new("srv/predictor/reload", Role::Predictor, OPERATOR);
     }
 }
 
@@ -248,6 +335,20 @@ pub enum EntryKind {
     Service,
 }
 
+/// Who may use a catalog entry.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Access {
+    /// A topic's publishers.
+    Topic(Publishers),
+    /// A service's server and askers.
+    Service {
+        /// The role that answers it.
+        server: Role,
+        /// The roles that may ask it.
+        askers: &'static [Role],
+    },
+}
+
 /// One topic or service of the [`catalog`].
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct CatalogEntry {
@@ -257,8 +358,8 @@ pub struct CatalogEntry {
     pub kind: EntryKind,
     /// How its samples are sent (a service's: the control class).
     pub qos: TopicQos,
-    /// Who may publish it (answer it, for a service).
-    pub side: Side,
+    /// Who may publish it, or serve and ask it.
+    pub access: Access,
     /// Full name of the message (the request, for a service).
     pub message: String,
     /// Full name of the reply message, for a service.

@@ -31,8 +31,11 @@ use zenoh::query::{self, Query, Reply};
 use zenoh::sample::Sample;
 
 pub use codec::{DecodeError, encoding_for};
-pub use config::{AccessControlConfig, BusConfig, Mode};
-pub use keys::{CatalogEntry, EntryKind, Keys, Service, Topic, TopicQos, catalog, topics};
+pub use config::{AccessControlConfig, BusConfig, Identities, Mode};
+pub use keys::{
+    Access, CatalogEntry, EntryKind, Host, Keys, Publishers, Role, Service, Topic, TopicQos,
+    catalog, topics,
+};
 pub use metrics::{BusMetrics, MetricsSnapshot};
 pub use zenoh::liveliness::LivelinessToken;
 

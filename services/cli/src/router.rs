@@ -6,8 +6,9 @@ use bvip_node::NodeConfig;
 /// Flags of `bvip router` (the common --listen, --connect, --tls and --zenoh-config apply).
 #[derive(Debug, clap::Args)]
 pub struct RouterArgs {
-    /// Enforce the robot-laptop access control (bus.access_control; needs --tls): only the laptop's
-    /// certificate may command, only the robot's may publish its sensors, anything else is denied.
+    /// Enforce the access control (bus.access_control; needs --tls): each role's certificate may publish
+    /// only its own topics (only the mpc's commands the robot), serve its own services and ask those it
+    /// needs; anything else is denied.
     #[arg(long)]
     pub access_control: bool,
 }

@@ -407,17 +407,23 @@ mod tests {
         figment::Jail::expect_with(|jail| {
             jail.set_env("BVIP_BUS__MODE", "client");
             jail.set_env("BVIP_BUS__CONNECT", r#"["quic/router:7447"]"#);
-            jail.set_env("BVIP_BUS__TLS", "/opt/bvip/deploy/tls/certs/laptop");
+            jail.set_env("BVIP_BUS__TLS", "/opt/bvip/tls");
             jail.set_env("BVIP_BUS__ACCESS_CONTROL__ENABLED", "true");
+            jail.set_env(
+                "BVIP_BUS__ACCESS_CONTROL__IDENTITIES__OPERATOR",
+                r#"["ops-desk", "ops-tablet"]"#,
+            );
             let c: NodeConfig<Demo> = load_config("demo", &NodeArgs::default()).unwrap();
             assert_eq!(c.bus.mode, Some(Mode::Client));
             assert_eq!(c.bus.connect, Some(vec!["quic/router:7447".to_owned()]));
             assert_eq!(
                 c.bus.tls.as_deref(),
-                Some(std::path::Path::new("/opt/bvip/deploy/tls/certs/laptop"))
+                Some(std::path::Path::new("/opt/bvip/tls"))
             );
             assert!(c.bus.access_control.enabled);
-            assert_eq!(c.bus.access_control.robot_names, ["bvip-robot"]);
+            let ids = &c.bus.access_control.identities;
+            assert_eq!(ids.gateway, ["bvip-gateway"]);
+            assert_eq!(ids.operator, ["ops-desk", "ops-tablet"]);
             let args = NodeArgs {
                 tls: Some("robot-bundle".into()),
                 ..NodeArgs::default()
