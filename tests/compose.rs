@@ -1,9 +1,10 @@
 //! `docker-compose up` on this machine, as a user runs it: the image built with no registry
 //! (`deploy/docker/rootfs.sh` from the release binaries, then compose's own `build:` FROM scratch), a router, the five services and
 //! `bvip guide` each in their own container; the simulated person reaches the goal, also when the
-//! predictor is replaced mid-run, and when the robot is cut off from the laptop's network for a while on
-//! the secured link (mutual TLS over QUIC + access control, `deploy/*/tls.yml`); containers with the wrong certificates
-//! cannot command the gateway. Every figure here is simulated. Runs alone (see `.config/nextest.toml`):
+//! predictor is replaced mid-run, and through faults on the secured link (mutual TLS over QUIC + access
+//! control, `deploy/*/tls.yml`): the robot cut off past Zenoh's lease, a flapping link, packet loss
+//! with latency, the router restarted, the gateway killed and restarted; containers with another role's
+//! certificate cannot command the gateway. Every figure here is simulated. Runs alone (see `.config/nextest.toml`):
 //! the loop needs the machine's cores in real time. Without a Docker engine the tests say so and skip.
 
 use std::path::{Path, PathBuf};
@@ -482,81 +483,279 @@ fn logged(log: &str, message: &str, field: &str) -> Vec<f64> {
         .collect()
 }
 
-#[test]
-fn the_robot_cut_off_from_the_laptop_stops_safely_and_the_run_resumes_when_the_link_returns() {
-    let Some(project) = Project::secured("cut") else {
+/// How long the robot is cut off, s: past Zenoh's 10 s lease, so both ends close the session and the
+/// link comes back through a fresh handshake, not a resumed one.
+const CUT_S: f64 = 15.0;
+
+/// A fault put on the secured loop mid-walk.
+#[derive(Debug, Clone, Copy)]
+enum Fault {
+    /// The robot off the laptop's network for [`CUT_S`].
+    Cut,
+    /// The robot's link cut and restored 5 times in 30 s (3 s off, 3 s on).
+    Flap,
+    /// 10 % packet loss and 100 ms added latency on the robot's link for 20 s (`tc netem` in the
+    /// gateway container's network namespace).
+    LossAndLatency,
+    /// The router restarted.
+    RouterRestart,
+    /// The gateway killed (SIGKILL) and started again 2 s later.
+    GatewayRestart,
+}
+
+impl Fault {
+    fn label(self) -> &'static str {
+        match self {
+            Fault::Cut => "cut",
+            Fault::Flap => "flap",
+            Fault::LossAndLatency => "netem",
+            Fault::RouterRestart => "router",
+            Fault::GatewayRestart => "gwkill",
+        }
+    }
+
+    /// Whether the fault must make the gateway's deadman brake (commands stop for longer than its
+    /// timeout); loss with latency may or may not.
+    fn stops_commands(self) -> bool {
+        !matches!(self, Fault::LossAndLatency | Fault::GatewayRestart)
+    }
+
+    /// Whether the commands stay away for longer than any stop takes (1.5 m/s at 1 m/s²), so that the
+    /// robot must come to rest; a router back within a second may resume a robot still braking.
+    fn outlasts_braking(self) -> bool {
+        matches!(self, Fault::Cut | Fault::Flap)
+    }
+}
+
+/// Whether `tc netem` works here: root, and a kernel with the netem queueing discipline (tried in a
+/// network namespace of its own).
+fn netem_available() -> bool {
+    running_as_root()
+        && Command::new("unshare")
+            .args([
+                "--net", "tc", "qdisc", "add", "dev", "lo", "root", "netem", "delay", "1ms",
+            ])
+            .output()
+            .is_ok_and(|o| o.status.success())
+}
+
+/// Runs the secured loop, puts `fault` on it once the person is under way, and checks that the robot
+/// stopped safely (braking within the deadman bound, at rest within its braking time, no contact) and
+/// that the run resumed to the goal once the fault cleared.
+fn the_loop_survives(fault: Fault) {
+    if matches!(fault, Fault::LossAndLatency) && !netem_available() {
+        eprintln!(
+            "SKIPPED: loss and latency need tc netem (root, and a kernel with sch_netem: \
+             `unshare --net tc qdisc add dev lo root netem delay 1ms` fails here)"
+        );
+        return;
+    }
+    let Some(project) = Project::secured(fault.label()) else {
         return;
     };
     project.run(&["up", "--detach", "--no-color"]);
     project.wait_until_guided_for(8.0);
     let gateway = project.container("gateway");
     let network = format!("{}_default", project.name);
-    let cut_at = std::time::SystemTime::now()
+    let fault_at = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .unwrap()
         .as_secs_f64();
     let docker = |args: &[&str]| {
         let out = Command::new("docker").args(args).output().expect("docker");
         assert!(out.status.success(), "docker {args:?}: {}", tail(&out));
+        String::from_utf8_lossy(&out.stdout).trim().to_owned()
     };
-    docker(&["network", "disconnect", &network, &gateway]);
-    std::thread::sleep(Duration::from_secs(6));
-    docker(&["network", "connect", &network, &gateway]);
-    let restored = Instant::now();
+    let started = Instant::now();
+    match fault {
+        Fault::Cut => {
+            docker(&["network", "disconnect", &network, &gateway]);
+            std::thread::sleep(Duration::from_secs_f64(CUT_S));
+            docker(&["network", "connect", &network, &gateway]);
+        }
+        Fault::Flap => {
+            for _ in 0..5 {
+                docker(&["network", "disconnect", &network, &gateway]);
+                std::thread::sleep(Duration::from_secs(3));
+                docker(&["network", "connect", &network, &gateway]);
+                std::thread::sleep(Duration::from_secs(3));
+            }
+        }
+        Fault::LossAndLatency => {
+            let pid = docker(&["inspect", "--format", "{{.State.Pid}}", &gateway]);
+            let netem = |action: &[&str]| {
+                let out = Command::new("nsenter")
+                    .args(["-t", &pid, "-n", "tc", "qdisc"])
+                    .args(action)
+                    .output()
+                    .expect("nsenter tc");
+                assert!(out.status.success(), "tc qdisc {action:?}: {}", tail(&out));
+            };
+            netem(&[
+                "add", "dev", "eth0", "root", "netem", "delay", "100ms", "loss", "10%",
+            ]);
+            std::thread::sleep(Duration::from_secs(20));
+            netem(&["del", "dev", "eth0", "root"]);
+        }
+        Fault::RouterRestart => {
+            project.run(&["restart", "--timeout", "1", "router"]);
+        }
+        Fault::GatewayRestart => {
+            // The simulated robot and person live in the gateway's process and restart with it, from
+            // the scenario's start; on a robot, the locomotion controller's own watchdog stops it
+            // while no gateway runs. What is under test is the restarted gateway rejoining the secured
+            // link with a fresh session and the loop guiding again.
+            docker(&["kill", &gateway]);
+            std::thread::sleep(Duration::from_secs(2));
+            docker(&["start", &gateway]);
+        }
+    }
+    let fault_s = started.elapsed().as_secs_f64();
+    let cleared = Instant::now();
 
     let guided = project.wait_for_guide();
-    project.guide_summary(&guided);
-    let since = format!("{cut_at:.3}");
+    let since = format!("{fault_at:.3}");
     let out = Command::new("docker")
         .args(["logs", "--since", &since, &gateway])
         .output()
         .expect("docker logs");
     let gateway_log = printed(&out);
-    let braking_field = |field| logged(&gateway_log, "deadman: no fresh command, braking", field);
-    let (braking, speeds, yaw_rates) = (
-        braking_field("command_age_ms"),
-        braking_field("speed_mps"),
-        braking_field("yaw_rate_radps"),
-    );
-    let at_rest = logged(&gateway_log, "deadman: robot at rest", "command_age_ms");
+    // What the gateway warned of from the fault on (its stops, faults and reconnections).
+    for line in gateway_log
+        .lines()
+        .filter(|l| l.contains(" WARN ") || l.contains(" ERROR "))
+        .take(40)
+    {
+        eprintln!("gateway: {line}");
+    }
+    project.guide_summary(&guided);
+    let stops = deadman_stops(&gateway_log);
     let resumed = logged(
         &gateway_log,
         "deadman: fresh commands, resuming",
         "stopped_s",
     );
     eprintln!(
-        "link cut for 6 s (simulated run): braking {braking:?} ms and at rest {at_rest:?} ms after the \
-         newest command, from {speeds:?} m/s; resumed after {resumed:?} s stopped; the run went on to \
-         the goal {:.1} s after the link returned",
-        restored.elapsed().as_secs_f64()
+        "{fault:?} for {fault_s:.1} s (simulated run): {} deadman stops (braking, at rest ms after the \
+         newest command; from m/s): {stops:?}; resumed after {resumed:?} s stopped; the run went on to \
+         the goal {:.1} s after the fault cleared",
+        stops.len(),
+        cleared.elapsed().as_secs_f64()
     );
-    project.safety.check(!braking.is_empty(), || {
-        format!(
-            "no deadman stop after the cut:\n{}",
-            last_lines(&gateway_log)
-        )
-    });
-    project.safety.check(!at_rest.is_empty(), || {
-        format!(
-            "the robot never came to rest:\n{}",
-            last_lines(&gateway_log)
-        )
-    });
-    let (first_brake, first_rest) = (braking[0], at_rest[0]);
+    if fault.stops_commands() {
+        project.safety.check(!stops.is_empty(), || {
+            format!(
+                "no deadman stop after {fault:?}:\n{}",
+                last_lines(&gateway_log)
+            )
+        });
+        let rested = stops.iter().any(|s| s.at_rest_ms.is_some());
+        project
+            .safety
+            .check(rested || !fault.outlasts_braking(), || {
+                format!(
+                    "the robot never came to rest:\n{}",
+                    last_lines(&gateway_log)
+                )
+            });
+        assert!(!resumed.is_empty(), "the gateway never resumed");
+    }
     // The gateway issue's bounds, from the gateway's defaults (deploy/bvip.toml leaves them): braking
     // within the deadman timeout (150 ms) plus a tick (2 ms), at rest within that plus the braking time
-    // from the speed and yaw rate it had (1 m/s², 3 rad/s²), plus 20 ms for the last ticks.
+    // from the speed and yaw rate it had (1 m/s², 3 rad/s²), plus 20 ms for the last ticks. Every stop
+    // the fault caused is checked, not only the first.
     let limits = bvip_gateway::safety::Limits::default();
     let tick_s = bvip_gateway::control::Rates::default().tick_s;
     let brake_by_ms = (limits.command_timeout_s + tick_s) * 1e3;
-    project.safety.check(first_brake <= brake_by_ms + 1.0, || {
-        format!("braking {first_brake} ms after the newest command, past {brake_by_ms} ms")
-    });
-    let braking_s = (speeds[0] / limits.brake_decel_mps2)
-        .max(yaw_rates[0].abs() / limits.brake_decel_wz_radps2);
-    let bound_ms = brake_by_ms + braking_s * 1e3 + 20.0;
-    project.safety.check(first_rest <= bound_ms, || {
-        format!("at rest {first_rest} ms > {bound_ms}")
-    });
-    assert!(!resumed.is_empty(), "the gateway never resumed");
+    for (i, stop) in stops.iter().enumerate() {
+        project
+            .safety
+            .check(stop.braking_ms <= brake_by_ms + 1.0, || {
+                format!(
+                    "stop {i}: braking {} ms after the newest command, past {brake_by_ms} ms",
+                    stop.braking_ms
+                )
+            });
+        let braking_s = (stop.speed_mps / limits.brake_decel_mps2)
+            .max(stop.yaw_rate_radps.abs() / limits.brake_decel_wz_radps2);
+        let bound_ms = brake_by_ms + braking_s * 1e3 + 20.0;
+        if let Some(rest) = stop.at_rest_ms {
+            project.safety.check(rest <= bound_ms, || {
+                format!("stop {i}: at rest {rest} ms > {bound_ms}")
+            });
+        }
+    }
+}
+
+/// One deadman stop in the gateway's log: when it braked and from what motion, and when the robot was at
+/// rest (`None` when fresh commands came back first).
+#[derive(Debug)]
+#[allow(dead_code)] // Debug-printed.
+struct DeadmanStop {
+    braking_ms: f64,
+    speed_mps: f64,
+    yaw_rate_radps: f64,
+    at_rest_ms: Option<f64>,
+}
+
+/// The deadman stops of a gateway log, each paired with the "at rest" line that follows it before the
+/// next braking or resumption.
+fn deadman_stops(log: &str) -> Vec<DeadmanStop> {
+    let field = |line: &str, name: &str| {
+        line.split(&format!("{name}="))
+            .nth(1)
+            .and_then(|v| v.split_whitespace().next()?.parse::<f64>().ok())
+    };
+    let mut stops: Vec<DeadmanStop> = Vec::new();
+    let mut open = false;
+    for line in log.lines() {
+        if line.contains("deadman: no fresh command, braking") {
+            if let (Some(braking_ms), Some(speed_mps), Some(yaw_rate_radps)) = (
+                field(line, "command_age_ms"),
+                field(line, "speed_mps"),
+                field(line, "yaw_rate_radps"),
+            ) {
+                stops.push(DeadmanStop {
+                    braking_ms,
+                    speed_mps,
+                    yaw_rate_radps,
+                    at_rest_ms: None,
+                });
+                open = true;
+            }
+        } else if line.contains("deadman: robot at rest") && open {
+            if let Some(stop) = stops.last_mut() {
+                stop.at_rest_ms = field(line, "command_age_ms");
+            }
+            open = false;
+        } else if line.contains("deadman: fresh commands, resuming") {
+            open = false;
+        }
+    }
+    stops
+}
+
+#[test]
+fn the_robot_cut_off_past_the_lease_stops_safely_and_the_run_resumes_when_the_link_returns() {
+    the_loop_survives(Fault::Cut);
+}
+
+#[test]
+fn a_flapping_link_stops_the_robot_safely_each_time_and_the_run_reaches_the_goal() {
+    the_loop_survives(Fault::Flap);
+}
+
+#[test]
+fn packet_loss_and_latency_on_the_robots_link_neither_collide_nor_stall_the_run() {
+    the_loop_survives(Fault::LossAndLatency);
+}
+
+#[test]
+fn the_router_restarted_mid_run_stops_the_robot_safely_and_the_run_resumes() {
+    the_loop_survives(Fault::RouterRestart);
+}
+
+#[test]
+fn the_gateway_killed_and_restarted_rejoins_and_the_run_reaches_the_goal() {
+    the_loop_survives(Fault::GatewayRestart);
 }
