@@ -42,6 +42,9 @@ pub struct GuideConfig {
     /// down): its deadman holds it, nobody can guide the pair, and the watch's clocks stand still
     /// until it is heard again, s.
     pub robot_silent_s: f64,
+    /// After such an outage the watch holds on for this long once the robot is heard again: the loop
+    /// needs it to resume (the link's sessions, the models' history, the first commands), s.
+    pub rejoin_s: f64,
 }
 
 impl Default for GuideConfig {
@@ -64,6 +67,9 @@ impl Default for GuideConfig {
             // The gateway publishes the leash at its sensor rate (50 Hz) and brakes after 150 ms
             // without commands: half a second of silence is a link down, not jitter.
             robot_silent_s: 0.5,
+            // The models refill their 1 s history after an input went stale, then the MPC commands
+            // again; the robot accelerates for another half second or so.
+            rejoin_s: 2.0,
         }
     }
 }
@@ -83,6 +89,7 @@ impl GuideConfig {
             ("planner.guide.wait_s", self.wait_s),
             ("planner.guide.relead_lead_m", self.relead_lead_m),
             ("planner.guide.person_ahead_m", self.person_ahead_m),
+            ("planner.guide.rejoin_s", self.rejoin_s),
         ];
         crate::require(&positive, &non_negative)?;
         if self.wait_s >= self.stall_after_s {

@@ -104,6 +104,8 @@ pub struct PlannerCore {
     tension_n: Option<f64>,
     /// When the robot's leash reading last arrived, s (the planner's clock): the robot is in reach.
     robot_heard_s: Option<f64>,
+    /// When the robot was heard again after an outage (none before the first outage), s.
+    robot_back_s: Option<f64>,
 }
 
 fn finite_xy(v: Option<msgs::Vec2>, what: &str) -> Result<(f64, f64), CoreError> {
@@ -139,6 +141,7 @@ impl PlannerCore {
             robot_m: None,
             tension_n: None,
             robot_heard_s: None,
+            robot_back_s: None,
         }
     }
 
@@ -189,16 +192,24 @@ impl PlannerCore {
             )));
         }
         self.tension_n = Some(state.tension_n);
+        if self
+            .robot_heard_s
+            .is_some_and(|t| now_s - t > self.config.guide.robot_silent_s)
+        {
+            self.robot_back_s = Some(now_s);
+        }
         self.robot_heard_s = Some(now_s);
         Ok(())
     }
 
     /// Whether the robot is in reach at `now_s`: not silent for `guide.robot_silent_s` since its last
-    /// leash reading. Before the first one it counts as in reach: the person, located from the leash,
-    /// is what gates the guide then.
+    /// leash reading, and, after an outage, heard again for `guide.rejoin_s`. Before the first reading
+    /// it counts as in reach: the person, located from the leash, is what gates the guide then.
     pub fn robot_in_reach(&self, now_s: f64) -> bool {
+        let g = &self.config.guide;
         self.robot_heard_s
-            .is_none_or(|t| now_s - t <= self.config.guide.robot_silent_s)
+            .is_none_or(|t| now_s - t <= g.robot_silent_s)
+            && self.robot_back_s.is_none_or(|t| now_s - t >= g.rejoin_s)
     }
 
     /// The person's latest state (position and velocity from the mapping service).
@@ -650,6 +661,30 @@ mod tests {
         })
         .unwrap();
         core
+    }
+
+    #[test]
+    fn a_silent_robot_is_out_of_reach_until_it_has_been_heard_again_for_the_rejoin_time() {
+        let mut core = open_room(Config::default());
+        let leash = msgs::LeashState {
+            tension_n: 2.0,
+            ..Default::default()
+        };
+        // Never heard yet, then heard every 20 ms: in reach (no rejoin wait at the start).
+        assert!(core.robot_in_reach(0.0));
+        for k in 0..50 {
+            core.on_leash(&leash, k as f64 * 0.02).unwrap();
+            assert!(core.robot_in_reach(k as f64 * 0.02 + 0.01));
+        }
+        // Silent past 0.5 s: out of reach.
+        assert!(core.robot_in_reach(1.4));
+        assert!(!core.robot_in_reach(1.6));
+        // Heard again at 20 s: still held for the 2 s the loop needs to resume, then in reach.
+        for k in 0..150 {
+            let t = 20.0 + k as f64 * 0.02;
+            core.on_leash(&leash, t).unwrap();
+            assert_eq!(core.robot_in_reach(t), t >= 22.0 - 1e-9, "at {t} s");
+        }
     }
 
     #[test]
