@@ -513,3 +513,120 @@ fn killing_the_mpc_mid_run_stops_the_robot_and_its_restart_resumes_the_run() {
     eprintln!("robot still {t_still:.2} s after the gateway's deadman stop began (simulated)");
     assert!(t_still <= 1.5, "{t_still} s");
 }
+
+/// `bvip soak`, short: two people take turns guided back and forth on the default map through the real
+/// processes, and every sample holds each process's memory and CPU, the bus's rates and the control
+/// latency; the person change restarts only the gateway. Too short for the soak's verdict (that needs
+/// 30 minutes: `bvip soak` in the README), long enough that every part of it runs.
+#[test]
+fn a_short_soak_samples_every_process_while_people_take_turns() {
+    let safety = SafetyLedger::open("up-soak");
+    let dir = scratch("soak");
+    let report = dir.join("soak.json");
+    let args = [
+        "soak",
+        "--minutes",
+        "2.5",
+        "--sample-every",
+        "15",
+        "--people",
+        "v05,v10",
+        "--legs-per-person",
+        "2",
+        "--models",
+        &models(),
+        "--log-dir",
+        &dir.display().to_string(),
+        "--report",
+        &report.display().to_string(),
+    ];
+    let started = Instant::now();
+    let out = Command::new(release_bin("bvip"))
+        .args(args)
+        .output()
+        .expect("bvip soak runs");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    eprintln!(
+        "bvip {} ({:.0} s):\n{stdout}{stderr}",
+        args.join(" "),
+        started.elapsed().as_secs_f64()
+    );
+    let r: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(&report).expect("bvip soak wrote its report"),
+    )
+    .expect("the report is JSON");
+    assert_eq!(r["simulated"], true);
+    let legs = r["legs"].as_array().unwrap();
+    let contacts: u64 = legs.iter().map(|l| l["collisions"].as_u64().unwrap()).sum();
+    safety.check(contacts == 0, || format!("contacts on the legs: {legs:#?}"));
+    assert!(
+        r["service_crashes"].as_object().unwrap().is_empty(),
+        "{r:#}"
+    );
+    // Samples every 15 s for 2.5 min: 10, each with all six processes and the loop's traffic.
+    let samples = r["samples"].as_array().unwrap();
+    assert_eq!(samples.len(), 10, "{samples:#?}");
+    for s in samples {
+        let names: Vec<&str> = s["processes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|p| p["name"].as_str().unwrap())
+            .collect();
+        for want in [
+            "router",
+            "gateway",
+            "mapping",
+            "planner",
+            "predictor",
+            "mpc",
+        ] {
+            assert!(names.contains(&want), "{want} missing from {s:#}");
+        }
+        for p in s["processes"].as_array().unwrap() {
+            assert!(p["rss_kib"].as_u64().unwrap() > 1024, "{p:#}");
+        }
+        assert!(s["control_latency_samples"].as_u64().unwrap() > 0, "{s:#}");
+        assert!(num(&s["rates_hz"], "state/robot") > 10.0, "{s:#}");
+    }
+    // From the second sample on, every process has a CPU share over its window.
+    assert!(
+        samples[1]["processes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|p| p["cpu_share"].is_number())
+    );
+    // Each person walked there and back before the next took over, and only the gateway restarted.
+    let people: Vec<&str> = legs.iter().map(|l| l["person"].as_str().unwrap()).collect();
+    assert!(
+        people.len() >= 3 && people[..3] == ["v05", "v05", "v10"],
+        "{people:?}"
+    );
+    let pid = |s: &serde_json::Value, name: &str| {
+        s["processes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|p| p["name"] == name)
+            .unwrap()["pid"]
+            .as_u64()
+    };
+    let (first, last) = (&samples[0], samples.last().unwrap());
+    assert_ne!(
+        pid(first, "gateway"),
+        pid(last, "gateway"),
+        "the gateway took the new person"
+    );
+    for name in ["router", "mapping", "planner", "predictor", "mpc"] {
+        assert_eq!(pid(first, name), pid(last, name), "{name} ran through");
+    }
+    assert_eq!(r["verdict"]["judged"], false, "{r:#}");
+    // Progress (retried, like every real-time run here): the first leg reached its goal, and legs went
+    // on after any that did not (a turn-around at a leg's end can stall the guide: reported, not an
+    // end of the soak).
+    assert_eq!(legs[0]["reached"], true, "{legs:#?}");
+    assert!(legs.len() >= 4, "{legs:#?}");
+    assert!(out.status.success(), "bvip soak failed: {stderr}");
+}

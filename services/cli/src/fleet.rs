@@ -128,6 +128,35 @@ impl Fleet {
         Ok(exited)
     }
 
+    /// Stops `name` (SIGTERM, then SIGKILL after [`STOP_GRACE`]) and starts it again from its spec:
+    /// a restart asked for, not one after a failure, so [`Fleet::restarts`] does not count it. Returns
+    /// whether the process had to be killed.
+    pub async fn restart(&mut self, name: &str) -> anyhow::Result<bool> {
+        let i = self
+            .running
+            .iter()
+            .position(|r| r.spec.name == name)
+            .with_context(|| format!("no process named {name} to restart"))?;
+        let child = &mut self.running[i].child;
+        if let Some(pid) = child
+            .id()
+            .and_then(|id| rustix::process::Pid::from_raw(id as i32))
+        {
+            let _ = rustix::process::kill_process(pid, rustix::process::Signal::TERM);
+        }
+        let killed = tokio::time::timeout(STOP_GRACE, child.wait())
+            .await
+            .is_err();
+        if killed {
+            let _ = child.kill().await;
+        }
+        let spec = self.running[i].spec.clone();
+        self.running[i].child = self.spawn(&spec)?;
+        tracing::info!(service = %spec.name, pid = self.running[i].child.id(), "restarted as asked");
+        self.write_pids()?;
+        Ok(killed)
+    }
+
     /// The first process that has exited, with its status, without restarting it.
     pub fn first_exited(&mut self) -> anyhow::Result<Option<(String, String)>> {
         for r in &mut self.running {

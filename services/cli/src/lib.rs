@@ -1,7 +1,8 @@
 //! The pure parts of the `bvip` tools, no Zenoh here: turning any bvip payload into JSON and JSON into a
 //! payload, by the message's full name, with the contract's runtime descriptors (this file), and the
 //! metrics of a guided run ([`run_metrics`]), MCAP recordings ([`recording`]) and their figures ([`plot`]), the exit statuses
-//! ([`exit`]) and the fuzzer of every parser and decoder ([`fuzz`]).
+//! ([`exit`]), the fuzzer of every parser and decoder ([`fuzz`]) and a soak's figures and verdict
+//! ([`soak`]).
 
 pub mod eval;
 pub mod exit;
@@ -10,6 +11,7 @@ pub mod plot;
 pub mod recording;
 pub mod run_metrics;
 pub mod scene;
+pub mod soak;
 
 use std::path::{Path, PathBuf};
 

@@ -27,6 +27,7 @@ mod publish;
 mod record;
 mod router;
 mod sim;
+mod soak_loop;
 mod topics;
 mod up;
 mod view;
@@ -79,6 +80,10 @@ enum Command {
     /// The whole guiding loop: a router and the five services as processes guide a simulated person
     /// to a goal, live progress, a summary at the end.
     Up(up::UpArgs),
+    /// The whole loop for an hour (or --minutes): the person guided back and forth, people taking
+    /// turns, each process's memory and CPU, message rates and control latency sampled every minute,
+    /// and the verdict on memory growth and latency drift.
+    Soak(soak_loop::SoakArgs),
     /// Guide the simulated person to a goal through services already running (docker compose, a robot
     /// and a laptop): live progress and the same summary as `up`.
     Guide(guide::GuideArgs),
@@ -147,6 +152,7 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         Command::View(args) => view::run(args, &config.bus).await,
         Command::Call(args) => call::run(args, &config.bus).await,
         Command::Up(args) => up::run(args, &cli.node, &config.bus).await,
+        Command::Soak(args) => soak_loop::run(args, &cli.node, &config.bus).await,
         Command::Guide(args) => guide::run(args, &config.bus).await,
         Command::Alive(args) => guide::alive(args, &config.bus).await,
         // Offline: the simulation, the planner's tools and the configuration need no bus.

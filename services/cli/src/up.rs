@@ -18,8 +18,7 @@ use bvip_node::NodeConfig;
 use crate::fleet::{Fleet, Spec};
 use crate::parse_xy;
 use crate::watch::{
-    Run, RunArgs, SERVICES, Supervised, Watched, open_bus_retrying, report, wait_for_services,
-    watch,
+    RunArgs, SERVICES, Supervised, open_bus_retrying, report, wait_for_services, watch,
 };
 
 /// How long the services have to come up and report their liveliness.
@@ -158,16 +157,21 @@ fn absolute(p: &Path) -> anyhow::Result<PathBuf> {
 
 /// The run's geometry, checked against the map.
 #[derive(Debug)]
-struct Scenario {
-    map: PathBuf,
-    grid: bvip_grid::Grid,
-    robot: (f64, f64, f64),
-    person: (f64, f64),
-    goal: (f64, f64),
+pub struct Scenario {
+    /// The map file.
+    pub map: PathBuf,
+    /// Its grid.
+    pub grid: bvip_grid::Grid,
+    /// The robot's start: x, y (m) and heading (rad).
+    pub robot: (f64, f64, f64),
+    /// The person's start, m.
+    pub person: (f64, f64),
+    /// The goal, m.
+    pub goal: (f64, f64),
 }
 
 /// The run's geometry from the flags, or a configuration error ([`Exit::Config`]) naming what is wrong.
-fn scenario(args: &UpArgs) -> anyhow::Result<Scenario> {
+pub fn scenario(args: &UpArgs) -> anyhow::Result<Scenario> {
     scenario_checked(args).context(Exit::Config)
 }
 
@@ -250,77 +254,23 @@ pub async fn run(
 ) -> anyhow::Result<()> {
     let scenario = scenario(&args)?;
     let run = args.run.run_to(scenario.goal, "bvip up")?;
-    let bin_dir = match &args.bin_dir {
-        Some(d) => d.clone(),
-        None => std::env::current_exe()
-            .context("cannot find this executable")?
-            .parent()
-            .context("this executable has no folder")?
-            .to_owned(),
-    };
-    let models = absolute(
-        &args
-            .models
-            .clone()
-            .unwrap_or_else(|| project_path(DEFAULT_MODELS)),
-    )
-    .context(Exit::Config)
-    .context("the models folder (--models)")?;
-    let log_dir = args
-        .log_dir
-        .clone()
-        .unwrap_or_else(|| std::env::temp_dir().join(format!("bvip-up-{}", std::process::id())));
-    let port = match args.port {
-        Some(p) => p,
-        None => free_port()?,
-    };
-    let endpoint = format!("tcp/127.0.0.1:{port}");
-    let programs: Vec<(String, PathBuf)> = SERVICES
-        .iter()
-        .map(|s| {
-            Ok((
-                s.to_string(),
-                Fleet::binary(&bin_dir, &format!("bvip-{s}"))?,
-            ))
-        })
-        .collect::<anyhow::Result<_>>()?;
-
-    let mut fleet = Fleet::new(&log_dir)?;
-    let config = run_config(&args, &scenario, &models, node)?;
-    eprintln!(
-        "bvip up: {} on {}: robot at ({:.2}, {:.2}), person {} at ({:.2}, {:.2}), goal ({:.2}, {:.2}), HMP {}; logs in {}",
-        endpoint,
-        scenario.map.display(),
-        scenario.robot.0,
-        scenario.robot.1,
-        config.person,
-        scenario.person.0,
-        scenario.person.1,
-        scenario.goal.0,
-        scenario.goal.1,
-        config.hmp,
-        log_dir.display()
-    );
-    let config_path = log_dir.join("services.toml");
-    std::fs::write(&config_path, toml::to_string(&config.file)?)
-        .with_context(|| format!("cannot write {}", config_path.display()))?;
-    let common = vec![
-        "--connect".to_owned(),
-        endpoint.clone(),
-        "--config".to_owned(),
-        config_path.display().to_string(),
-    ];
-    let this = std::env::current_exe().context("cannot find this executable")?;
-    let mut router_args = vec!["router".to_owned(), "--listen".to_owned(), endpoint.clone()];
-    router_args.extend(common[2..].iter().cloned());
-    fleet.start(Spec {
-        name: "router".into(),
-        program: this,
-        args: router_args,
-    })?;
-    let result = start_and_watch(
-        &args, &run, port, &common, &programs, bus_config, &mut fleet,
-    )
+    let launch = Launch::prepare(&args, &scenario, node, "bvip up")?;
+    let mut fleet = Fleet::new(&launch.log_dir)?;
+    let result = async {
+        let bus = launch.start(bus_config, &mut fleet).await?;
+        eprintln!("bvip up: all five services are up; sending the goal");
+        let watched = watch(
+            &bus,
+            &run,
+            Some(Supervised {
+                fleet: &mut fleet,
+                no_restart: args.no_restart,
+            }),
+        )
+        .await;
+        bus.close().await?;
+        watched
+    }
     .await;
     let killed = fleet.stop().await;
     if !killed.is_empty() {
@@ -330,7 +280,157 @@ pub async fn run(
         );
     }
     let watched = result?;
-    report(&watched, &run, &format!("logs in {}", log_dir.display()))
+    report(
+        &watched,
+        &run,
+        &format!("logs in {}", launch.log_dir.display()),
+    )
+}
+
+/// A loop ready to start: the router's endpoint, the service binaries and the children's
+/// configuration file, written.
+pub struct Launch {
+    /// The services' logs and `pids.json`.
+    pub log_dir: PathBuf,
+    /// The children's configuration file (one for all).
+    pub config_path: PathBuf,
+    /// Its contents.
+    pub config: toml::Table,
+    /// The simulated person.
+    pub person: String,
+    port: u16,
+    endpoint: String,
+    programs: Vec<(String, PathBuf)>,
+}
+
+impl Launch {
+    /// Finds the binaries and the models, picks the port and writes the configuration of `scenario`
+    /// under the log folder; `tool` names the run in the line it prints.
+    pub fn prepare(
+        args: &UpArgs,
+        scenario: &Scenario,
+        node: &bvip_node::NodeArgs,
+        tool: &str,
+    ) -> anyhow::Result<Self> {
+        let bin_dir = match &args.bin_dir {
+            Some(d) => d.clone(),
+            None => std::env::current_exe()
+                .context("cannot find this executable")?
+                .parent()
+                .context("this executable has no folder")?
+                .to_owned(),
+        };
+        let models = absolute(
+            &args
+                .models
+                .clone()
+                .unwrap_or_else(|| project_path(DEFAULT_MODELS)),
+        )
+        .context(Exit::Config)
+        .context("the models folder (--models)")?;
+        let log_dir = args.log_dir.clone().unwrap_or_else(|| {
+            std::env::temp_dir().join(format!("{}-{}", tool.replace(' ', "-"), std::process::id()))
+        });
+        let port = match args.port {
+            Some(p) => p,
+            None => free_port()?,
+        };
+        let endpoint = format!("tcp/127.0.0.1:{port}");
+        let programs: Vec<(String, PathBuf)> = SERVICES
+            .iter()
+            .map(|s| {
+                Ok((
+                    s.to_string(),
+                    Fleet::binary(&bin_dir, &format!("bvip-{s}"))?,
+                ))
+            })
+            .collect::<anyhow::Result<_>>()?;
+        std::fs::create_dir_all(&log_dir)
+            .with_context(|| format!("cannot create the log folder {}", log_dir.display()))?;
+        let config = run_config(args, scenario, &models, node)?;
+        eprintln!(
+            "{tool}: {} on {}: robot at ({:.2}, {:.2}), person {} at ({:.2}, {:.2}), goal ({:.2}, {:.2}), HMP {}; logs in {}",
+            endpoint,
+            scenario.map.display(),
+            scenario.robot.0,
+            scenario.robot.1,
+            config.person,
+            scenario.person.0,
+            scenario.person.1,
+            scenario.goal.0,
+            scenario.goal.1,
+            config.hmp,
+            log_dir.display()
+        );
+        let launch = Self {
+            config_path: log_dir.join("services.toml"),
+            log_dir,
+            config: config.file,
+            person: config.person,
+            port,
+            endpoint,
+            programs,
+        };
+        launch.write_config()?;
+        Ok(launch)
+    }
+
+    /// Writes [`Launch::config`] to [`Launch::config_path`]: the children read it when they start.
+    pub fn write_config(&self) -> anyhow::Result<()> {
+        std::fs::write(&self.config_path, toml::to_string(&self.config)?)
+            .with_context(|| format!("cannot write {}", self.config_path.display()))
+    }
+
+    /// The flags every child gets: the router and the configuration file.
+    fn common(&self) -> Vec<String> {
+        vec![
+            "--connect".to_owned(),
+            self.endpoint.clone(),
+            "--config".to_owned(),
+            self.config_path.display().to_string(),
+        ]
+    }
+
+    /// The service `name`'s process as the fleet starts it.
+    pub fn spec(&self, name: &str) -> Option<Spec> {
+        let (_, program) = self.programs.iter().find(|(n, _)| n == name)?;
+        Some(Spec {
+            name: name.to_owned(),
+            program: program.clone(),
+            args: self.common(),
+        })
+    }
+
+    /// Starts the router and the five services in `fleet`, opens the tool's session and waits until
+    /// every service is up. Ctrl-C while they start ends the run as interrupted.
+    pub async fn start(&self, bus_config: &BusConfig, fleet: &mut Fleet) -> anyhow::Result<Bus> {
+        let this = std::env::current_exe().context("cannot find this executable")?;
+        let mut router_args = vec![
+            "router".to_owned(),
+            "--listen".to_owned(),
+            self.endpoint.clone(),
+        ];
+        router_args.extend(self.common()[2..].iter().cloned());
+        fleet.start(Spec {
+            name: "router".into(),
+            program: this,
+            args: router_args,
+        })?;
+        let starting = async {
+            let bus = open_bus(bus_config, self.port).await?;
+            for (name, _) in &self.programs {
+                fleet.start(self.spec(name).expect("a service of the launch"))?;
+            }
+            wait_for_services(&bus, STARTUP_TIMEOUT, Some(&mut *fleet)).await?;
+            anyhow::Ok(bus)
+        };
+        tokio::select! {
+            bus = starting => bus,
+            _ = bvip_node::shutdown_signal() => {
+                Err(Exit::Interrupted.error("interrupted while the services were starting"))
+            }
+        }
+    }
 }
 
 /// The children's configuration file, and the person and HMP it names.
@@ -439,50 +539,6 @@ async fn open_bus(config: &BusConfig, port: u16) -> anyhow::Result<Bus> {
     config.mode = Some(Mode::Client);
     config.connect = Some(vec![endpoint]);
     open_bus_retrying(&config, ROUTER_TIMEOUT).await
-}
-
-/// Starts the five services on the router at `port` of the loopback, waits for them and watches the
-/// run. Ctrl-C while they start ends the run as interrupted; once they are up, [`watch`] handles it
-/// and the summary so far is printed.
-async fn start_and_watch(
-    args: &UpArgs,
-    run: &Run,
-    port: u16,
-    common: &[String],
-    programs: &[(String, PathBuf)],
-    bus_config: &BusConfig,
-    fleet: &mut Fleet,
-) -> anyhow::Result<Watched> {
-    let starting = async {
-        let bus = open_bus(bus_config, port).await?;
-        for (name, program) in programs {
-            fleet.start(Spec {
-                name: name.clone(),
-                program: program.clone(),
-                args: common.to_vec(),
-            })?;
-        }
-        wait_for_services(&bus, STARTUP_TIMEOUT, Some(&mut *fleet)).await?;
-        anyhow::Ok(bus)
-    };
-    let bus = tokio::select! {
-        bus = starting => bus?,
-        _ = bvip_node::shutdown_signal() => {
-            return Err(Exit::Interrupted.error("interrupted while the services were starting"));
-        }
-    };
-    eprintln!("bvip up: all five services are up; sending the goal");
-    let watched = watch(
-        &bus,
-        run,
-        Some(Supervised {
-            fleet,
-            no_restart: args.no_restart,
-        }),
-    )
-    .await;
-    bus.close().await?;
-    watched
 }
 
 #[cfg(test)]

@@ -48,6 +48,8 @@ pub struct Run {
     pub summary: Option<PathBuf>,
     /// Name of the tool, for its log lines.
     pub tool: &'static str,
+    /// The goal's id on the bus (the planner names it in its status).
+    pub goal_id: String,
 }
 
 /// The flags `bvip up` and `bvip guide` share: when the goal counts as reached, how long to try, and
@@ -94,6 +96,7 @@ impl RunArgs {
             view: self.view.then(|| self.view_at.clone()),
             summary: self.summary.clone(),
             tool,
+            goal_id: tool.replace(' ', "-"),
         })
     }
 }
@@ -209,7 +212,7 @@ pub async fn watch(
             y: run.goal.1,
         }),
         tolerance_m: run.tolerance_m,
-        goal_id: tool.replace(' ', "-"),
+        goal_id: run.goal_id.clone(),
         ..Default::default()
     };
     let recording = if run.record.is_some() || run.view.is_some() {
