@@ -7,6 +7,9 @@
 //! that are waiting, newest last) the loop runs the service's [`Runtime::after_inputs`] step, then
 //! publishes what the handlers queued, then runs what they deferred with [`Ctx::then`]. A handler's
 //! error is logged and the service goes on; an input that closes ends the service with an error.
+//! The queue into the loop is bounded ([`EVENT_QUEUE`]): a core that falls behind makes its inputs
+//! wait, each in its own task and then in the bus's own bounded queue, instead of a queue growing
+//! without end; a timer's tick that finds the queue full is skipped, as one missed while busy is.
 //! Ctrl-C or SIGTERM ends it cleanly: the liveliness token is withdrawn and the session closed.
 
 use std::future::Future;
@@ -26,17 +29,22 @@ type Handler<C> = Box<dyn FnOnce(&mut C, &mut Ctx<C>) -> anyhow::Result<()> + Se
 type Step<C> = Box<dyn FnMut(&mut C, &mut Ctx<C>) -> anyhow::Result<()> + Send>;
 type Wake<C> = Box<dyn Fn(&C) -> Option<f64> + Send>;
 
+/// How many inputs and ticks may wait for the core: at the loop's rates (a few hundred messages a
+/// second at most) a second's worth and more, so only a core stalled for that long fills it.
+pub const EVENT_QUEUE: usize = 1024;
+
 enum Event<C> {
     Input(Handler<C>),
     Tick(usize),
 }
 
-/// Hands `work` on the core to the loop; false once the loop has stopped listening.
-fn hand<C>(
-    tx: &mpsc::UnboundedSender<Event<C>>,
+/// Hands `work` on the core to the loop, waiting while its queue is full; false once the loop has
+/// stopped listening.
+async fn hand<C>(
+    tx: &mpsc::Sender<Event<C>>,
     work: impl FnOnce(&mut C, &mut Ctx<C>) -> anyhow::Result<()> + Send + 'static,
 ) -> bool {
-    tx.send(Event::Input(Box::new(work))).is_ok()
+    tx.send(Event::Input(Box::new(work))).await.is_ok()
 }
 
 /// A typed output of a service: a topic it publishes, shared by the handlers that queue messages on it.
@@ -113,8 +121,8 @@ impl<C> Ctx<C> {
 pub struct Runtime<C> {
     node: Node,
     epoch: Instant,
-    tx: mpsc::UnboundedSender<Event<C>>,
-    rx: mpsc::UnboundedReceiver<Event<C>>,
+    tx: mpsc::Sender<Event<C>>,
+    rx: mpsc::Receiver<Event<C>>,
     inputs: JoinSet<anyhow::Result<()>>,
     ticks: Vec<Step<C>>,
     after_inputs: Option<Step<C>>,
@@ -124,7 +132,7 @@ pub struct Runtime<C> {
 impl<C: Send + 'static> Runtime<C> {
     /// A runtime on the bus of `node`.
     pub fn new(node: Node) -> Self {
-        let (tx, rx) = mpsc::unbounded_channel();
+        let (tx, rx) = mpsc::channel(EVENT_QUEUE);
         Self {
             node,
             epoch: Instant::now(),
@@ -170,7 +178,7 @@ impl<C: Send + 'static> Runtime<C> {
             loop {
                 let message = subscriber.recv().await?.message;
                 let handler = handler.clone();
-                if !hand(&tx, move |core, ctx| handler(core, message, ctx)) {
+                if !hand(&tx, move |core, ctx| handler(core, message, ctx)).await {
                     return Ok(());
                 }
             }
@@ -218,7 +226,8 @@ impl<C: Send + 'static> Runtime<C> {
                     let answer = handler(core, &request.message, ctx);
                     ctx.reply(request, answer);
                     Ok(())
-                });
+                })
+                .await;
                 if !answered {
                     return Ok(());
                 }
@@ -245,7 +254,7 @@ impl<C: Send + 'static> Runtime<C> {
         let (bus, tx) = (self.bus().clone(), self.tx.clone());
         self.inputs.spawn(async move {
             let map = crate::fetch_map(bus).await?;
-            hand(&tx, move |core, ctx| handler(core, map, ctx));
+            hand(&tx, move |core, ctx| handler(core, map, ctx)).await;
             Ok(())
         });
         Ok(())
@@ -263,7 +272,7 @@ impl<C: Send + 'static> Runtime<C> {
         self.inputs.spawn(async move {
             while let Some(item) = channel.recv().await {
                 let handler = handler.clone();
-                if !hand(&tx, move |core, ctx| handler(core, item, ctx)) {
+                if !hand(&tx, move |core, ctx| handler(core, item, ctx)).await {
                     return Ok(());
                 }
             }
@@ -285,8 +294,9 @@ impl<C: Send + 'static> Runtime<C> {
             tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
             loop {
                 tick.tick().await;
-                if tx.send(Event::Tick(index)).is_err() {
-                    return Ok(());
+                match tx.try_send(Event::Tick(index)) {
+                    Ok(()) | Err(mpsc::error::TrySendError::Full(_)) => {}
+                    Err(mpsc::error::TrySendError::Closed(_)) => return Ok(()),
                 }
             }
         });
