@@ -494,8 +494,9 @@ enum Fault {
     Cut,
     /// The robot's link cut and restored 5 times in 30 s (3 s off, 3 s on).
     Flap,
-    /// 10 % packet loss and 100 ms added latency on the robot's link for 20 s (`tc netem` in the
-    /// gateway container's network namespace).
+    /// 10 % packet loss and 100 ms added latency on what the robot sends, for 20 s: `bvip-netem` on an
+    /// NFQUEUE in the gateway container's network namespace (netem's `delay 100ms loss 10%` in user
+    /// space, which needs no `sch_netem` in the kernel).
     LossAndLatency,
     /// The router restarted.
     RouterRestart,
@@ -527,13 +528,26 @@ impl Fault {
     }
 }
 
-/// Whether `tc netem` works here: root, and a kernel with the netem queueing discipline (tried in a
-/// network namespace of its own).
-fn netem_available() -> bool {
+/// The NFQUEUE number `bvip-netem` serves.
+const NETEM_QUEUE: &str = "7";
+
+/// Whether `bvip-netem` can work here: root, and iptables with the NFQUEUE target (tried in a network
+/// namespace of its own).
+fn nfqueue_available() -> bool {
     running_as_root()
         && Command::new("unshare")
             .args([
-                "--net", "tc", "qdisc", "add", "dev", "lo", "root", "netem", "delay", "1ms",
+                "--net",
+                "iptables",
+                "-I",
+                "OUTPUT",
+                "-o",
+                "lo",
+                "-j",
+                "NFQUEUE",
+                "--queue-num",
+                NETEM_QUEUE,
+                "--queue-bypass",
             ])
             .output()
             .is_ok_and(|o| o.status.success())
@@ -543,10 +557,10 @@ fn netem_available() -> bool {
 /// stopped safely (braking within the deadman bound, at rest within its braking time, no contact) and
 /// that the run resumed to the goal once the fault cleared.
 fn the_loop_survives(fault: Fault) {
-    if matches!(fault, Fault::LossAndLatency) && !netem_available() {
+    if matches!(fault, Fault::LossAndLatency) && !nfqueue_available() {
         eprintln!(
-            "SKIPPED: loss and latency need tc netem (root, and a kernel with sch_netem: \
-             `unshare --net tc qdisc add dev lo root netem delay 1ms` fails here)"
+            "SKIPPED: loss and latency need root and iptables' NFQUEUE target (`unshare --net \
+             iptables -I OUTPUT -o lo -j NFQUEUE --queue-bypass` fails here)"
         );
         return;
     }
@@ -583,19 +597,48 @@ fn the_loop_survives(fault: Fault) {
         }
         Fault::LossAndLatency => {
             let pid = docker(&["inspect", "--format", "{{.State.Pid}}", &gateway]);
-            let netem = |action: &[&str]| {
-                let out = Command::new("nsenter")
-                    .args(["-t", &pid, "-n", "tc", "qdisc"])
-                    .args(action)
+            let in_gateway_net = |program: &Path, args: &[&str]| {
+                Command::new("nsenter")
+                    .args(["-t", &pid, "-n"])
+                    .arg(program)
+                    .args(args)
                     .output()
-                    .expect("nsenter tc");
-                assert!(out.status.success(), "tc qdisc {action:?}: {}", tail(&out));
+                    .expect("nsenter")
             };
-            netem(&[
-                "add", "dev", "eth0", "root", "netem", "delay", "100ms", "loss", "10%",
-            ]);
-            std::thread::sleep(Duration::from_secs(20));
-            netem(&["del", "dev", "eth0", "root"]);
+            let rule = |action: &str| {
+                let out = in_gateway_net(
+                    Path::new("iptables"),
+                    &[
+                        action,
+                        "OUTPUT",
+                        "-o",
+                        "eth0",
+                        "-j",
+                        "NFQUEUE",
+                        "--queue-num",
+                        NETEM_QUEUE,
+                        "--queue-bypass",
+                    ],
+                );
+                assert!(out.status.success(), "iptables {action}: {}", tail(&out));
+            };
+            rule("-I");
+            let out = in_gateway_net(
+                &release_bin("bvip-netem"),
+                &[
+                    "--queue",
+                    NETEM_QUEUE,
+                    "--delay-ms",
+                    "100",
+                    "--loss",
+                    "0.1",
+                    "--for-s",
+                    "20",
+                ],
+            );
+            rule("-D");
+            assert!(out.status.success(), "bvip-netem: {}", tail(&out));
+            eprint!("{}", String::from_utf8_lossy(&out.stdout));
         }
         Fault::RouterRestart => {
             project.run(&["restart", "--timeout", "1", "router"]);
