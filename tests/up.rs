@@ -55,18 +55,7 @@ fn up(name: &str, extra: &[&str]) -> (serde_json::Value, SafetyLedger) {
         "150".into(),
     ];
     args.extend(extra.iter().map(|s| s.to_string()));
-    let started = Instant::now();
-    let out = Command::new(release_bin("bvip"))
-        .args(&args)
-        .output()
-        .expect("bvip up runs");
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    eprintln!(
-        "bvip {} ({:.0} s):\n{stdout}{stderr}",
-        args.join(" "),
-        started.elapsed().as_secs_f64()
-    );
+    let out = bvip(&args);
     let text = std::fs::read_to_string(&summary)
         .unwrap_or_else(|e| panic!("bvip up wrote no summary ({e}); exit {:?}", out.status));
     let s: serde_json::Value = serde_json::from_str(&text).expect("summary is JSON");
@@ -76,6 +65,24 @@ fn up(name: &str, extra: &[&str]) -> (serde_json::Value, SafetyLedger) {
         "the exit status says whether the goal was reached"
     );
     (s, safety)
+}
+
+/// `bvip ARGS` to completion, its output printed with the time it took.
+fn bvip<S: AsRef<std::ffi::OsStr>>(args: &[S]) -> std::process::Output {
+    let started = Instant::now();
+    let out = Command::new(release_bin("bvip"))
+        .args(args)
+        .output()
+        .expect("bvip runs");
+    let shown: Vec<_> = args.iter().map(|a| a.as_ref().to_string_lossy()).collect();
+    eprintln!(
+        "bvip {} ({:.0} s):\n{}{}",
+        shown.join(" "),
+        started.elapsed().as_secs_f64(),
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
 }
 
 /// No contact (the safety property, never retried), then the goal reached at the person's pace with
@@ -514,8 +521,8 @@ fn killing_the_mpc_mid_run_stops_the_robot_and_its_restart_resumes_the_run() {
     assert!(t_still <= 1.5, "{t_still} s");
 }
 
-/// `bvip soak`, short: two people take turns guided back and forth on the default map through the real
-/// processes, and every sample holds each process's memory and CPU, the bus's rates and the control
+/// `bvip soak`, short: two people take turns guided round the default loop of the default map through
+/// the real processes, and every sample holds each process's memory and CPU, the bus's rates and the control
 /// latency; the person change restarts only the gateway. Too short for the soak's verdict (that needs
 /// 30 minutes: `bvip soak` in the README), long enough that every part of it runs.
 #[test]
@@ -526,13 +533,13 @@ fn a_short_soak_samples_every_process_while_people_take_turns() {
     let args = [
         "soak",
         "--minutes",
-        "2.5",
+        "3",
         "--sample-every",
         "15",
         "--people",
         "v05,v10",
-        "--legs-per-person",
-        "2",
+        "--loops-per-person",
+        "1",
         "--models",
         &models(),
         "--log-dir",
@@ -540,18 +547,7 @@ fn a_short_soak_samples_every_process_while_people_take_turns() {
         "--report",
         &report.display().to_string(),
     ];
-    let started = Instant::now();
-    let out = Command::new(release_bin("bvip"))
-        .args(args)
-        .output()
-        .expect("bvip soak runs");
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    eprintln!(
-        "bvip {} ({:.0} s):\n{stdout}{stderr}",
-        args.join(" "),
-        started.elapsed().as_secs_f64()
-    );
+    let out = bvip(&args);
     let r: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(&report).expect("bvip soak wrote its report"),
     )
@@ -564,9 +560,9 @@ fn a_short_soak_samples_every_process_while_people_take_turns() {
         r["service_crashes"].as_object().unwrap().is_empty(),
         "{r:#}"
     );
-    // Samples every 15 s for 2.5 min: 10, each with all six processes and the loop's traffic.
+    // Samples every 15 s for 3 min: 12, each with all six processes and the loop's traffic.
     let samples = r["samples"].as_array().unwrap();
-    assert_eq!(samples.len(), 10, "{samples:#?}");
+    assert_eq!(samples.len(), 12, "{samples:#?}");
     for s in samples {
         let names: Vec<&str> = s["processes"]
             .as_array()
@@ -598,10 +594,11 @@ fn a_short_soak_samples_every_process_while_people_take_turns() {
             .iter()
             .all(|p| p["cpu_share"].is_number())
     );
-    // Each person walked there and back before the next took over, and only the gateway restarted.
+    // The first person walked the loop's four legs before the next took over, and only the gateway
+    // restarted.
     let people: Vec<&str> = legs.iter().map(|l| l["person"].as_str().unwrap()).collect();
     assert!(
-        people.len() >= 3 && people[..3] == ["v05", "v05", "v10"],
+        people.len() >= 5 && people[..5] == ["v05", "v05", "v05", "v05", "v10"],
         "{people:?}"
     );
     let pid = |s: &serde_json::Value, name: &str| {
@@ -627,6 +624,6 @@ fn a_short_soak_samples_every_process_while_people_take_turns() {
     // on after any that did not (a turn-around at a leg's end can stall the guide: reported, not an
     // end of the soak).
     assert_eq!(legs[0]["reached"], true, "{legs:#?}");
-    assert!(legs.len() >= 4, "{legs:#?}");
-    assert!(out.status.success(), "bvip soak failed: {stderr}");
+    assert!(legs.len() >= 5, "{legs:#?}");
+    assert!(out.status.success(), "bvip soak failed: {:?}", out.status);
 }

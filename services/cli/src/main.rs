@@ -80,7 +80,7 @@ enum Command {
     /// The whole guiding loop: a router and the five services as processes guide a simulated person
     /// to a goal, live progress, a summary at the end.
     Up(up::UpArgs),
-    /// The whole loop for an hour (or --minutes): the person guided back and forth, people taking
+    /// The whole loop for an hour (or --minutes): the person guided round a loop, people taking
     /// turns, each process's memory and CPU, message rates and control latency sampled every minute,
     /// and the verdict on memory growth and latency drift.
     Soak(soak_loop::SoakArgs),

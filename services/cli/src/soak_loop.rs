@@ -1,5 +1,6 @@
 //! `bvip soak`: the whole loop for an hour (or as long as asked), in real time through the real
-//! processes: the person guided back and forth between two points, people taking turns at the leash,
+//! processes: the person guided round a loop of points (or back and forth between two), people taking
+//! turns at the leash,
 //! and every `--sample-every` seconds each process's memory and CPU, the bus's message rates and the
 //! control latency. At the end, the verdict against the soak's targets ([`bvip_cli::soak`]). A leg
 //! that misses its goal is reported with the guide's reason, and the next leg starts from wherever
@@ -19,8 +20,14 @@ use bvip_cli::soak::{ProcessSample, Sample, Targets, Verdict, judge, read_proces
 
 use crate::fleet::Fleet;
 use crate::parse_xy;
-use crate::up::{Launch, Model, UpArgs, scenario};
+use crate::up::{FleetArgs, Launch, Model, UpArgs, scenario};
 use crate::watch::{RunArgs, Supervised, wait_for_services, watch};
+
+/// The default loop on the default map: from the start (3.2, 3.0) east along the hall, north, back
+/// west and south to the start, each turn a right angle. Back and forth between two points makes a
+/// turn-around at every end, where the guide can end with the person between the robot and both
+/// points and stop every later leg there; a loop keeps an hour of soak an hour of guiding.
+const HALL_LOOP: [(f64, f64); 3] = [(17.5, 3.0), (17.5, 5.5), (3.2, 5.5)];
 
 /// How long a restarted gateway has to come back.
 const RESTART_TIMEOUT: Duration = Duration::from_secs(60);
@@ -41,19 +48,20 @@ pub struct SoakArgs {
     /// then compared within one person's turn only, so an hour with one person judges every process.
     #[arg(long, value_delimiter = ',', value_name = "ID,ID,...")]
     pub people: Vec<String>,
-    /// Legs each person walks before the next one takes over: an even number, there and back.
-    #[arg(long, default_value_t = 2, value_name = "N")]
-    pub legs_per_person: u32,
+    /// Loops each person walks before the next one takes over.
+    #[arg(long, default_value_t = 1, value_name = "N")]
+    pub loops_per_person: u32,
     /// Map (ROS .yaml or MovingAI .map) [default: the project's deploy/maps/hall.yaml]. With another
-    /// map, give --start and --goal too.
+    /// map, give --start and --via too.
     #[arg(long, value_name = "FILE")]
     pub map: Option<PathBuf>,
-    /// One end of the legs, where the robot starts, m [default on the default map: 3.2,3.0].
+    /// Where the robot starts and the loop begins and ends, m [default on the default map: 3.2,3.0].
     #[arg(long, value_name = "X,Y", value_parser = parse_xy, allow_hyphen_values = true)]
     pub start: Option<(f64, f64)>,
-    /// The other end, m [default on the default map: 17.5,5.0].
-    #[arg(long, value_name = "X,Y", value_parser = parse_xy, allow_hyphen_values = true)]
-    pub goal: Option<(f64, f64)>,
+    /// A point of the loop after the start, m; repeat for each, in order. One point: back and forth
+    /// [default on the default map: 17.5,3.0, 17.5,5.5 and 3.2,5.5, a loop round the hall].
+    #[arg(long = "via", value_name = "X,Y", value_parser = parse_xy, allow_hyphen_values = true)]
+    pub via: Vec<(f64, f64)>,
     /// HMP of the forecasts and the MPC [default: the configured ones, the CNN].
     #[arg(long, value_enum)]
     pub model: Option<Model>,
@@ -67,21 +75,8 @@ pub struct SoakArgs {
     /// an interrupted soak keeps what it measured).
     #[arg(long, value_name = "FILE.json")]
     pub report: Option<PathBuf>,
-    /// Folder for the services' logs and `pids.json` [default: a new folder under the system temp dir].
-    #[arg(long, value_name = "DIR")]
-    pub log_dir: Option<PathBuf>,
-    /// Folder of the service binaries [default: the folder of this `bvip`].
-    #[arg(long, value_name = "DIR")]
-    pub bin_dir: Option<PathBuf>,
-    /// Folder of the ONNX models and their sidecars [default: the project's onnx/models].
-    #[arg(long, value_name = "DIR")]
-    pub models: Option<PathBuf>,
-    /// TCP port of the router on 127.0.0.1 [default: a free one].
-    #[arg(long)]
-    pub port: Option<u16>,
-    /// Seed of the simulation [default: the configured `gateway.sim.seed`, 1].
-    #[arg(long)]
-    pub seed: Option<u64>,
+    #[command(flatten)]
+    pub fleet: FleetArgs,
 }
 
 /// One leg of the soak, as the report keeps it.
@@ -134,10 +129,13 @@ impl SoakArgs {
             self.minutes
         );
         anyhow::ensure!(
-            self.legs_per_person >= 2 && self.legs_per_person.is_multiple_of(2),
-            "--legs-per-person must be an even number of at least 2 (there and back), so that each \
-             person starts where the robot does, not {}",
-            self.legs_per_person
+            self.loops_per_person >= 1,
+            "--loops-per-person must be at least 1"
+        );
+        anyhow::ensure!(
+            self.map.is_none() || (self.start.is_some() && !self.via.is_empty()),
+            "--start X,Y and at least one --via X,Y are needed with --map (the default loop is for \
+             the default map)"
         );
         for id in &self.people {
             anyhow::ensure!(
@@ -155,7 +153,7 @@ impl SoakArgs {
             person: self.people.first().cloned(),
             start: self.start,
             start_yaw_deg: None,
-            goal: self.goal,
+            goal: self.via.first().copied(),
             model: self.model,
             run: RunArgs {
                 tolerance: self.tolerance,
@@ -168,11 +166,7 @@ impl SoakArgs {
                     view_host: "127.0.0.1".into(),
                 },
             },
-            log_dir: self.log_dir.clone(),
-            bin_dir: self.bin_dir.clone(),
-            models: self.models.clone(),
-            port: self.port,
-            seed: self.seed,
+            fleet: self.fleet.clone(),
             no_restart: false,
             crowd: None,
         }
@@ -188,6 +182,24 @@ pub async fn run(
     args.check().context(Exit::Config)?;
     let up = args.up_args();
     let scenario = scenario(&up)?;
+    let mut points = if args.via.is_empty() {
+        HALL_LOOP.to_vec()
+    } else {
+        args.via.clone()
+    };
+    for (i, &(x, y)) in points.iter().enumerate().skip(1) {
+        if !scenario
+            .grid
+            .disc_is_free(x, y, bvip_msgs::defaults::PERSON_RADIUS_M)
+        {
+            return Err(Exit::Config.error(format!(
+                "--via {} ({x:.2}, {y:.2}) is not free on {}",
+                i + 1,
+                scenario.map.display()
+            )));
+        }
+    }
+    points.push((scenario.robot.0, scenario.robot.1));
     let mut launch = Launch::prepare(&up, &scenario, node, "bvip soak")?;
     let people = if args.people.is_empty() {
         vec![launch.person.clone()]
@@ -198,22 +210,25 @@ pub async fn run(
     let soak = Soak {
         args: &args,
         people: &people,
-        ends: [scenario.goal, (scenario.robot.0, scenario.robot.1)],
+        points: &points,
         samples: RefCell::new(Vec::new()),
         legs: RefCell::new(Vec::new()),
         crashes: RefCell::new(BTreeMap::new()),
     };
     let result = async {
         let bus = launch.start(bus_config, &mut fleet).await?;
+        let route: Vec<String> = std::iter::once(points[points.len() - 1])
+            .chain(points.iter().copied())
+            .map(|(x, y)| format!("({x:.1}, {y:.1})"))
+            .collect();
         eprintln!(
-            "bvip soak: all five services are up; guiding for {} min between ({:.2}, {:.2}) and \
-             ({:.2}, {:.2}), {} by turns, a sample every {} s",
+            "bvip soak: all five services are up; guiding for {} min on {}, {}, a sample every {} s",
             args.minutes,
-            soak.ends[1].0,
-            soak.ends[1].1,
-            soak.ends[0].0,
-            soak.ends[0].1,
-            people.join(", "),
+            route.join(" → "),
+            match people.as_slice() {
+                [one] => format!("person {one}"),
+                many => format!("{} by turns", many.join(", ")),
+            },
             args.sample_every
         );
         let outcome = soak.run(&bus, &mut launch, &mut fleet).await;
@@ -232,7 +247,13 @@ pub async fn run(
     let samples = soak.samples.borrow();
     let legs = soak.legs.borrow();
     let crashes = soak.crashes.borrow();
-    let verdict = judge(&samples, args.minutes * 60.0, &Targets::default());
+    // An interrupted soak is judged on the span it sampled.
+    let judged_s = if interrupted {
+        samples.last().map_or(0.0, |s| s.t_s)
+    } else {
+        args.minutes * 60.0
+    };
+    let verdict = judge(&samples, judged_s, &Targets::default());
     print_verdict(&verdict, &legs, &crashes);
     if let Some(path) = &args.report {
         write_report(
@@ -277,8 +298,8 @@ pub async fn run(
 struct Soak<'a> {
     args: &'a SoakArgs,
     people: &'a [String],
-    /// Where the legs go, in turn: the goal, then back to the start.
-    ends: [(f64, f64); 2],
+    /// Where the legs go, in turn: the loop's points, the start last.
+    points: &'a [(f64, f64)],
     samples: RefCell<Vec<Sample>>,
     legs: RefCell<Vec<Leg>>,
     crashes: RefCell<BTreeMap<String, u64>>,
@@ -310,13 +331,15 @@ impl Soak<'_> {
         loop {
             if index > 0
                 && self.people.len() > 1
-                && index.is_multiple_of(u64::from(self.args.legs_per_person))
+                && index.is_multiple_of(
+                    u64::from(self.args.loops_per_person) * self.points.len() as u64,
+                )
             {
                 person = (person + 1) % self.people.len();
                 self.change_person(bus, launch, fleet, &self.people[person])
                     .await?;
             }
-            let goal = self.ends[(index % 2) as usize];
+            let goal = self.points[(index % self.points.len() as u64) as usize];
             let mut run = run_args.run_to(goal, "bvip soak")?;
             run.goal_id = format!("bvip-soak-{index}");
             let watched = watch(

@@ -93,6 +93,23 @@ pub struct UpArgs {
     pub model: Option<Model>,
     #[command(flatten)]
     pub run: RunArgs,
+    #[command(flatten)]
+    pub fleet: FleetArgs,
+    /// Stop the run when a service exits instead of restarting it.
+    #[arg(long)]
+    pub no_restart: bool,
+    /// Pedestrians walking through the simulated world: a TOML file of `[[pedestrian]]` tables
+    /// (`path_m` corners, m; optionally `speed_mps`, `radius_m`, `start_s`, `back_and_forth`,
+    /// `yields`: see `[gateway.sim]` in deploy/bvip.toml), or a number N of random walkers that go back
+    /// and forth on straight free routes and yield to the robot and the person (seeded by --seed).
+    #[arg(long, value_name = "FILE|N")]
+    pub crowd: Option<String>,
+}
+
+/// Where a launched loop's processes come from, what they load and where they log: the flags `bvip up`
+/// and `bvip soak` share.
+#[derive(Debug, Clone, clap::Args)]
+pub struct FleetArgs {
     /// Folder for the services' logs and `pids.json` [default: a new folder under the system temp dir].
     #[arg(long, value_name = "DIR")]
     pub log_dir: Option<PathBuf>,
@@ -108,15 +125,6 @@ pub struct UpArgs {
     /// Seed of the simulation [default: the configured `gateway.sim.seed`, 1].
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Stop the run when a service exits instead of restarting it.
-    #[arg(long)]
-    pub no_restart: bool,
-    /// Pedestrians walking through the simulated world: a TOML file of `[[pedestrian]]` tables
-    /// (`path_m` corners, m; optionally `speed_mps`, `radius_m`, `start_s`, `back_and_forth`,
-    /// `yields`: see `[gateway.sim]` in deploy/bvip.toml), or a number N of random walkers that go back
-    /// and forth on straight free routes and yield to the robot and the person (seeded by --seed).
-    #[arg(long, value_name = "FILE|N")]
-    pub crowd: Option<String>,
 }
 
 /// A crowd file: the pedestrians of `bvip up --crowd FILE`.
@@ -312,7 +320,7 @@ impl Launch {
         node: &bvip_node::NodeArgs,
         tool: &str,
     ) -> anyhow::Result<Self> {
-        let bin_dir = match &args.bin_dir {
+        let bin_dir = match &args.fleet.bin_dir {
             Some(d) => d.clone(),
             None => std::env::current_exe()
                 .context("cannot find this executable")?
@@ -322,16 +330,17 @@ impl Launch {
         };
         let models = absolute(
             &args
+                .fleet
                 .models
                 .clone()
                 .unwrap_or_else(|| project_path(DEFAULT_MODELS)),
         )
         .context(Exit::Config)
         .context("the models folder (--models)")?;
-        let log_dir = args.log_dir.clone().unwrap_or_else(|| {
+        let log_dir = args.fleet.log_dir.clone().unwrap_or_else(|| {
             std::env::temp_dir().join(format!("{}-{}", tool.replace(' ', "-"), std::process::id()))
         });
-        let port = match args.port {
+        let port = match args.fleet.port {
             Some(p) => p,
             None => free_port()?,
         };
@@ -466,7 +475,7 @@ fn run_config(
         sim.person = person.clone();
     }
     (sim.robot_x_m, sim.robot_y_m, sim.robot_yaw_rad) = s.robot;
-    if let Some(seed) = args.seed {
+    if let Some(seed) = args.fleet.seed {
         sim.seed = seed;
     }
     if let Some(spec) = &args.crowd {
@@ -572,11 +581,13 @@ mod tests {
                     view_host: "127.0.0.1".into(),
                 },
             },
-            log_dir: None,
-            bin_dir: None,
-            models: None,
-            port: None,
-            seed: None,
+            fleet: FleetArgs {
+                log_dir: None,
+                bin_dir: None,
+                models: None,
+                port: None,
+                seed: None,
+            },
             crowd: None,
             no_restart: false,
         };
