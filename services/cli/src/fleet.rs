@@ -177,6 +177,14 @@ impl Fleet {
         self.log_dir.join(format!("{name}.log"))
     }
 
+    /// [`Fleet::stop`], saying as `tool` which processes had to be killed.
+    pub async fn stop_saying(&mut self, tool: &str) {
+        let killed = self.stop().await;
+        if !killed.is_empty() {
+            eprintln!("{tool}: killed after {STOP_GRACE:?} without stopping: {killed:?}");
+        }
+    }
+
     /// Stops every process, the last started first: SIGTERM, then SIGKILL after [`STOP_GRACE`].
     /// Returns the names of those that had to be killed.
     pub async fn stop(&mut self) -> Vec<String> {

@@ -236,13 +236,7 @@ pub async fn run(
         outcome
     }
     .await;
-    let killed = fleet.stop().await;
-    if !killed.is_empty() {
-        eprintln!(
-            "bvip soak: killed after {:?} without stopping: {killed:?}",
-            crate::fleet::STOP_GRACE
-        );
-    }
+    fleet.stop_saying("bvip soak").await;
     let interrupted = result?;
     let samples = soak.samples.borrow();
     let legs = soak.legs.borrow();

@@ -280,13 +280,7 @@ pub async fn run(
         watched
     }
     .await;
-    let killed = fleet.stop().await;
-    if !killed.is_empty() {
-        eprintln!(
-            "bvip up: killed after {:?} without stopping: {killed:?}",
-            crate::fleet::STOP_GRACE
-        );
-    }
+    fleet.stop_saying("bvip up").await;
     let watched = result?;
     report(
         &watched,
