@@ -225,6 +225,18 @@ impl Bus {
         })
     }
 
+    /// A subscriber to every topic of this robot, undecoded: for the tools that list, count or record
+    /// them all.
+    pub async fn every_topic(
+        &self,
+    ) -> Result<pubsub::Subscriber<FifoChannelHandler<Sample>>, BusError> {
+        let key = self.keys.all_topics();
+        self.session
+            .declare_subscriber(key.clone())
+            .await
+            .map_err(zenoh_err("declare a subscriber on", &key))
+    }
+
     /// A queryable answering `service`.
     pub async fn queryable<Req: BusMessage, Rep: BusMessage>(
         &self,

@@ -234,12 +234,7 @@ impl Tap {
             last_seq: HashMap::new(),
             missed: 0,
         };
-        let all = keys.all_topics();
-        let subscriber = bus
-            .session()
-            .declare_subscriber(all.clone())
-            .await
-            .map_err(|e| anyhow::anyhow!("cannot subscribe to `{all}`: {e}"))?;
+        let subscriber = bus.every_topic().await?;
         let catalog = bvip_bus::catalog();
         // The map is published when it changes, most likely before the tap began: it is asked for
         // once, as late joiners do, and taken as the map topic's message.

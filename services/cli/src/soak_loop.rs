@@ -146,6 +146,15 @@ impl SoakArgs {
         Ok(())
     }
 
+    /// The loop's points after the start, in order: the `--via`s, or the hall's loop.
+    fn vias(&self) -> Vec<(f64, f64)> {
+        if self.via.is_empty() {
+            HALL_LOOP.to_vec()
+        } else {
+            self.via.clone()
+        }
+    }
+
     /// The `bvip up` flags of the soak's first leg.
     fn up_args(&self) -> UpArgs {
         UpArgs {
@@ -155,17 +164,7 @@ impl SoakArgs {
             start_yaw_deg: None,
             goal: self.via.first().copied(),
             model: self.model,
-            run: RunArgs {
-                tolerance: self.tolerance,
-                timeout: self.leg_timeout,
-                summary: None,
-                record: None,
-                view: false,
-                view_at: crate::view::ViewAt {
-                    view_port: crate::view::DEFAULT_PORT,
-                    view_host: "127.0.0.1".into(),
-                },
-            },
+            run: RunArgs::plain(self.tolerance, self.leg_timeout),
             fleet: self.fleet.clone(),
             no_restart: false,
             crowd: None,
@@ -182,11 +181,7 @@ pub async fn run(
     args.check().context(Exit::Config)?;
     let up = args.up_args();
     let scenario = scenario(&up)?;
-    let mut points = if args.via.is_empty() {
-        HALL_LOOP.to_vec()
-    } else {
-        args.via.clone()
-    };
+    let mut points = args.vias();
     for (i, &(x, y)) in points.iter().enumerate().skip(1) {
         if !scenario
             .grid
@@ -422,12 +417,7 @@ impl Soak<'_> {
     /// Samples every `--sample-every` seconds, as many samples as fit in `--minutes`.
     async fn sample(&self, bus: &Bus, log_dir: &Path, started: Instant) -> anyhow::Result<()> {
         let count = (self.args.minutes * 60.0 / self.args.sample_every + 1e-9).floor() as usize;
-        let key = bus.keys().all_topics();
-        let every_topic = bus
-            .session()
-            .declare_subscriber(key.clone())
-            .await
-            .map_err(|e| anyhow::anyhow!("cannot subscribe to `{key}`: {e}"))?;
+        let every_topic = bus.every_topic().await?;
         let gateway = bus.subscriber(topics::GATEWAY_STATUS).await?;
         let every = Duration::from_secs_f64(self.args.sample_every);
         let mut tick = tokio::time::interval_at((started + every).into(), every);

@@ -32,12 +32,7 @@ pub async fn run(args: TopicsArgs, config: &BusConfig) -> anyhow::Result<()> {
     );
     let codec = JsonCodec::new()?;
     let bus = Bus::open(config).await?;
-    let key = bus.keys().all_topics();
-    let subscriber = bus
-        .session()
-        .declare_subscriber(key.clone())
-        .await
-        .map_err(|e| anyhow::anyhow!("cannot subscribe to `{key}`: {e}"))?;
+    let subscriber = bus.every_topic().await?;
     let window = Duration::from_secs_f64(args.duration);
     let started = Instant::now();
     let mut seen: BTreeMap<String, Seen> = BTreeMap::new();

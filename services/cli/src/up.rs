@@ -564,17 +564,7 @@ mod tests {
             start_yaw_deg: None,
             goal: None,
             model: None,
-            run: RunArgs {
-                tolerance: 0.5,
-                timeout: 1.0,
-                summary: None,
-                record: None,
-                view: false,
-                view_at: crate::view::ViewAt {
-                    view_port: crate::view::DEFAULT_PORT,
-                    view_host: "127.0.0.1".into(),
-                },
-            },
+            run: RunArgs::plain(0.5, 1.0),
             fleet: FleetArgs {
                 log_dir: None,
                 bin_dir: None,

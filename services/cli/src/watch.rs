@@ -78,6 +78,21 @@ pub struct RunArgs {
 }
 
 impl RunArgs {
+    /// These flags with `tolerance_m` and `timeout_s`, nothing written and no live view.
+    pub fn plain(tolerance_m: f64, timeout_s: f64) -> Self {
+        Self {
+            tolerance: tolerance_m,
+            timeout: timeout_s,
+            summary: None,
+            record: None,
+            view: false,
+            view_at: crate::view::ViewAt {
+                view_port: crate::view::DEFAULT_PORT,
+                view_host: "127.0.0.1".into(),
+            },
+        }
+    }
+
     /// The run to `goal` by `tool`; an error naming the flag when --tolerance or --timeout is not a
     /// positive number.
     pub fn run_to(&self, goal: (f64, f64), tool: &'static str) -> anyhow::Result<Run> {
